@@ -1,0 +1,1 @@
+"""Reading users' footage and calibrations, writing exports; every write is atomic."""

@@ -1,0 +1,266 @@
+"""The body model of the paper's Table 1: 15 joints, 14 bones, 29 parameters.
+
+World frame: right-handed, metres, **Z up**, floor at z = 0. In the rest pose (all rotations
+zero) the person stands upright facing **+Y**, with their right hand side towards **+X** (so the
+person's left is -X). Arms hang down, legs are straight.
+
+Parameters (Table 1 order)::
+
+    0..2   torso X, Y, Z      (world position of the pelvis, P1)
+    3..5   torso Rx, Ry, Rz
+    6..8   left thigh Rx, Ry, Rz
+    9      left shin Rx       (knee flexion)
+    10..12 right thigh Rx, Ry, Rz
+    13     right shin Rx
+    14..16 head Rx, Ry, Rz
+    17..18 left clavicle Ry, Rz
+    19..21 left upper arm Rx, Ry, Rz
+    22     left forearm Rx    (elbow flexion)
+    23..24 right clavicle Ry, Rz
+    25..27 right upper arm Rx, Ry, Rz
+    28     right forearm Rx
+
+Rotations are Euler angles (radians) about the axes of the parent bone's frame, which for the
+torso is the world frame: ``R_local = Rz(rz) @ Ry(ry) @ Rx(rx)``, and a bone's world rotation is
+its parent's world rotation times its local rotation. A 1-DOF shin or forearm therefore bends
+about the lateral axis of its thigh or upper arm, whatever way the person faces. The hips are
+rigid with the torso.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: The 15 joints, in the paper's order P1..P15.
+JOINTS: tuple[str, ...] = (
+    "pelvis",  # P1 root
+    "left_hip",  # P2
+    "left_knee",  # P3
+    "left_ankle",  # P4
+    "right_hip",  # P5
+    "right_knee",  # P6
+    "right_ankle",  # P7
+    "neck",  # P8 lower neck
+    "head",  # P9
+    "left_shoulder",  # P10
+    "left_elbow",  # P11
+    "left_hand",  # P12
+    "right_shoulder",  # P13
+    "right_elbow",  # P14
+    "right_hand",  # P15
+)
+JOINT_INDEX: dict[str, int] = {n: i for i, n in enumerate(JOINTS)}
+N_JOINTS = len(JOINTS)
+N_PARAMS = 29
+
+_LEFT = np.array([-1.0, 0.0, 0.0])
+_RIGHT = np.array([1.0, 0.0, 0.0])
+_UP = np.array([0.0, 0.0, 1.0])
+_DOWN = np.array([0.0, 0.0, -1.0])
+
+
+@dataclass(frozen=True)
+class Bone:
+    """One rigid bone from ``parent`` joint to ``child`` joint.
+
+    ``axes`` are the rotation axes it owns ("x", "y", "z"; the torso also owns the translation),
+    ``params`` the indices of those parameters in the 29-vector, ``rest`` the unit direction in
+    the rest pose (body frame), ``parent_bone`` the bone whose frame it rotates in.
+    """
+
+    name: str
+    parent: str
+    child: str
+    axes: tuple[str, ...]
+    params: tuple[int, ...]
+    rest: tuple[float, float, float]
+    parent_bone: str | None
+
+
+def _b(name, parent, child, axes, params, rest, parent_bone):
+    return Bone(name, parent, child, tuple(axes), tuple(params), tuple(float(v) for v in rest), parent_bone)
+
+
+#: The 14 bones of Table 1, parents before children.
+BONES: tuple[Bone, ...] = (
+    _b("torso", "pelvis", "neck", "xyz", (3, 4, 5), _UP, None),
+    _b("left_hip", "pelvis", "left_hip", "", (), _LEFT, "torso"),
+    _b("left_thigh", "left_hip", "left_knee", "xyz", (6, 7, 8), _DOWN, "torso"),
+    _b("left_shin", "left_knee", "left_ankle", "x", (9,), _DOWN, "left_thigh"),
+    _b("right_hip", "pelvis", "right_hip", "", (), _RIGHT, "torso"),
+    _b("right_thigh", "right_hip", "right_knee", "xyz", (10, 11, 12), _DOWN, "torso"),
+    _b("right_shin", "right_knee", "right_ankle", "x", (13,), _DOWN, "right_thigh"),
+    _b("head", "neck", "head", "xyz", (14, 15, 16), _UP, "torso"),
+    _b("left_clavicle", "neck", "left_shoulder", "yz", (17, 18), _LEFT, "torso"),
+    _b("left_upper_arm", "left_shoulder", "left_elbow", "xyz", (19, 20, 21), _DOWN, "left_clavicle"),
+    _b("left_forearm", "left_elbow", "left_hand", "x", (22,), _DOWN, "left_upper_arm"),
+    _b("right_clavicle", "neck", "right_shoulder", "yz", (23, 24), _RIGHT, "torso"),
+    _b("right_upper_arm", "right_shoulder", "right_elbow", "xyz", (25, 26, 27), _DOWN, "right_clavicle"),
+    _b("right_forearm", "right_elbow", "right_hand", "x", (28,), _DOWN, "right_upper_arm"),
+)
+BONE_INDEX: dict[str, int] = {b.name: i for i, b in enumerate(BONES)}
+BONE_NAMES: tuple[str, ...] = tuple(b.name for b in BONES)
+#: (parent joint index, child joint index) per bone: the keypoint connections of the skeleton.
+BONE_JOINT_PAIRS: tuple[tuple[int, int], ...] = tuple((JOINT_INDEX[b.parent], JOINT_INDEX[b.child]) for b in BONES)
+TRANSLATION_PARAMS = (0, 1, 2)
+
+#: The six stages of the hierarchical search (Fig. 7), in the paper's order: bones fitted
+#: together and the parameters each stage owns.
+STAGES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("torso", ("torso",)),
+    ("head", ("head",)),
+    ("left_arm", ("left_clavicle", "left_upper_arm", "left_forearm")),
+    ("right_arm", ("right_clavicle", "right_upper_arm", "right_forearm")),
+    ("left_leg", ("left_thigh", "left_shin")),
+    ("right_leg", ("right_thigh", "right_shin")),
+)
+
+
+def stage_params(stage: str) -> tuple[int, ...]:
+    """Indices into the 29-vector that a stage of the hierarchical search optimises."""
+    bones = dict(STAGES)[stage]
+    idx: list[int] = list(TRANSLATION_PARAMS) if "torso" in bones else []
+    for b in bones:
+        idx.extend(BONES[BONE_INDEX[b]].params)
+    return tuple(sorted(idx))
+
+
+#: Bone lengths of the default skeleton as fractions of body height (after Drillis and
+#: Contini's segment proportions; hip and clavicle offsets are half widths).
+DEFAULT_PROPORTIONS: dict[str, float] = {
+    "torso": 0.288,
+    "left_hip": 0.055,
+    "right_hip": 0.055,
+    "left_thigh": 0.245,
+    "right_thigh": 0.245,
+    "left_shin": 0.246,
+    "right_shin": 0.246,
+    "head": 0.130,
+    "left_clavicle": 0.100,
+    "right_clavicle": 0.100,
+    "left_upper_arm": 0.172,
+    "right_upper_arm": 0.172,
+    "left_forearm": 0.180,
+    "right_forearm": 0.180,
+}
+#: Rest offsets that are not along the bone's rest direction alone: the hip joints sit lower
+#: than the pelvis (fraction of height, along -Z).
+HIP_DROP = 0.045
+
+
+@dataclass(frozen=True)
+class Skeleton:
+    """Bone lengths (metres) of one person, plus the hip drop below the pelvis."""
+
+    lengths: dict[str, float]
+    hip_drop: float = 0.0
+    height: float = float("nan")
+
+    @staticmethod
+    def default(height: float = 1.75) -> "Skeleton":
+        """The default skeleton scaled to a standing height in metres."""
+        if not np.isfinite(height) or not 0.5 < height < 2.8:
+            raise ValueError(f"implausible body height {height!r} m")
+        return Skeleton({k: v * height for k, v in DEFAULT_PROPORTIONS.items()}, HIP_DROP * height, height)
+
+    def offset(self, bone: Bone) -> np.ndarray:
+        """Rest-pose vector from the bone's parent joint to its child joint (body frame)."""
+        v = np.asarray(bone.rest) * self.lengths[bone.name]
+        if bone.name in ("left_hip", "right_hip"):
+            v = v + _DOWN * self.hip_drop
+        return v
+
+
+def rotation_xyz(rx: float, ry: float, rz: float) -> np.ndarray:
+    """``Rz(rz) @ Ry(ry) @ Rx(rx)``: rotations about fixed x, then y, then z (radians)."""
+    cx, sx = np.cos(rx), np.sin(rx)
+    cy, sy = np.cos(ry), np.sin(ry)
+    cz, sz = np.cos(rz), np.sin(rz)
+    return np.array(
+        [
+            [cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx],
+            [sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx],
+            [-sy, cy * sx, cy * cx],
+        ]
+    )
+
+
+def euler_xyz(R: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rotation_xyz`: (rx, ry, rz) with ry in [-pi/2, pi/2]."""
+    ry = -np.arcsin(np.clip(R[2, 0], -1.0, 1.0))
+    if abs(R[2, 0]) < 1 - 1e-9:
+        rx = np.arctan2(R[2, 1], R[2, 2])
+        rz = np.arctan2(R[1, 0], R[0, 0])
+    else:  # gimbal lock: put everything in rz
+        rx = 0.0
+        rz = np.arctan2(-R[0, 1], R[1, 1])
+    return np.array([rx, ry, rz])
+
+
+def _local_rotation(bone: Bone, params: np.ndarray) -> np.ndarray:
+    angles = {"x": 0.0, "y": 0.0, "z": 0.0}
+    for axis, i in zip(bone.axes, bone.params):
+        angles[axis] = params[i]
+    return rotation_xyz(angles["x"], angles["y"], angles["z"])
+
+
+def forward_kinematics_with_frames(params: np.ndarray, skeleton: Skeleton) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Joint positions (15, 3) and each bone's world rotation (3x3) for a 29-vector."""
+    p = np.asarray(params, float)
+    if p.shape != (N_PARAMS,):
+        raise ValueError(f"expected {N_PARAMS} parameters, got shape {p.shape}")
+    joints = np.zeros((N_JOINTS, 3))
+    joints[0] = p[0:3]
+    frames: dict[str, np.ndarray] = {}
+    for b in BONES:
+        parent_R = np.eye(3) if b.parent_bone is None else frames[b.parent_bone]
+        R = parent_R @ _local_rotation(b, p)
+        frames[b.name] = R
+        joints[JOINT_INDEX[b.child]] = joints[JOINT_INDEX[b.parent]] + R @ skeleton.offset(b)
+    return joints, frames
+
+
+def forward_kinematics(params: np.ndarray, skeleton: Skeleton) -> np.ndarray:
+    """Joint positions (15, 3), metres, world frame, for a 29-vector of parameters."""
+    return forward_kinematics_with_frames(params, skeleton)[0]
+
+
+def rest_params(position=(0.0, 0.0, 0.0), yaw: float = 0.0) -> np.ndarray:
+    """Parameters of the rest pose at a pelvis position, turned by ``yaw`` about world Z."""
+    p = np.zeros(N_PARAMS)
+    p[0:3] = position
+    p[5] = yaw
+    return p
+
+
+def standing_params(skeleton: Skeleton, floor_z: float = 0.0, xy=(0.0, 0.0), yaw: float = 0.0) -> np.ndarray:
+    """The rest pose standing on the floor: the pelvis at leg-length height."""
+    leg = skeleton.hip_drop + skeleton.lengths["left_thigh"] + skeleton.lengths["left_shin"]
+    return rest_params((xy[0], xy[1], floor_z + leg + 0.04 * (skeleton.height if np.isfinite(skeleton.height) else 1.75)), yaw)
+
+
+#: Sensible human joint limits (radians) per parameter index, usable as an option.
+JOINT_LIMITS: dict[int, tuple[float, float]] = {
+    3: (-0.6, 0.6), 4: (-0.6, 0.6),
+    6: (-0.6, 2.2), 7: (-0.8, 0.8), 8: (-1.0, 1.0),
+    9: (-2.4, 0.05),
+    10: (-0.6, 2.2), 11: (-0.8, 0.8), 12: (-1.0, 1.0),
+    13: (-2.4, 0.05),
+    14: (-0.8, 0.8), 15: (-0.6, 0.6), 16: (-1.3, 1.3),
+    17: (-0.5, 0.5), 18: (-0.5, 0.5),
+    19: (-1.2, 3.0), 20: (-3.0, 3.0), 21: (-1.6, 1.6),
+    22: (0.0, 2.6),
+    23: (-0.5, 0.5), 24: (-0.5, 0.5),
+    25: (-1.2, 3.0), 26: (-3.0, 3.0), 27: (-1.6, 1.6),
+    28: (0.0, 2.6),
+}
+
+
+def limit_violation(params: np.ndarray) -> float:
+    """Sum of how far (radians) the parameters lie outside :data:`JOINT_LIMITS`."""
+    v = 0.0
+    for i, (lo, hi) in JOINT_LIMITS.items():
+        x = params[i]
+        v += max(0.0, lo - x) + max(0.0, x - hi)
+    return v

@@ -1,0 +1,295 @@
+"""The ``mvpose`` command line: a thin shell that parses options and calls the library."""
+from __future__ import annotations
+
+import functools
+import os
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from .errors import MvposeError
+
+app = typer.Typer(
+    help="Markerless multi-camera 3D human pose estimation; every intermediate recorded in Rerun.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+skin_app = typer.Typer(help="Skin colour model (the 32x32x32 RGB histograms of eq. 1).", no_args_is_help=True)
+calib_app = typer.Typer(help="Calibration files: anipose / Pose2Sim TOML and EasyMocap YAML.", no_args_is_help=True)
+app.add_typer(skin_app, name="skin")
+app.add_typer(calib_app, name="calib")
+
+
+def _fail(msg: str, code: int = 1):
+    typer.echo(f"error: {msg}", err=True)
+    raise typer.Exit(code)
+
+
+def friendly(fn):
+    """Turn library errors into one line on stderr and a non-zero exit (no traceback)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except typer.Exit:
+            raise
+        except MvposeError as e:
+            _fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
+        except KeyboardInterrupt:
+            typer.echo("interrupted", err=True)
+            raise typer.Exit(130)
+        except (OSError, ValueError) as e:
+            if os.environ.get("MVPOSE_DEBUG"):
+                raise
+            _fail(f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}")
+        except Exception as e:  # noqa: BLE001 - last line of defence: one line, not a traceback
+            if os.environ.get("MVPOSE_DEBUG"):
+                raise
+            _fail(f"internal error {type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''} "
+                  "(set MVPOSE_DEBUG=1 for the traceback)")
+
+    return wrapper
+
+
+def parse_frames(text: Optional[str]) -> Optional[tuple[int, int, int]]:
+    """``A:B`` or ``A:B:STEP`` (B exclusive; empty B = to the end) into (a, b, step)."""
+    if text is None:
+        return None
+    parts = text.split(":")
+    try:
+        if len(parts) == 1:
+            a = int(parts[0])
+            return (a, a + 1, 1)
+        if len(parts) not in (2, 3):
+            raise ValueError
+        a = int(parts[0]) if parts[0] else 0
+        b = int(parts[1]) if parts[1] else -1
+        step = int(parts[2]) if len(parts) == 3 and parts[2] else 1
+    except ValueError:
+        raise typer.BadParameter(f"{text!r}: expected A:B or A:B:STEP with whole numbers") from None
+    if a < 0 or step < 1 or (b != -1 and b <= a):
+        raise typer.BadParameter(f"{text!r}: need 0 <= A < B and STEP >= 1")
+    return (a, b, step)
+
+
+def parse_cameras(text: Optional[str]) -> Optional[list[str]]:
+    if text is None:
+        return None
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if len(names) < 2:
+        raise typer.BadParameter(f"{text!r}: name at least 2 cameras, separated by commas")
+    if len(set(names)) != len(names):
+        raise typer.BadParameter(f"{text!r}: a camera is named twice")
+    return names
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise typer.BadParameter(f"{text!r}: expected WIDTHxHEIGHT, e.g. 1920x1080") from None
+    if not (32 <= w <= 8192 and 32 <= h <= 8192):
+        raise typer.BadParameter(f"{text!r}: width and height must lie in 32..8192")
+    return w, h
+
+
+def _progress(label: str):
+    """A rich progress bar (typer's own) on stderr; returns (callback, context manager)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    prog = Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+                    console=Console(stderr=True), transient=False)
+    task = prog.add_task(label, total=None)
+
+    def update(done: int, total: int):
+        prog.update(task, completed=done, total=total)
+
+    return update, prog
+
+
+@app.command()
+@friendly
+def run(
+    data: Optional[Path] = typer.Option(None, "--data", help="Capture folder (image folders or videos per camera + calibration). Default: the embedded synthetic walking sequence."),
+    calibration: Optional[Path] = typer.Option(None, "--calibration", "-c", help="Calibration file (TOML, or EasyMocap intri.yml/extri.yml folder); default: found in --data."),
+    cameras: Optional[str] = typer.Option(None, "--cameras", help="Cameras to use, e.g. cam3,cam5,cam7 (at least 2)."),
+    frames: Optional[str] = typer.Option(None, "--frames", help="Frames A:B or A:B:STEP (B exclusive)."),
+    background_frames: int = typer.Option(0, "--background-frames", min=0, help="Use the first K frames of each camera as the empty background plate."),
+    save: Optional[Path] = typer.Option(None, "--save", help="Write the Rerun recording to this .rrd file."),
+    connect: Optional[str] = typer.Option(None, "--connect", help="Stream into a running Rerun viewer (URL, or 'default')."),
+    spawn: bool = typer.Option(False, "--spawn", help="Start a Rerun viewer and stream into it."),
+    summary: Optional[Path] = typer.Option(None, "--summary", help="Write the run summary as JSON."),
+    csv: Optional[Path] = typer.Option(None, "--csv", help="Write the estimated joints as long-form CSV (frame,joint,x,y,z; metres)."),
+    trc: Optional[Path] = typer.Option(None, "--trc", help="Write the estimated joints as a TRC marker file (OpenSim, Pose2Sim)."),
+    raw_images: bool = typer.Option(False, "--raw-images", help="Log images uncompressed (default: JPEG quality 85)."),
+    no_fit: bool = typer.Option(False, "--no-fit", help="Stop after feature extraction."),
+    objective: str = typer.Option("paper", "--objective", help="Objective variant: 'paper' (eqs. 3-4 exactly) or a named improvement (see README)."),
+    threads: int = typer.Option(2, "--threads", min=1, max=64, help="Threads for per-view feature extraction."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the synthetic default sequence."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+):
+    """Run the whole pipeline and record every intermediate."""
+    from .pipeline import RunOptions
+    from .pipeline import run as run_pipeline
+
+    frames_t = parse_frames(frames)
+    cams = parse_cameras(cameras)
+    if data is not None and not data.exists():
+        _fail(f"{data}: data folder not found")
+    if data is not None and not data.is_dir():
+        _fail(f"{data}: not a folder")
+    if save is None and connect is None and not spawn:
+        save = Path("mvpose.rrd")
+        typer.echo(f"no --save/--connect/--spawn given: writing {save}", err=True)
+    if save is not None and save.suffix != ".rrd":
+        _fail(f"{save}: the recording must end in .rrd")
+    from .fit.stages import FitConfig
+
+    if hasattr(FitConfig, "NAMED") and objective not in FitConfig.NAMED:
+        raise typer.BadParameter(f"{objective!r}: choose one of {', '.join(FitConfig.NAMED)}", param_hint="--objective")
+    opts = RunOptions(data=data, calibration=calibration, cameras=cams, frames=frames_t,
+                      background_frames=background_frames, save=save, connect=connect, spawn=spawn, summary=summary,
+                      csv=csv, trc=trc, raw_images=raw_images, fit=not no_fit, objective=objective, threads=threads,
+                      seed=seed)
+    if quiet:
+        result = run_pipeline(opts)
+    else:
+        update, prog = _progress("frames")
+        with prog:
+            result = run_pipeline(opts, progress=update)
+    e = result["error_mm"]["mean"]
+    t = result["seconds_per_frame"].get("total")
+    typer.echo(f"{result['frames']} frames, {len(result['cameras'])} cameras, {t} s/frame"
+               + (f", mean joint error {e} mm" if e is not None else "")
+               + (f", {len(result['failed_frames'])} failed frames" if result["failed_frames"] else "")
+               + (f"; recording {save}" if save else ""))
+
+
+@app.command()
+@friendly
+def synth(
+    out_dir: Path = typer.Argument(..., help="Folder to write the sequence into (created)."),
+    motion: Optional[Path] = typer.Option(None, "--motion", help="BVH motion file (default: the shipped CMU walk 07_06)."),
+    frames: str = typer.Option("0:50", "--frames", help="Frames A:B[:STEP] of the motion at 25 fps."),
+    cameras: int = typer.Option(8, "--cameras", min=2, max=64, help="Number of cameras on the circle."),
+    size: str = typer.Option("1920x1080", "--size", help="Image size WxH."),
+    radius: float = typer.Option(4.0, "--radius", min=1.0, max=50.0, help="Camera circle radius, metres."),
+    camera_height: float = typer.Option(1.7, "--camera-height", min=0.2, max=10.0, help="Camera height, metres."),
+    skin_tone: str = typer.Option("medium", "--skin-tone", help="light, medium, dark, or R,G,B."),
+    sleeves: str = typer.Option("short", "--sleeves", help="short or long."),
+    noise: float = typer.Option(2.0, "--noise", min=0.0, max=50.0, help="Sensor noise sigma, grey levels."),
+    seed: int = typer.Option(0, "--seed", help="Random seed."),
+    distortion: Optional[str] = typer.Option(None, "--distortion", help="Lens distortion k1,k2[,p1,p2,k3] for every camera."),
+    force: bool = typer.Option(False, "--force", help="Write into a non-empty folder."),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+):
+    """Render a synthetic multi-camera walking sequence to disk, with exact ground truth."""
+    from .synth.sequence import SynthOptions, SyntheticSequence, write_sequence
+
+    if sleeves not in ("short", "long"):
+        raise typer.BadParameter(f"{sleeves!r}: choose short or long", param_hint="--sleeves")
+    tone: object = skin_tone
+    if skin_tone not in ("light", "medium", "dark"):
+        try:
+            rgb = tuple(int(v) for v in skin_tone.split(","))
+            assert len(rgb) == 3 and all(0 <= v <= 255 for v in rgb)
+            tone = rgb
+        except (ValueError, AssertionError):
+            raise typer.BadParameter(f"{skin_tone!r}: choose light, medium, dark or R,G,B", param_hint="--skin-tone") from None
+    dist = None
+    if distortion:
+        try:
+            dist = tuple(float(v) for v in distortion.split(","))
+        except ValueError:
+            raise typer.BadParameter(f"{distortion!r}: comma-separated numbers", param_hint="--distortion") from None
+    if motion is not None and not motion.is_file():
+        _fail(f"{motion}: motion file not found")
+    if out_dir.exists() and not out_dir.is_dir():
+        _fail(f"{out_dir}: exists and is not a folder")
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
+        _fail(f"{out_dir}: folder is not empty (use --force to write into it)")
+    fr = parse_frames(frames)
+    kw = dict(motion=motion, frames=fr, cameras=cameras, size=parse_size(size), radius=radius,
+              camera_height=camera_height, skin_tone=tone, sleeves=sleeves, noise=noise, seed=seed)
+    if dist is not None:
+        kw["distortion"] = dist
+    seq = SyntheticSequence(SynthOptions(**kw))
+    if quiet:
+        write_sequence(seq, out_dir)
+    else:
+        update, prog = _progress("rendering")
+        with prog:
+            write_sequence(seq, out_dir, progress=update)
+    typer.echo(f"wrote {len(seq.frame_ids)} frames x {len(seq.rig)} cameras to {out_dir}")
+
+
+@app.command()
+@friendly
+def inspect(recording: Path = typer.Argument(..., help="An .rrd recording written by mvpose.")):
+    """Print what a recording holds: frames, cameras, entities, summary figures."""
+    from .inspect import print_inspect
+
+    print_inspect(recording)
+
+
+@skin_app.command("train")
+@friendly
+def skin_train(
+    source: Path = typer.Argument(..., help="UCI Skin_NonSkin.txt (B,G,R,label rows) or a folder of images."),
+    masks: Optional[Path] = typer.Option(None, "--masks", help="Folder of skin masks (same file names) when SOURCE is a folder of images."),
+    out: Path = typer.Option(Path("skin_histograms.npz"), "--out", "-o", help="Where to write the histograms (.npz)."),
+):
+    """Rebuild the skin / non-skin histograms from labelled pixels."""
+    from .features.skin import train
+
+    model = train(source, masks, out)
+    typer.echo(f"wrote {out}" + (f" ({model})" if model is not None else ""))
+
+
+@calib_app.command("convert")
+@friendly
+def calib_convert(
+    src: Path = typer.Argument(..., help="Input calibration: .toml, or an EasyMocap folder / intri.yml."),
+    dst: Path = typer.Argument(..., help="Output: a .toml file, or a folder for intri.yml + extri.yml."),
+):
+    """Convert a calibration between anipose / Pose2Sim TOML and EasyMocap YAML."""
+    from .cameras import load_calibration, save_toml
+    from .io.easymocap import save_easymocap
+
+    rig = load_calibration(src)
+    if dst.suffix.lower() == ".toml":
+        save_toml(rig, dst)
+        typer.echo(f"wrote {dst} ({len(rig)} cameras)")
+    else:
+        if dst.suffix.lower() in (".yml", ".yaml"):
+            dst = dst.parent
+        a, b = save_easymocap(rig, dst)
+        typer.echo(f"wrote {a} and {b} ({len(rig)} cameras)")
+
+
+@calib_app.command("check")
+@friendly
+def calib_check(
+    data: Path = typer.Argument(..., help="Capture folder (as for run --data)."),
+    calibration: Optional[Path] = typer.Option(None, "--calibration", "-c"),
+):
+    """Sanity-check a calibration against its footage: image sizes, capture volume, reprojection."""
+    from .io.check import check_footage
+
+    report = check_footage(data, calibration)
+    typer.echo(report.text())
+    if not report.ok:
+        raise typer.Exit(1)
+
+
+def main():  # pragma: no cover
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,272 @@
+"""Users' footage on disk: one image folder or one video per camera, plus a calibration.
+
+Layout read by ``mvpose run --data DIR`` (the same that ``mvpose synth`` writes)::
+
+    DIR/calibration.toml          anipose / Pose2Sim TOML (or intri.yml + extri.yml, EasyMocap)
+    DIR/images/<cam>/*.png|jpg    one folder of frames per camera, names sorted = frame order
+      or DIR/<cam>/*.png|jpg      (the same without the images/ level)
+      or DIR/videos/<cam>.mp4     one video per camera (any extension OpenCV reads)
+      or DIR/<cam>.mp4
+    DIR/background/<cam>.png      optional empty-studio plate per camera
+    DIR/ground_truth/joints.csv   optional ground truth, long form frame,joint,x,y,z (metres)
+    DIR/ground_truth/{silhouettes,parts,skin}/<cam>/<frame>.png   optional ground-truth maps
+
+Camera names in the calibration map to the folder or file names. Frame ids are taken from the
+digits of the image file names (``000012.png`` is frame 12), or are 0.. for videos.
+"""
+from __future__ import annotations
+
+import csv
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import cv2
+import numpy as np
+
+from ..cameras import Rig, load_calibration
+from ..errors import CalibrationError, InputError
+from ..skeleton import JOINT_INDEX, JOINTS, N_JOINTS
+
+IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+VIDEO_EXTS = (".mp4", ".avi", ".mov", ".mkv", ".m4v", ".webm", ".mpg", ".mpeg")
+CALIBRATION_NAMES = ("calibration.toml", "Calib.toml", "calib.toml", "camera_calibration.toml")
+
+
+def read_image(path: Path, expected_size: tuple[int, int] | None = None) -> np.ndarray:
+    """Read an image file as RGB uint8 (H, W, 3); one-line InputError when it cannot be used."""
+    data = np.fromfile(str(path), dtype=np.uint8) if path.is_file() else None
+    if data is None:
+        raise InputError(f"{path}: image file not found")
+    img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    if img is None:
+        raise InputError(f"{path}: not a readable image (corrupt or unknown format)")
+    if expected_size is not None and (img.shape[1], img.shape[0]) != tuple(expected_size):
+        raise InputError(
+            f"{path}: image is {img.shape[1]}x{img.shape[0]} but the calibration says {expected_size[0]}x{expected_size[1]}"
+        )
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def read_mask(path: Path) -> np.ndarray | None:
+    """Read a single-channel PNG (mask or label map) as uint8, or None when absent/unreadable."""
+    if not path.is_file():
+        return None
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        return None
+    if img.ndim == 3:
+        img = img[..., 0]
+    return img
+
+
+_DIGITS = re.compile(r"(\d+)(?!.*\d)")
+
+
+def frame_id_of(path: Path) -> int | None:
+    m = _DIGITS.search(path.stem)
+    return int(m.group(1)) if m else None
+
+
+def find_calibration(root: Path) -> Path:
+    for n in CALIBRATION_NAMES:
+        if (root / n).is_file():
+            return root / n
+    tomls = sorted(root.glob("*.toml"))
+    if tomls:
+        return tomls[0]
+    if (root / "intri.yml").is_file() and (root / "extri.yml").is_file():
+        return root
+    raise InputError(f"{root}: no calibration found (expected calibration.toml, or intri.yml and extri.yml)")
+
+
+@dataclass
+class CameraStream:
+    """Frames of one camera: an image folder or a video file."""
+
+    name: str
+    path: Path
+    files: dict[int, Path] | None = None  # frame id -> image path (folders)
+    video_frames: int = 0
+    _cap: object = None
+    _next: int = 0
+
+    @property
+    def is_video(self) -> bool:
+        return self.files is None
+
+    def frame_ids(self) -> list[int]:
+        return sorted(self.files) if self.files is not None else list(range(self.video_frames))
+
+    def read(self, frame: int, size: tuple[int, int]) -> np.ndarray:
+        if self.files is not None:
+            if frame not in self.files:
+                raise InputError(f"{self.path}: frame {frame} missing for camera {self.name}")
+            return read_image(self.files[frame], size)
+        if self._cap is None or frame < self._next:
+            if self._cap is not None:
+                self._cap.release()
+            self._cap = cv2.VideoCapture(str(self.path))
+            self._next = 0
+        cap = self._cap
+        while self._next < frame:  # sequential decoding; skip unwanted frames
+            if not cap.grab():
+                raise InputError(f"{self.path}: video ends before frame {frame}")
+            self._next += 1
+        ok, img = cap.read()
+        self._next += 1
+        if not ok or img is None:
+            raise InputError(f"{self.path}: could not decode frame {frame}")
+        if (img.shape[1], img.shape[0]) != tuple(size):
+            raise InputError(f"{self.path}: video is {img.shape[1]}x{img.shape[0]} but the calibration says {size[0]}x{size[1]}")
+        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+    def close(self):
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+
+
+def _open_stream(root: Path, name: str) -> CameraStream:
+    for folder in (root / "images" / name, root / name):
+        if folder.is_dir():
+            files: dict[int, Path] = {}
+            for f in sorted(folder.iterdir()):
+                if f.suffix.lower() in IMAGE_EXTS:
+                    fid = frame_id_of(f)
+                    files[len(files) if fid is None else fid] = f
+            if not files:
+                raise InputError(f"{folder}: no images in the folder of camera {name}")
+            return CameraStream(name, folder, files)
+    for base in (root / "videos", root):
+        for ext in VIDEO_EXTS:
+            for cand in (base / f"{name}{ext}", base / f"{name}{ext.upper()}"):
+                if cand.is_file():
+                    cap = cv2.VideoCapture(str(cand))
+                    n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0
+                    cap.release()
+                    if n <= 0:
+                        raise InputError(f"{cand}: not a readable video")
+                    return CameraStream(name, cand, None, n)
+    raise InputError(f"{root}: no image folder or video for camera {name} (looked for images/{name}/, {name}/, videos/{name}.mp4)")
+
+
+def read_joints_csv(path: Path) -> tuple[list[int], np.ndarray]:
+    """Long-form joints CSV (frame,joint,x,y,z; metres) as frame ids and (T, 15, 3)."""
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: cannot read joints CSV ({e})") from None
+    need = {"frame", "joint", "x", "y", "z"}
+    if not rows or not need <= set(rows[0]):
+        raise InputError(f"{path}: joints CSV needs the header frame,joint,x,y,z")
+    frames: dict[int, np.ndarray] = {}
+    for r in rows:
+        try:
+            f = int(r["frame"])
+            xyz = (float(r["x"]), float(r["y"]), float(r["z"]))
+        except (TypeError, ValueError):
+            raise InputError(f"{path}: non-numeric value in row {r}") from None
+        j = JOINT_INDEX.get(r["joint"])
+        if j is None:
+            continue
+        frames.setdefault(f, np.full((N_JOINTS, 3), np.nan))[j] = xyz
+    ids = sorted(frames)
+    return ids, np.stack([frames[i] for i in ids]) if ids else np.zeros((0, N_JOINTS, 3))
+
+
+@dataclass
+class Footage:
+    """A user's capture on disk (see the module docstring for the layout)."""
+
+    root: Path
+    rig: Rig
+    streams: dict[str, CameraStream]
+    frame_ids: list[int]
+    backgrounds: dict[str, np.ndarray] | None
+    gt_joints: dict[int, np.ndarray] | None
+    calibration_path: Path
+    warnings: list[str] = field(default_factory=list)
+
+    def read(self, frame: int) -> dict[str, np.ndarray]:
+        """RGB images of one frame, camera name -> (H, W, 3)."""
+        return {c.name: self.streams[c.name].read(frame, c.size) for c in self.rig}
+
+    def ground_truth_maps(self, frame: int) -> dict[str, dict[str, np.ndarray]] | None:
+        gt_root = self.root / "ground_truth"
+        if not gt_root.is_dir():
+            return None
+        out = {}
+        for c in self.rig:
+            d = {}
+            for kind in ("silhouettes", "parts", "skin"):
+                m = read_mask(gt_root / kind / c.name / f"{frame:06d}.png")
+                if m is not None:
+                    d[kind] = m
+            if d:
+                out[c.name] = d
+        return out or None
+
+    def close(self):
+        for s in self.streams.values():
+            s.close()
+
+
+def open_footage(
+    root: str | Path,
+    calibration: str | Path | None = None,
+    cameras: Sequence[str] | None = None,
+    frames: tuple[int, int, int] | None = None,
+    background_frames: int = 0,
+) -> Footage:
+    """Open a capture folder; every problem that makes the run impossible raises InputError."""
+    root = Path(root)
+    if not root.is_dir():
+        raise InputError(f"{root}: data folder not found")
+    calib_path = Path(calibration) if calibration else find_calibration(root)
+    rig = load_calibration(calib_path)
+    if cameras:
+        rig = rig.select(list(cameras))
+    if len(rig) < 2:
+        raise InputError(f"{calib_path}: at least 2 cameras are needed, got {len(rig)}")
+    streams = {c.name: _open_stream(root, c.name) for c in rig}
+    warnings: list[str] = []
+    # frames: the union over cameras; a frame missing from one camera fails only that frame
+    all_ids = sorted(set().union(*[set(s.frame_ids()) for s in streams.values()]))
+    common = set.intersection(*[set(s.frame_ids()) for s in streams.values()])
+    for fid in all_ids:
+        if fid not in common:
+            miss = [n for n, s in streams.items() if fid not in s.frame_ids()]
+            warnings.append(f"frame {fid}: missing from camera(s) {', '.join(miss)}")
+    backgrounds = None
+    bg_dir = root / "background"
+    if background_frames > 0:
+        backgrounds = {}
+        for c in rig:
+            ims = [streams[c.name].read(f, c.size).astype(np.float32) for f in all_ids[:background_frames]]
+            backgrounds[c.name] = np.median(np.stack(ims), axis=0).astype(np.uint8)
+        all_ids = all_ids[background_frames:]
+    elif bg_dir.is_dir():
+        backgrounds = {}
+        for c in rig:
+            for ext in IMAGE_EXTS:
+                p = bg_dir / f"{c.name}{ext}"
+                if p.is_file():
+                    backgrounds[c.name] = read_image(p, c.size)
+                    break
+        backgrounds = backgrounds or None
+    if frames is not None:
+        a, b, step = frames
+        sel = [f for f in all_ids if f >= a and (b is None or b < 0 or f < b)]
+        all_ids = sel[:: max(1, step)]
+    if not all_ids:
+        raise InputError(f"{root}: no frames to process (check --frames)")
+    gt = None
+    gt_csv = root / "ground_truth" / "joints.csv"
+    if gt_csv.is_file():
+        ids, arr = read_joints_csv(gt_csv)
+        gt = {i: a for i, a in zip(ids, arr)}
+    # the first frame must match the calibration's image size: checked on read per frame
+    return Footage(root, rig, streams, all_ids, backgrounds, gt, calib_path, warnings)

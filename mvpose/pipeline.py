@@ -1,0 +1,424 @@
+"""Run one sequence through every stage, frame by frame, and hand the results to the recorder.
+
+One frame's way: images -> ``features.extract_view`` per camera (threads; OpenCV releases the
+GIL) -> ``fit.init.initialise`` in the first frame, the previous frame's pose later ->
+``fit.stages.fit_frame`` (six stages of Nelder-Mead) -> errors against ground truth when it
+exists -> ``record.Recorder.log_frame``. Frames are streamed: nothing but the current frame's
+images is held in memory. A frame that fails is logged as failed and the run goes on.
+"""
+from __future__ import annotations
+
+import json
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator, Sequence
+
+import numpy as np
+
+from .cameras import Rig
+from .errors import InputError, MvposeError
+from .skeleton import JOINTS
+
+SUMMARY_SCHEMA_VERSION = 1
+
+
+@dataclass
+class RunOptions:
+    """Everything ``mvpose run`` takes. ``data=None`` runs the embedded default sequence."""
+
+    data: Path | None = None
+    calibration: Path | None = None
+    cameras: Sequence[str] | None = None
+    frames: tuple[int, int, int] | None = None
+    background_frames: int = 0
+    save: Path | None = None
+    connect: str | None = None
+    spawn: bool = False
+    summary: Path | None = None
+    csv: Path | None = None
+    trc: Path | None = None
+    raw_images: bool = False
+    fit: bool = True
+    objective: str = "paper"
+    threads: int = 2
+    seed: int = 0
+    recording_id: str = "mvpose"
+    log_search: bool = True
+
+    def describe(self) -> dict:
+        """The options that shape the result (not where it goes: sinks and output paths are left
+        out, so that the same run saved under two names gives equal recordings)."""
+        sinks = {"save", "connect", "spawn", "summary", "csv", "trc"}
+        d = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items() if k not in sinks}
+        d["cameras"] = list(self.cameras) if self.cameras else None
+        return d
+
+
+# ------------------------------------------------------------------------------------------
+# Sources: the embedded synthetic studio, or a user's footage on disk
+# ------------------------------------------------------------------------------------------
+@dataclass
+class Frame:
+    frame: int
+    images: dict[str, np.ndarray]
+    gt_joints: np.ndarray | None = None
+    gt_maps: dict[str, dict[str, np.ndarray]] | None = None  # cam -> {silhouettes, parts, skin}
+    seconds: dict[str, float] = field(default_factory=dict)
+    error: str | None = None
+
+
+class SyntheticSource:
+    """The embedded default: the synthetic studio rendered on the fly."""
+
+    kind = "synthetic"
+
+    def __init__(self, cameras: Sequence[str] | None, frames: tuple[int, int, int] | None, seed: int = 0):
+        from .synth.rig import DEFAULT_CAMERAS
+        from .synth.sequence import SynthOptions, SyntheticSequence
+
+        opts = SynthOptions(cameras=8, select=tuple(cameras) if cameras else tuple(DEFAULT_CAMERAS), seed=seed)
+        if frames is not None:
+            opts.frames = frames
+        self.options = opts
+        self.seq = SyntheticSequence(opts)
+        self.rig: Rig = self.seq.rig
+        self.frame_ids: list[int] = list(self.seq.frame_ids)
+        self.backgrounds = dict(self.seq.backgrounds)
+        self.warnings: list[str] = []
+
+    def description(self) -> str:
+        o = self.options
+        return (f"embedded synthetic studio: CMU walking clip 07_06, frames {o.frames[0]}:{o.frames[1]}:{o.frames[2]} "
+                f"at 25 fps, cameras {', '.join(self.rig.names)}, {o.size[0]}x{o.size[1]}")
+
+    def frames(self) -> Iterator[Frame]:
+        for i, fid in enumerate(self.frame_ids):
+            t0 = time.perf_counter()
+            views = self.seq.render(i)
+            dt = time.perf_counter() - t0
+            images = {c: v.image for c, v in views.items()}
+            gt_maps = {c: {"silhouettes": v.silhouette, "parts": v.parts, "skin": v.skin} for c, v in views.items()}
+            yield Frame(fid, images, self.seq.joints[i], gt_maps, {"render": dt})
+
+    def close(self):
+        pass
+
+
+class DiskSource:
+    """A capture folder (image folders or videos per camera, calibration, optional ground truth)."""
+
+    kind = "disk"
+
+    def __init__(self, options: RunOptions):
+        from .io.footage import open_footage
+
+        self.footage = open_footage(options.data, options.calibration, options.cameras, options.frames,
+                                    options.background_frames)
+        self.rig = self.footage.rig
+        self.frame_ids = self.footage.frame_ids
+        self.backgrounds = self.footage.backgrounds
+        self.warnings = list(self.footage.warnings)
+        self._check_sizes()
+
+    def _check_sizes(self):
+        """The calibration sanity check that needs images: the first frame's sizes."""
+        first = self.frame_ids[0]
+        for c in self.rig:
+            s = self.footage.streams[c.name]
+            if s.files is not None and first not in s.files:
+                continue
+            s.read(first, c.size)  # raises InputError naming the file when the size differs
+
+    def description(self) -> str:
+        return f"footage {self.footage.root} ({len(self.frame_ids)} frames, cameras {', '.join(self.rig.names)}; calibration {self.footage.calibration_path})"
+
+    def frames(self) -> Iterator[Frame]:
+        gt = self.footage.gt_joints
+        for fid in self.frame_ids:
+            t0 = time.perf_counter()
+            try:
+                images = self.footage.read(fid)
+            except InputError as e:
+                yield Frame(fid, {}, None, None, {"read": time.perf_counter() - t0}, error=str(e))
+                continue
+            dt = time.perf_counter() - t0
+            gj = gt.get(fid) if gt else None
+            yield Frame(fid, images, gj, self.footage.ground_truth_maps(fid) if gt is not None else None, {"read": dt})
+
+    def close(self):
+        self.footage.close()
+
+
+def open_source(options: RunOptions):
+    if options.data is None:
+        return SyntheticSource(options.cameras, options.frames, options.seed)
+    return DiskSource(options)
+
+
+# ------------------------------------------------------------------------------------------
+# Quality measurement against ground truth
+# ------------------------------------------------------------------------------------------
+class Quality:
+    """Pools feature-quality figures over views and frames."""
+
+    def __init__(self):
+        self.iou: list[float] = []
+        self.skin_tp = self.skin_fp = self.skin_fn = 0
+        self.endpoint_px: list[float] = []
+        self.contour_ok = self.contour_n = 0
+        self.overlap_ok = self.overlap_n = 0
+
+    def add(self, vf, gt: dict[str, np.ndarray], gt_joints_2d: dict[str, np.ndarray] | None):
+        from .features import quality as q
+
+        sil = gt.get("silhouettes")
+        if sil is not None:
+            self.iou.append(q.silhouette_iou(vf.silhouette.mask, sil > 0))
+        skin = gt.get("skin")
+        if skin is not None:
+            tp, fp, fn = q.skin_counts(vf.skin.mask, skin > 0)
+            self.skin_tp += tp
+            self.skin_fp += fp
+            self.skin_fn += fn
+        if gt_joints_2d is not None:
+            self.endpoint_px.extend(q.ellipse_endpoint_errors(vf.skin, gt_joints_2d))
+        parts = gt.get("parts")
+        if parts is not None:
+            ok, n = q.contour_label_counts(vf.contour, parts)
+            self.contour_ok += ok
+            self.contour_n += n
+            if q.legs_overlap(parts):
+                self.overlap_ok += ok
+                self.overlap_n += n
+
+    def figures(self) -> dict:
+        def r(x, nd=4):
+            return None if x is None else round(float(x), nd)
+
+        prec = self.skin_tp / (self.skin_tp + self.skin_fp) if (self.skin_tp + self.skin_fp) else None
+        rec = self.skin_tp / (self.skin_tp + self.skin_fn) if (self.skin_tp + self.skin_fn) else None
+        return {
+            "silhouette_iou": r(np.mean(self.iou)) if self.iou else None,
+            "skin_precision": r(prec),
+            "skin_recall": r(rec),
+            "ellipse_endpoint_px": r(np.median(self.endpoint_px), 2) if self.endpoint_px else None,
+            "contour_label_accuracy": r(self.contour_ok / self.contour_n) if self.contour_n else None,
+            "contour_label_accuracy_overlap": r(self.overlap_ok / self.overlap_n) if self.overlap_n else None,
+        }
+
+
+# ------------------------------------------------------------------------------------------
+# The run
+# ------------------------------------------------------------------------------------------
+def _project_joints(params, skeleton, camera) -> dict[str, np.ndarray]:
+    from .fit.stages import predicted_joints_2d
+
+    return predicted_joints_2d(params, skeleton, camera)
+
+
+def _gt_joints_2d(gt_joints: np.ndarray, camera) -> dict[str, np.ndarray]:
+    uv = camera.project(gt_joints)
+    return {n: uv[i] for i, n in enumerate(JOINTS)}
+
+
+def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
+        on_frame: Callable[[int, dict], None] | None = None) -> dict:
+    """Run the whole pipeline; returns the summary (the ``--summary`` JSON, see README)."""
+    from . import evaluate
+    from .features import extract_view, relabel
+    from .features.skin import SkinModel
+    from .fit.init import initialise
+    from .fit.stages import FitConfig, fit_frame
+    from .record import Recorder
+
+    t_start = time.perf_counter()
+    source = open_source(options)
+    rig = source.rig
+    skin_model = SkinModel.load_default()
+    fit_config = FitConfig.named(options.objective) if hasattr(FitConfig, "named") else FitConfig()
+    recorder = Recorder(rig, save=options.save, connect=options.connect, spawn=options.spawn,
+                        raw_images=options.raw_images, recording_id=options.recording_id,
+                        description_md=_description(source, options))
+    recorder.log_setup(rig, source.backgrounds)
+    pool = ThreadPoolExecutor(max(1, min(options.threads, len(rig)))) if options.threads > 1 else None
+
+    stage_seconds: dict[str, list[float]] = {}
+    quality = Quality()
+    errors: list[np.ndarray] = []
+    init_errors: list[np.ndarray] = []
+    estimates: list[tuple[int, np.ndarray]] = []
+    failed: list[dict] = []
+    warnings: list[str] = list(source.warnings)
+    prev = None  # (params, skeleton)
+    skeleton = None
+    n_done = 0
+    interrupted = False
+
+    def add_time(name, dt):
+        stage_seconds.setdefault(name, []).append(dt)
+
+    try:
+        for k, fr in enumerate(source.frames()):
+            for name, dt in fr.seconds.items():
+                add_time(name, dt)
+            if fr.error:
+                failed.append({"frame": fr.frame, "error": fr.error})
+                recorder.log_frame(fr.frame, {}, failed=fr.error)
+                prev = prev  # keep tracking from the last good pose
+                if progress:
+                    progress(k + 1, len(source.frame_ids))
+                continue
+            frame_warnings: list[str] = []
+            fit = None
+            feats = None
+            err_mm = None
+            try:
+                t0 = time.perf_counter()
+                priors = ({c.name: _project_joints(prev[0], prev[1], c) for c in rig} if prev is not None else {c.name: None for c in rig})
+
+                def one(cam):
+                    return extract_view(fr.images[cam.name], cam.name,
+                                        background=(source.backgrounds or {}).get(cam.name),
+                                        skin_model=skin_model, prior=priors[cam.name])
+
+                views = list(pool.map(one, rig)) if pool else [one(c) for c in rig]
+                feats = {v.camera: v for v in views}
+                add_time("features", time.perf_counter() - t0)
+                for v in views:
+                    frame_warnings.extend(f"{v.camera}: {w}" for w in v.warnings)
+                if all(v.silhouette.area == 0 for v in views):
+                    raise MvposeError("empty silhouette in every view (the person is not in the picture)")
+
+                if options.fit:
+                    if prev is None:
+                        t0 = time.perf_counter()
+                        init = initialise(views, rig)
+                        skeleton = init.skeleton
+                        start = init.params
+                        priors = {c.name: _project_joints(start, skeleton, c) for c in rig}
+                        views = [relabel(v, priors[v.camera]) for v in views]
+                        feats = {v.camera: v for v in views}
+                        add_time("init", time.perf_counter() - t0)
+                    else:
+                        start = prev[0]
+                    t0 = time.perf_counter()
+                    fit = fit_frame(views, rig, skeleton, start, config=fit_config, frame=fr.frame)
+                    add_time("fit", time.perf_counter() - t0)
+                    for st in fit.stages:
+                        add_time(f"fit.{st.name}", st.seconds)
+                    frame_warnings.extend(fit.warnings)
+                    prev = (fit.params, skeleton)
+                    estimates.append((fr.frame, fit.joints))
+                    if fr.gt_joints is not None:
+                        err_mm = evaluate.joint_errors_mm(fit.joints, fr.gt_joints)
+                        errors.append(err_mm)
+                        init_errors.append(evaluate.joint_errors_mm(fit.init_joints, fr.gt_joints))
+                if fr.gt_maps:
+                    for cam in rig:
+                        gm = fr.gt_maps.get(cam.name)
+                        if gm and cam.name in feats:
+                            quality.add(feats[cam.name], gm,
+                                        _gt_joints_2d(fr.gt_joints, cam) if fr.gt_joints is not None else None)
+            except MvposeError as e:
+                failed.append({"frame": fr.frame, "error": str(e)})
+                frame_warnings.append(str(e))
+            except Exception as e:  # a frame that fails is logged as failed and the run goes on
+                msg = f"{type(e).__name__}: {e}"
+                failed.append({"frame": fr.frame, "error": msg})
+                frame_warnings.append(msg)
+            t0 = time.perf_counter()
+            recorder.log_frame(fr.frame, fr.images, features=feats, fit=fit, skeleton=skeleton,
+                               gt_joints=fr.gt_joints, errors_mm=err_mm,
+                               failed=(failed[-1]["error"] if failed and failed[-1]["frame"] == fr.frame else None),
+                               warnings=tuple(frame_warnings))
+            add_time("record", time.perf_counter() - t0)
+            warnings.extend(f"frame {fr.frame}: {w}" for w in frame_warnings)
+            n_done += 1
+            if progress:
+                progress(k + 1, len(source.frame_ids))
+            if on_frame:
+                on_frame(fr.frame, {"error_mm": None if err_mm is None else float(np.mean(err_mm))})
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if pool:
+            pool.shutdown(wait=True)
+        source.close()
+
+    total = time.perf_counter() - t_start
+    summary = build_summary(rig, source, n_done, stage_seconds, total, quality, errors, init_errors, failed,
+                            warnings, interrupted)
+    try:
+        recorder.log_summary(summary, evaluate.markdown_table(errors, init_errors) if errors else "")
+        if interrupted:
+            recorder.abort()
+        else:
+            recorder.close()
+    except BaseException:
+        recorder.abort()
+        raise
+    if options.csv or options.trc:
+        from .fit import export
+
+        if options.csv:
+            export.write_csv(options.csv, estimates)
+        if options.trc:
+            export.write_trc(options.trc, estimates, fps=25.0)
+    if options.summary:
+        from .io.atomic import write_text
+
+        write_text(options.summary, json.dumps(summary, indent=2) + "\n")
+    if interrupted:
+        raise KeyboardInterrupt
+    return summary
+
+
+def build_summary(rig, source, n_done, stage_seconds, total, quality, errors, init_errors, failed, warnings,
+                  interrupted) -> dict:
+    from . import evaluate
+
+    n = max(n_done, 1)
+    per_stage = {k: round(float(np.sum(v)) / n, 4) for k, v in stage_seconds.items()}
+    main = {k: per_stage[k] for k in ("render", "read", "features", "init", "fit", "record") if k in per_stage}
+    main["total"] = round(total / n, 4)
+    detail = {k: v for k, v in per_stage.items() if k not in main}
+    err = {"mean": None, "per_joint": {}, "init_mean": None}
+    if errors:
+        E = np.stack(errors)
+        err = {
+            "mean": round(float(E.mean()), 2),
+            "per_joint": {j: round(float(E[:, i].mean()), 2) for i, j in enumerate(JOINTS)},
+            "init_mean": round(float(np.stack(init_errors).mean()), 2) if init_errors else None,
+            "per_frame": [round(float(x), 2) for x in E.mean(axis=1)],
+            "table2": evaluate.table2(errors),
+        }
+    return {
+        "schema": SUMMARY_SCHEMA_VERSION,
+        "frames": n_done,
+        "cameras": rig.names,
+        "source": source.description(),
+        "seconds_per_frame": main,
+        "seconds_per_frame_detail": detail,
+        "quality": quality.figures(),
+        "error_mm": err,
+        "failed_frames": failed,
+        "warnings": warnings[:200],
+        "interrupted": interrupted,
+    }
+
+
+def _description(source, options: RunOptions) -> str:
+    rows = "\n".join(f"| `{k}` | `{v}` |" for k, v in options.describe().items() if v not in (None, False, ""))
+    cams = "\n".join(
+        f"| {c.name} | {c.size[0]}x{c.size[1]} | {c.K[0, 0]:.0f} | {', '.join(f'{x:.2f}' for x in c.center)} |" for c in source.rig
+    )
+    return (
+        "# mvpose run\n\n"
+        f"**Input:** {source.description()}\n\n"
+        "Markerless pose estimation after Khademi & Ebrahimnezhad: silhouettes, skin ellipses, graph-labelled "
+        "contours, a 15-joint / 29-DOF skeleton fitted bone by bone with Nelder-Mead.\n\n"
+        "## Cameras\n\n| camera | size | focal (px) | centre (m) |\n|---|---|---|---|\n" + cams + "\n\n"
+        "## Options\n\n| option | value |\n|---|---|\n" + rows + "\n"
+    )

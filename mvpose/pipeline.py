@@ -120,6 +120,9 @@ class DiskSource:
         self.frame_ids = self.footage.frame_ids
         self.backgrounds = self.footage.backgrounds
         self.warnings = list(self.footage.warnings)
+        from .io.check import ensure_rig_usable
+
+        ensure_rig_usable(self.rig, str(self.footage.calibration_path))
         self._check_sizes()
 
     def _check_sizes(self):

@@ -287,6 +287,34 @@ def calib_check(
         raise typer.Exit(1)
 
 
+@app.command()
+@friendly
+def batch(
+    manifest: Path = typer.Argument(..., help="TOML manifest of [[session]] tables (name, data, run options)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder: one sub-folder per session, batch.json, batch.md."),
+    workers: int = typer.Option(2, "--workers", "-j", min=1, max=256, help="Local worker processes."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a Dask distributed scheduler (needs mvpose[dask])."),
+    force: bool = typer.Option(False, "--force", help="Redo sessions whose outputs are already complete."),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+):
+    """Run many sessions: locally in worker processes, or on a Dask cluster."""
+    from .batch import run_batch
+
+    if quiet:
+        report = run_batch(manifest, out, workers=workers, scheduler=scheduler, force=force)
+    else:
+        update, prog = _progress("sessions")
+        with prog:
+            report = run_batch(manifest, out, workers=workers, scheduler=scheduler, force=force, progress=update)
+    bad = [r for r in report["sessions"] if r["status"] == "failed"]
+    for r in report["sessions"]:
+        typer.echo(f"{r['name']}: {r['status']}" + (f" ({r['error']})" if r.get("error") else "")
+                   + (f", mean error {r['error_mm_mean']} mm" if r.get("error_mm_mean") is not None else ""))
+    typer.echo(f"wrote {out / 'batch.json'} and {out / 'batch.md'}")
+    if bad:
+        raise typer.Exit(1)
+
+
 def main():  # pragma: no cover
     app()
 

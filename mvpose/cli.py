@@ -315,6 +315,27 @@ def batch(
         raise typer.Exit(1)
 
 
+@app.command()
+@friendly
+def bench(
+    out: Path = typer.Option(Path("benchmarks/results"), "--out", "-o", help="Folder for bench.json and bench.md."),
+    quick: bool = typer.Option(False, "--quick", help="One small configuration (a smoke test)."),
+    workdir: Optional[Path] = typer.Option(None, "--workdir", help="Keep the rendered sequences here (default: a temporary folder)."),
+    only: Optional[str] = typer.Option(None, "--only", help="Run only the configurations whose names contain this text."),
+):
+    """Sweep cameras, resolution and length on synthetic sequences: per-stage ms/frame, memory, accuracy."""
+    from .bench import markdown, run_bench, sweep
+
+    cfgs = [c for c in sweep(quick) if only is None or only in c.name]
+    if not cfgs:
+        _fail(f"no configuration matches {only!r}")
+    update, prog = _progress("configurations")
+    with prog:
+        rows = run_bench(out, cfgs, workdir, progress=update)
+    typer.echo(markdown(rows))
+    typer.echo(f"wrote {out / 'bench.json'} and {out / 'bench.md'}")
+
+
 def main():  # pragma: no cover
     app()
 

@@ -12,8 +12,8 @@ forearms 0.035 -> 0.03, hands capsules of radius 0.027 centred on the hand joint
 forearm, torso a tapered elliptic capsule 0.14 (hips) -> 0.16 (chest) half width and ~0.11
 half depth, a shoulder capsule between the shoulder joints, a pelvis ellipsoid joining the
 thighs, a neck capsule (radius 0.05) from the neck joint up to the chin, an ellipsoid head
-(half axes 0.085 lateral, 0.10 deep, 0.12 tall) whose top touches the **head joint, which is the
-crown** (top of the head), feet capsules from behind the ankle forwards. Hair is a dark cap on
+(half axes 0.085 lateral, 0.10 deep, 0.12 tall) whose top lies 1 cm above the **head joint, which is
+the crown** (top of the head), feet capsules from behind the ankle forwards. Hair is a dark cap on
 the top and back of the head (part ``hair``); the face, the sides and the nape stay skin, so from
 the front the face's skin reaches up to the hairline, ~3 cm below the crown.
 
@@ -193,7 +193,7 @@ def body_primitives(joints: np.ndarray, appearance: Appearance | None = None) ->
     hf = _unit(hf) if np.linalg.norm(hf) > 1e-6 else _unit(np.cross(lat, hup))
     hl = np.cross(hup, hf)
     ax = (0.085, 0.10, 0.12)
-    hc = head - ax[2] * hup + 0.012 * hf
+    hc = head - (ax[2] - 0.01) * hup + 0.012 * hf  # crown 1 cm inside the skull's top
     Ah = np.stack([hl / ax[0], hf / ax[1], hup / ax[2]])
     prims.append(Primitive("ellipsoid", PART_ID["head"], M_HEAD, np.zeros(3), np.zeros(3), 1.0, 1.0, Ah, hc))
     # neck: from the neck joint to under the chin
@@ -307,8 +307,14 @@ def _normalised_grid(camera: Camera) -> np.ndarray | None:
         w, h = camera.size
         u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
         pts = np.stack([u.ravel(), v.ravel()], 1).reshape(-1, 1, 2)
-        xn = cv2.undistortPointsIter(pts, camera.K, camera.dist, None, None,
-                                     (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10))
+        xn = cv2.undistortPoints(pts, camera.K, camera.dist).reshape(-1, 2)
+        # refine so that camera.distort(xn) reproduces the pixel (cv2 stops after a few iterations)
+        K = camera.K
+        yd = (pts[:, 0, 1] - K[1, 2]) / K[1, 1]
+        xd = (pts[:, 0, 0] - K[0, 2] - K[0, 1] * yd) / K[0, 0]
+        target = np.stack([xd, yd], 1)
+        for _ in range(8):
+            xn = xn - (camera.distort(xn) - target)
         grid = xn.reshape(h, w, 2).astype(np.float32)
         if len(_RAY_CACHE) > 16:
             _RAY_CACHE.clear()
@@ -508,7 +514,23 @@ def render_view(joints: np.ndarray, camera: Camera, appearance: Appearance | Non
         background = background_plate(camera, ap, None)
     if background.shape != (h, w, 3):
         raise ValueError(f"background plate has shape {background.shape}, camera {camera.name} needs {(h, w, 3)}")
-    prims = body_primitives(joints, ap)
+    return render_primitives(body_primitives(joints, ap), camera, ap, rng, background, shadow_joints=joints)
+
+
+def render_primitives(prims: list[Primitive], camera: Camera, appearance: Appearance | None = None,
+                      rng: np.random.Generator | None = None, background: np.ndarray | None = None,
+                      shadow_joints: np.ndarray | None = None) -> Rendered:
+    """Ray cast a list of :class:`Primitive` (nearest hit wins) over a background plate.
+
+    ``shadow_joints`` (15, 3), when given, casts the soft floor shadow of a person standing there.
+    Returns a :class:`Rendered` like :func:`render_view`.
+    """
+    ap = appearance or Appearance()
+    w, h = camera.size
+    if background is None:
+        background = background_plate(camera, ap, None)
+    if background.shape != (h, w, 3):
+        raise ValueError(f"background plate has shape {background.shape}, camera {camera.name} needs {(h, w, 3)}")
     Rt = camera.R
     light_cam = Rt @ _LIGHT
     # per-primitive boxes
@@ -581,12 +603,13 @@ def render_view(joints: np.ndarray, camera: Camera, appearance: Appearance | Non
         sil[V0:V1, U0:U1] = hitmask
         parts[V0:V1, U0:U1] = pbuf.reshape(bh, bw)
         skin[V0:V1, U0:U1] = sbuf.reshape(bh, bw)
-        _shadow(camera, joints, ap, img)
+        if shadow_joints is not None:
+            _shadow(camera, shadow_joints, ap, img)
         sub = img[V0:V1, U0:U1]
         body = np.clip(np.rint(cbuf.reshape(bh, bw, 3)), 0, 255).astype(np.int16)
         sub[hitmask] = body[hitmask]
-    else:
-        _shadow(camera, joints, ap, img)
+    elif shadow_joints is not None:
+        _shadow(camera, shadow_joints, ap, img)
     if rng is not None and ap.noise > 0:
         n = h * w * 3
         bank = _noise_bank(n, ap.noise)

@@ -71,7 +71,8 @@ class FrameFit:
 
     params: (29,) final parameters; joints: (15, 3) metres; init_params / init_joints: where the
     search started (the initialisation in frame 0, the previous frame's result later);
-    stages: per-stage traces in the order run; seconds: per-stage wall time.
+    stages: per-stage traces in the order run; seconds: per-stage wall time; cost: the sum of
+    the stages' final objective values (pixels; NaN if unknown).
     """
 
     frame: int
@@ -82,3 +83,4 @@ class FrameFit:
     stages: tuple[StageFit, ...]
     seconds: dict[str, float] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
+    cost: float = float("nan")

@@ -1,0 +1,238 @@
+"""Automatic initialisation in the first frame (paper section 2, "Initialisation").
+
+The person is assumed to stand upright. From the 2D keypoints of the views (silhouette top,
+centroid, feet; skin ellipses of the face and hands) robust 3D points are triangulated (views
+missing a keypoint are skipped, inconsistent views rejected by trying view subsets), the body
+height is estimated from the silhouette top, the default skeleton is scaled to it, and the pose
+is started standing at the triangulated root. The person's facing direction cannot be told from
+silhouettes alone (front / back and left / right are ambiguous), so several yaw hypotheses are
+each fitted on the whole frame and the one with the lowest cost is kept.
+
+Also helpers used by tests and benchmarks: :func:`skeleton_from_joints` (bone lengths measured
+from 3D joints) and :func:`params_from_joints` (inverse kinematics).
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field, replace
+from typing import Callable, Sequence
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..cameras import Rig
+from ..features.types import ViewFeatures
+from ..skeleton import (BONES, DEFAULT_PROPORTIONS, HIP_DROP, JOINT_INDEX, JOINTS, N_PARAMS, Skeleton,
+                        forward_kinematics, standing_params)
+from .stages import FitConfig, fit_frame, predicted_joints_2d
+
+#: Height of the head joint (crown) in the default skeleton's rest pose, as a fraction of height.
+_CROWN = (DEFAULT_PROPORTIONS["left_shin"] + DEFAULT_PROPORTIONS["left_thigh"] + HIP_DROP + 0.04
+          + DEFAULT_PROPORTIONS["torso"] + DEFAULT_PROPORTIONS["head"])
+
+
+@dataclass(frozen=True, eq=False)
+class Initialisation:
+    """Result of :func:`initialise`.
+
+    params: (29,) starting pose; skeleton: the scaled skeleton; joints: (15, 3) metres (FK of
+    params); info: diagnostics (height, triangulated keypoints, per-hypothesis costs, chosen
+    yaw, the FrameFit of the chosen hypothesis under ``"fit"``).
+    """
+
+    params: np.ndarray
+    skeleton: Skeleton
+    joints: np.ndarray
+    info: dict = field(default_factory=dict)
+
+
+def robust_triangulate(rig: Rig, uv: np.ndarray, max_error: float = 15.0) -> tuple[np.ndarray, np.ndarray]:
+    """Triangulate one point from the views that see it, rejecting inconsistent views.
+
+    Parameters
+    ----------
+    rig : Rig
+    uv : (C, 2) pixels per view, NaN where the view has no keypoint.
+    max_error : reprojection error (px) above which a view counts as an outlier.
+
+    Returns
+    -------
+    X : (3,) metres (NaN if fewer than two consistent views); inliers : (C,) bool.
+    """
+    uv = np.asarray(uv, float).reshape(len(rig), 2)
+    ok = np.all(np.isfinite(uv), axis=1)
+    views = np.flatnonzero(ok)
+    best = (np.full(3, np.nan), np.zeros(len(rig), bool), np.inf)
+    for k in range(len(views), 1, -1):
+        for sub in itertools.combinations(views, k):
+            m = np.zeros(len(rig), bool)
+            m[list(sub)] = True
+            X = rig.triangulate(uv[:, None, :], valid=m[:, None])[0]
+            if not np.all(np.isfinite(X)):
+                continue
+            err = rig.reprojection_error(X[None], uv[:, None, :])[:, 0]
+            e = float(np.max(err[m]))
+            if e <= max_error and (m.sum() > best[1].sum() or (m.sum() == best[1].sum() and e < best[2])):
+                best = (X, m, e)
+        if best[1].sum() >= k:
+            break
+    return best[0], best[1]
+
+
+def _kp(vf: ViewFeatures, name: str):
+    d = {**vf.silhouette.keypoints, **vf.skin.joints}
+    v = d.get(name)
+    return None if v is None else np.asarray(v, float)
+
+
+def triangulate_keypoints(features: Sequence[ViewFeatures], rig: Rig, names: Sequence[str] = ("root", "head_top", "head", "neck"),
+                          max_error: float = 15.0) -> dict[str, np.ndarray]:
+    """Triangulate named keypoints seen in several views: name -> (3,) metres (missing if < 2 views)."""
+    sub = rig.select([vf.camera for vf in features])
+    out = {}
+    for n in names:
+        uv = np.full((len(features), 2), np.nan)
+        for c, vf in enumerate(features):
+            p = _kp(vf, n)
+            if p is not None:
+                uv[c] = p
+        X, inl = robust_triangulate(sub, uv, max_error)
+        if np.all(np.isfinite(X)):
+            out[n] = X
+    return out
+
+
+def estimate_height(features: Sequence[ViewFeatures], rig: Rig, floor_z: float = 0.0) -> float:
+    """Body height (m) from the silhouette tops: triangulated crown above the floor.
+
+    Falls back to intersecting each view's top ray with the vertical line through the
+    triangulated root when the tops do not triangulate consistently.
+    """
+    kp = triangulate_keypoints(features, rig, ("head_top", "root"), max_error=25.0)
+    if "head_top" in kp:
+        return float(kp["head_top"][2] - floor_z)
+    if "root" not in kp:
+        raise ValueError("cannot estimate the body height: no view pair sees the silhouette top and root")
+    zs = []
+    for vf in features:
+        p = _kp(vf, "head_top")
+        if p is None:
+            continue
+        o, d = rig[vf.camera].ray(p[None])
+        d = d[0]
+        # closest point of the ray to the vertical line through the root
+        r = kp["root"]
+        h = np.hypot(*(r[:2] - o[:2]))
+        dh = np.hypot(d[0], d[1])
+        t = h / max(dh, 1e-9)
+        zs.append(o[2] + t * d[2])
+    return float(np.median(zs) - floor_z)
+
+
+def skeleton_from_joints(joints: np.ndarray) -> Skeleton:
+    """Bone lengths measured from 3D joints (15, 3) or a sequence (T, 15, 3) (mean over frames).
+
+    The hips' lateral length and drop are measured in the torso frame (pelvis -> neck up,
+    hip-to-hip lateral). Height = crown height above the lowest ankle + 0.1 m (approximate).
+    """
+    J = np.asarray(joints, float).reshape(-1, 15, 3)
+    g = lambda n: J[:, JOINT_INDEX[n]]  # noqa: E731
+    lengths = {}
+    for b in BONES:
+        if b.name in ("left_hip", "right_hip"):
+            continue
+        lengths[b.name] = float(np.mean(np.linalg.norm(g(b.child) - g(b.parent), axis=1)))
+    up = g("neck") - g("pelvis")
+    up /= np.linalg.norm(up, axis=1, keepdims=True)
+    lat, drop = [], []
+    for side in ("left_hip", "right_hip"):
+        v = g(side) - g("pelvis")
+        d = -np.sum(v * up, axis=1)
+        lat.append(np.linalg.norm(v + d[:, None] * up, axis=1))
+        drop.append(d)
+    hl = float(np.mean(lat))
+    lengths["left_hip"] = lengths["right_hip"] = hl
+    height = float(np.mean(g("head")[:, 2] - np.minimum(g("left_ankle")[:, 2], g("right_ankle")[:, 2]))) + 0.1
+    return Skeleton(lengths, float(np.mean(drop)), height)
+
+
+def params_from_joints(joints: np.ndarray, skeleton: Skeleton, start: np.ndarray | None = None) -> np.ndarray:
+    """Inverse kinematics: the 29 parameters whose FK best matches joints (15, 3) (least squares).
+
+    NaN joints are ignored. Returns (29,).
+    """
+    J = np.asarray(joints, float)
+    ok = np.all(np.isfinite(J), axis=1)
+    if start is None:
+        lat = J[JOINT_INDEX["left_hip"]] - J[JOINT_INDEX["right_hip"]]
+        if not np.all(np.isfinite(lat)):
+            lat = np.array([-1.0, 0.0, 0.0])
+        # rest: the person's left is -X, so lateral(left) = -X rotated by yaw
+        yaw = float(np.arctan2(-lat[1], -lat[0]))
+        root = J[0] if ok[0] else np.nanmean(J, axis=0)
+        start = standing_params(skeleton, xy=root[:2], yaw=yaw)
+        start[2] = root[2]
+
+    def res(p):
+        return (forward_kinematics(p, skeleton) - J)[ok].ravel()
+
+    best = None
+    for s in (start,):
+        r = least_squares(res, s, method="lm", max_nfev=4000)
+        if best is None or r.cost < best.cost:
+            best = r
+    return best.x
+
+
+# --------------------------------------------------------------------------------------------
+def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig = FitConfig(),
+               yaws: Sequence[float] | None = None, skeleton: Skeleton | None = None,
+               relabel: Callable | None = None, floor_z: float = 0.0) -> Initialisation:
+    """Initialise the first frame with no pose given.
+
+    Parameters
+    ----------
+    features : list of ViewFeatures (one per view of the first frame).
+    rig : Rig (must contain the views' cameras).
+    config : FitConfig used to fit each yaw hypothesis.
+    yaws : yaw hypotheses (radians); default 8 directions 45 degrees apart.
+    skeleton : use these bone lengths instead of the height-scaled default.
+    relabel : optional ``relabel(vf, prior: dict joint -> (2,)) -> ViewFeatures`` applied per
+        hypothesis before fitting it (the left / right labelling depends on the hypothesis).
+    floor_z : floor height, metres.
+
+    Returns
+    -------
+    Initialisation
+        ``params`` are the fitted parameters of the best hypothesis (so the first frame's fit is
+        already done: ``info["fit"]`` holds its FrameFit), ``info["start_params"]`` the standing
+        pose it started from.
+    """
+    info: dict = {}
+    height = estimate_height(features, rig, floor_z)
+    info["height"] = height
+    sk = skeleton if skeleton is not None else Skeleton.default(float(np.clip(height / _CROWN, 1.0, 2.4)))
+    kp = triangulate_keypoints(features, rig, ("root", "head_top", "head", "neck", "left_hand", "right_hand",
+                                               "hand_a", "hand_b", "foot_a", "foot_b"))
+    info["keypoints"] = kp
+    if "root" in kp:
+        root = kp["root"]
+    elif "head_top" in kp:
+        root = kp["head_top"] - np.array([0, 0, 0.42 * height])
+    else:
+        raise ValueError("cannot initialise: neither the silhouette centroid nor its top triangulates in two views")
+    yaws = list(np.deg2rad(np.arange(0, 360, 45))) if yaws is None else list(yaws)
+    hyps = []
+    for yaw in yaws:
+        p0 = standing_params(sk, floor_z=floor_z, xy=root[:2], yaw=float(yaw))
+        feats = features
+        if relabel is not None:
+            feats = [relabel(vf, predicted_joints_2d(p0, sk, rig[vf.camera])) for vf in features]
+        ff = fit_frame(feats, rig, sk, p0, config=config, frame=0, want_samples=False)
+        hyps.append((ff.cost, float(yaw), p0, ff))
+    info["hypotheses"] = [(float(np.rad2deg(y)), c) for c, y, _, _ in hyps]
+    cost, yaw, p0, ff = min(hyps, key=lambda h: h[0])
+    info["yaw"] = yaw
+    info["fit"] = ff
+    info["start_params"] = p0
+    return Initialisation(ff.params.copy(), sk, ff.joints.copy(), info)

@@ -1,0 +1,396 @@
+"""The fitting objective (paper section 4, eqs. 3-4) and its optional improvements.
+
+For bone ``i`` and camera ``c`` the bone is sampled at ``N`` equally spaced 3D points (``N = 100``
+in the paper), each projected with :meth:`mvpose.cameras.Camera.project` (so lens distortion is
+honoured), and each sample's distance to the nearest point of side 1 and of side 2 of the bone's
+limb (:data:`mvpose.parts.BONE_LIMB`) is measured::
+
+    F_{c,i} = | sum_j d1_j - sum_j d2_j |        (4)
+    F_i     = sum_c F_{c,i}                      (3)
+
+over the views where the limb is visible (for the arms also where that hand is visible,
+:attr:`mvpose.features.types.Skin.hand_visible`). A stage's cost is the sum of ``F_i`` over the
+bones it fits. Units: pixels (sum over samples).
+
+The KD-trees of the boundary sides, the silhouette distance transforms and the 2D keypoints are
+built once per frame by :func:`prepare_frame`; each evaluation only runs the stage's forward
+kinematics, one projection per view and the tree queries of all sample points of a view and limb
+at once.
+
+Options (:class:`ObjectiveConfig`), all off by default so the default **is** the paper's
+objective:
+
+``pointwise``
+    ``sum_j |d1_j - d2_j|`` instead of ``|sum_j d1_j - sum_j d2_j|``: every sample, not only the
+    bone's average, must lie midway between the sides.
+``weighted``
+    ``|w1 sum d1 - w2 sum d2|`` per limb (limb -> (w1, w2)), for asymmetric parts.
+``inside``
+    weight of a penalty on sample points outside the silhouette: ``inside * sum_j D_out(S_j)``
+    with ``D_out`` the distance (px) to the silhouette, a distance transform computed once per view.
+``limits``
+    weight of a joint-limit penalty: ``limits * N * violation`` (violation in degrees, of the
+    stage's parameters against :data:`mvpose.skeleton.JOINT_LIMITS`).
+``anchors``
+    weight of a weak prior pulling joints towards 2D keypoints of the views (feet, hands, head
+    from the skin ellipses, root from the silhouette centroid): ``anchors * N * sum_c rho(e_c)``
+    with ``e_c`` the pixel distance of the projected joint to the nearest candidate keypoint and
+    ``rho`` a robust (capped) distance.
+``min_side_ratio``
+    ignore a limb in a view whose shorter boundary side is much shorter than the other (one
+    side hidden, e.g. overlapping legs), instead of fitting it against a fragment.
+``context``
+    evaluate in the torso stage also the limbs below it (legs, arms, head) at their current local
+    angles, so the torso's yaw and its position along its own axis become observable.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Sequence
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..cameras import Rig
+from ..features.types import ViewFeatures
+from ..parts import BONE_LIMB
+from ..skeleton import BONE_INDEX, BONES, JOINT_INDEX, JOINT_LIMITS, N_JOINTS, STAGES, Skeleton, rotation_xyz
+from .types import BoneSamples
+
+
+@dataclass(frozen=True)
+class ObjectiveConfig:
+    """Options of the objective. The defaults are the paper's objective exactly.
+
+    n_samples: N sample points per bone. pointwise, weighted, inside, limits, anchors, context:
+    see the module docstring. anchor_cap: pixel distance at which an anchor's pull saturates.
+    min_side_ratio: a view's limb is ignored if its shorter side has fewer than this fraction of
+    the longer side's points (0 = trust the features' visibility flags, the paper's behaviour).
+    """
+
+    n_samples: int = 100
+    pointwise: bool = False
+    weighted: dict | None = None
+    inside: float = 0.0
+    limits: float = 0.0
+    anchors: float = 0.0
+    anchor_cap: float = 60.0
+    context: bool = False
+    min_side_ratio: float = 0.0
+
+
+#: Keypoint roles for the anchors: joint -> groups of keypoint names that may mark it. The first
+#: group with any keypoint present is used; a joint is pulled to the nearest of that group's
+#: points (so unassigned pairs such as ``foot_a`` / ``foot_b`` are handled as candidates).
+ANCHOR_KEYPOINTS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "pelvis": (("root",),),
+    "head": (("head",),),
+    "neck": (("neck",),),
+    "left_ankle": (("left_foot",), ("foot_a", "foot_b")),
+    "right_ankle": (("right_foot",), ("foot_a", "foot_b")),
+    "left_hand": (("left_hand",), ("hand_a", "hand_b")),
+    "right_hand": (("right_hand",), ("hand_a", "hand_b")),
+}
+#: Relative weight of each anchor (the silhouette centroid is a crude root estimate).
+ANCHOR_WEIGHT: dict[str, float] = {"pelvis": 0.3, "head": 1.0, "neck": 0.5, "left_ankle": 1.0, "right_ankle": 1.0,
+                                   "left_hand": 1.0, "right_hand": 1.0}
+
+
+@dataclass
+class ViewData:
+    """Per-view, per-frame precomputed data (built once per frame)."""
+
+    camera: object
+    trees: dict  # limb -> (tree1, tree2, side1 (K1,2), side2 (K2,2))
+    visible: dict  # limb -> bool (limb visible and, for arms, the hand visible)
+    outside: np.ndarray | None  # (H, W) float32 distance to the silhouette, px (0 inside)
+    anchors: dict  # joint -> (M, 2) candidate pixels
+
+
+@dataclass
+class PreparedFrame:
+    """Everything the objective needs from one frame's features; see :func:`prepare_frame`."""
+
+    views: list[ViewData]
+    names: list[str]
+
+
+_ARM_HAND = {"left_arm": "left_hand", "right_arm": "right_hand"}
+
+
+def limb_visible(vf: ViewFeatures, limb: str, min_points: int = 3, min_ratio: float = 0.0) -> bool:
+    """Whether a limb's two sides are usable in a view (and, for an arm, its hand is visible).
+
+    A limb is unusable if the features mark it invisible, a side has fewer than ``min_points``
+    points, or the shorter side has fewer than ``min_ratio`` times the points of the longer one
+    (one side hidden, e.g. two legs overlapping).
+    """
+    s = vf.contour.sides.get(limb)
+    if s is None or not s.visible or len(s.side1) < min_points or len(s.side2) < min_points:
+        return False
+    n1, n2 = len(s.side1), len(s.side2)
+    if min(n1, n2) < min_ratio * max(n1, n2):
+        return False
+    hand = _ARM_HAND.get(limb)
+    if hand is not None and not vf.skin.hand_visible.get(hand, True):
+        return False
+    return True
+
+
+def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveConfig = ObjectiveConfig()) -> PreparedFrame:
+    """Build the KD-trees (one per view, limb and side), distance transforms and anchors.
+
+    Parameters
+    ----------
+    features : list of ViewFeatures
+        One per view; ``vf.camera`` names the camera of ``rig``.
+    rig : Rig
+    config : ObjectiveConfig
+    """
+    views = []
+    limbs = sorted(set(BONE_LIMB.values()))
+    for vf in features:
+        cam = rig[vf.camera]
+        trees, vis = {}, {}
+        for limb in limbs:
+            s = vf.contour.sides.get(limb)
+            ok = limb_visible(vf, limb, min_ratio=config.min_side_ratio)
+            vis[limb] = ok
+            if ok:
+                s1 = np.asarray(s.side1, float).reshape(-1, 2)
+                s2 = np.asarray(s.side2, float).reshape(-1, 2)
+                trees[limb] = (cKDTree(s1), cKDTree(s2), s1, s2)
+        outside = None
+        if config.inside > 0:
+            m = np.asarray(vf.silhouette.mask, bool)
+            outside = cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, 5).astype(np.float32)
+        anchors = {}
+        if config.anchors > 0:
+            kp = dict(vf.silhouette.keypoints)
+            kp.update(vf.skin.joints)
+            for joint, groups in ANCHOR_KEYPOINTS.items():
+                c = []
+                for names in groups:
+                    c = [np.asarray(kp[n], float) for n in names if n in kp and np.all(np.isfinite(kp[n]))]
+                    if c:
+                        break
+                if joint in ("left_hand", "right_hand") and not vf.skin.hand_visible.get(joint, True):
+                    c = []
+                if c:
+                    anchors[joint] = np.unique(np.asarray(c).reshape(-1, 2), axis=0)
+        views.append(ViewData(cam, trees, vis, outside, anchors))
+    return PreparedFrame(views, [vf.camera for vf in features])
+
+
+# --------------------------------------------------------------------------------------------
+# fast forward kinematics over the bones a stage touches
+# --------------------------------------------------------------------------------------------
+def _rot(rx: float, ry: float, rz: float) -> np.ndarray:
+    cx, sx = math.cos(rx), math.sin(rx)
+    cy, sy = math.cos(ry), math.sin(ry)
+    cz, sz = math.cos(rz), math.sin(rz)
+    return np.array(
+        [
+            [cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx],
+            [sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx],
+            [-sy, cy * sx, cy * cx],
+        ]
+    )
+
+
+_AXIS = {"x": 0, "y": 1, "z": 2}
+
+
+def _descendants(bone_names) -> list[str]:
+    out = list(bone_names)
+    for b in BONES:
+        if b.parent_bone in out and b.name not in out:
+            out.append(b.name)
+    return [b.name for b in BONES if b.name in out]
+
+
+class StageObjective:
+    """The cost of one stage as a function of that stage's parameters only.
+
+    Parameters
+    ----------
+    prepared : PreparedFrame
+    skeleton : Skeleton
+    base_params : (29,) array
+        The full parameter vector; the stage's entries are replaced by ``x`` on evaluation.
+    stage : str
+        Stage name (:data:`mvpose.skeleton.STAGES`).
+    param_index : tuple of int
+        Indices of ``x`` in the 29-vector.
+    config : ObjectiveConfig
+
+    Calling the object with ``x`` (len(param_index),) returns the cost (float, pixels).
+    """
+
+    def __init__(self, prepared: PreparedFrame, skeleton: Skeleton, base_params, stage: str, param_index,
+                 config: ObjectiveConfig = ObjectiveConfig()):
+        self.prepared = prepared
+        self.skeleton = skeleton
+        self.base = np.asarray(base_params, float).copy()
+        self.stage = stage
+        self.index = np.asarray(param_index, int)
+        self.config = config
+        stage_bones = dict(STAGES)[stage]
+        if config.context and stage == "torso":
+            fitted = [b.name for b in BONES if b.name in BONE_LIMB]
+        else:
+            fitted = [b for b in stage_bones if b in BONE_LIMB]
+        self.fitted = fitted  # bones with an objective term
+        self.n = int(config.n_samples)
+        self.t = np.linspace(0.0, 1.0, self.n)
+        # bones whose frames must be recomputed: the stage's bones and, for context, everything below
+        self.moving = _descendants(stage_bones) if (config.context and stage == "torso") else list(stage_bones)
+        need = set(self.moving)
+        for b in fitted:  # make sure parents of fitted bones are available
+            need.add(b)
+        self.order = [b for b in BONES if b.name in need or b.name in self.moving]
+        # fixed frames and joints from the base pose
+        from ..skeleton import forward_kinematics_with_frames
+
+        self.base_joints, self.base_frames = forward_kinematics_with_frames(self.base, skeleton)
+        self.offsets = {b.name: skeleton.offset(b) for b in BONES}
+        self.limbs = sorted({BONE_LIMB[b] for b in fitted})
+        self.limb_bones = {l: [k for k, b in enumerate(fitted) if BONE_LIMB[b] == l] for l in self.limbs}
+        self.limit_idx = [(k, JOINT_LIMITS[i]) for k, i in enumerate(self.index) if i in JOINT_LIMITS]
+        # anchored joints that this stage moves
+        moved_joints = {b.child for b in BONES if b.name in self.moving}
+        if stage == "torso":
+            moved_joints.add("pelvis")
+        self.anchor_joints = [j for j in ANCHOR_KEYPOINTS if j in moved_joints] if config.anchors > 0 else []
+        w = config.weighted or {}
+        self.weights = {l: tuple(w.get(l, (1.0, 1.0))) for l in self.limbs}
+        self.n_evals = 0
+
+    # -- kinematics -------------------------------------------------------------------------
+    def params(self, x) -> np.ndarray:
+        p = self.base.copy()
+        p[self.index] = x
+        return p
+
+    def joints(self, x) -> np.ndarray:
+        """(15, 3) joints for stage parameters ``x`` (only the stage's subtree is recomputed)."""
+        p = self.params(x)
+        J = self.base_joints.copy()
+        frames = dict(self.base_frames)
+        if self.stage == "torso":
+            J[0] = p[0:3]
+        for b in self.order:
+            if b.name not in self.moving:
+                continue
+            a = [0.0, 0.0, 0.0]
+            for axis, i in zip(b.axes, b.params):
+                a[_AXIS[axis]] = p[i]
+            R = _rot(*a) if b.axes else np.eye(3)
+            if b.parent_bone is not None:
+                R = frames[b.parent_bone] @ R
+            frames[b.name] = R
+            J[JOINT_INDEX[b.child]] = J[JOINT_INDEX[b.parent]] + R @ self.offsets[b.name]
+        return J
+
+    def sample_points(self, J: np.ndarray) -> np.ndarray:
+        """(B, N, 3) sample points on the fitted bones."""
+        A = np.array([J[JOINT_INDEX[BONES[BONE_INDEX[b]].parent]] for b in self.fitted])
+        B = np.array([J[JOINT_INDEX[BONES[BONE_INDEX[b]].child]] for b in self.fitted])
+        return A[:, None, :] + self.t[None, :, None] * (B - A)[:, None, :]
+
+    # -- cost -------------------------------------------------------------------------------
+    def __call__(self, x) -> float:
+        return self.evaluate(x)[0]
+
+    def evaluate(self, x, want_samples: bool = False):
+        """Cost of ``x`` and, if asked, the :class:`BoneSamples` of every (view, fitted bone)."""
+        self.n_evals += 1
+        J = self.joints(x)
+        cfg = self.config
+        n = self.n
+        total = 0.0
+        samples = []
+        if self.fitted:
+            P3 = self.sample_points(J)  # (B, N, 3)
+            nb = P3.shape[0]
+            flat = P3.reshape(-1, 3)
+            for v in self.prepared.views:
+                uv = v.camera.project(flat).reshape(nb, n, 2)
+                for limb in self.limbs:
+                    if not v.visible.get(limb, False):
+                        continue
+                    t1, t2, s1, s2 = v.trees[limb]
+                    ks = self.limb_bones[limb]
+                    pts = uv[ks].reshape(-1, 2)
+                    good = np.all(np.isfinite(pts), axis=1)
+                    if not good.all():
+                        total += 1e6 * n
+                        continue
+                    d1, i1 = t1.query(pts)
+                    d2, i2 = t2.query(pts)
+                    w1, w2 = self.weights[limb]
+                    d1b = d1.reshape(len(ks), n)
+                    d2b = d2.reshape(len(ks), n)
+                    if cfg.pointwise:
+                        total += float(np.abs(w1 * d1b - w2 * d2b).sum())
+                    else:
+                        total += float(np.abs(w1 * d1b.sum(axis=1) - w2 * d2b.sum(axis=1)).sum())
+                    if want_samples:
+                        for r, k in enumerate(ks):
+                            sl = slice(r * n, (r + 1) * n)
+                            samples.append(BoneSamples(v.camera.name, self.fitted[k], pts[sl].copy(), d1[sl].copy(),
+                                                       d2[sl].copy(), s1[i1[sl]].copy(), s2[i2[sl]].copy()))
+                if cfg.inside > 0 and v.outside is not None:
+                    total += cfg.inside * _lookup(v.outside, uv.reshape(-1, 2))
+        if cfg.limits > 0 and self.limit_idx:
+            xv = np.asarray(x, float)
+            viol = 0.0
+            for k, (lo, hi) in self.limit_idx:
+                viol += max(0.0, lo - xv[k]) + max(0.0, xv[k] - hi)
+            total += cfg.limits * n * math.degrees(viol)
+        if cfg.anchors > 0 and self.anchor_joints:
+            total += cfg.anchors * n * self._anchor_cost(J)
+        return (total, samples) if want_samples else (total, None)
+
+    def _anchor_cost(self, J: np.ndarray) -> float:
+        cost = 0.0
+        cap = self.config.anchor_cap
+        idx = [JOINT_INDEX[j] for j in self.anchor_joints]
+        for v in self.prepared.views:
+            if not v.anchors:
+                continue
+            uv = v.camera.project(J[idx])
+            for r, j in enumerate(self.anchor_joints):
+                c = v.anchors.get(j)
+                if c is None or not np.all(np.isfinite(uv[r])):
+                    continue
+                e = float(np.min(np.hypot(c[:, 0] - uv[r, 0], c[:, 1] - uv[r, 1])))
+                # robust: quadratic near zero (Huber-like), saturating at the cap
+                e = min(e, cap)
+                cost += ANCHOR_WEIGHT[j] * e
+        return cost
+
+    def samples(self, x) -> tuple[BoneSamples, ...]:
+        """The BoneSamples of an evaluation at ``x`` (for the recording)."""
+        return tuple(self.evaluate(x, want_samples=True)[1])
+
+    @property
+    def views_used(self) -> tuple[str, ...]:
+        names = []
+        for name, v in zip(self.prepared.names, self.prepared.views):
+            if any(v.visible.get(l, False) for l in self.limbs):
+                names.append(name)
+        return tuple(names)
+
+
+def _lookup(img: np.ndarray, uv: np.ndarray) -> float:
+    """Sum of ``img`` at pixels ``uv`` (N, 2) (nearest pixel; outside the image: clamped + distance)."""
+    h, w = img.shape
+    u = np.rint(uv[:, 0]).astype(int)
+    v = np.rint(uv[:, 1]).astype(int)
+    uc = np.clip(u, 0, w - 1)
+    vc = np.clip(v, 0, h - 1)
+    extra = np.abs(u - uc) + np.abs(v - vc)
+    return float(img[vc, uc].sum() + extra.sum())

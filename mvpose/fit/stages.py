@@ -1,0 +1,145 @@
+"""The hierarchical search (paper section 3, Fig. 7): six Nelder-Mead stages per frame.
+
+Stages in the paper's order -- torso (X, Y, Z, Rx, Ry, Rz), head (3), left arm (clavicle 2 +
+upper arm 3 + forearm 1), right arm, left leg (thigh 3 + shin 1), right leg -- each optimising
+only its own parameters with everything fitted before it held fixed. Tracking: each frame
+starts from the previous frame's result (:func:`fit_sequence`).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+
+from ..cameras import Camera, Rig
+from ..features.types import ViewFeatures
+from ..skeleton import JOINTS, N_PARAMS, STAGES, Skeleton, forward_kinematics, stage_params
+from .neldermead import minimize
+from .objective import ObjectiveConfig, PreparedFrame, StageObjective, prepare_frame
+from .types import FrameFit, StageFit
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """Settings of the per-frame fit.
+
+    objective: :class:`ObjectiveConfig` (N, options). step_translation (m) and step_angle (rad):
+    initial simplex edges. xtol: simplex-diameter tolerance (mixed units: m and rad).
+    ftol: optional cost-spread tolerance (pixels). max_iter / max_evals: per stage.
+    stages: which stages to run, in order (default: the paper's six). passes: how many times
+    to run the whole stage sequence (1 = the paper).
+    """
+
+    objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
+    step_translation: float = 0.03
+    step_angle: float = 0.10
+    xtol: float = 2e-3
+    ftol: float | None = None
+    max_iter: int = 400
+    max_evals: int | None = 800
+    stages: tuple[str, ...] = tuple(name for name, _ in STAGES)
+    passes: int = 1
+
+
+def _steps(idx: Sequence[int], cfg: FitConfig) -> np.ndarray:
+    return np.array([cfg.step_translation if i < 3 else cfg.step_angle for i in idx])
+
+
+def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, stage: str,
+              config: FitConfig = FitConfig(), want_samples: bool = True) -> tuple[np.ndarray, StageFit]:
+    """Run one stage from ``params`` (29,); returns the updated 29-vector and its :class:`StageFit`."""
+    t0 = time.perf_counter()
+    idx = stage_params(stage)
+    obj = StageObjective(prepared, skeleton, params, stage, idx, config.objective)
+    res = minimize(obj, np.asarray(params, float)[list(idx)], step=_steps(idx, config), xtol=config.xtol,
+                   ftol=config.ftol, max_iter=config.max_iter, max_evals=config.max_evals)
+    out = np.asarray(params, float).copy()
+    out[list(idx)] = res.x
+    samples = obj.samples(res.x) if want_samples else ()
+    sf = StageFit(stage, tuple(dict(STAGES)[stage]), tuple(idx), res, samples, obj.views_used,
+                  time.perf_counter() - t0)
+    return out, sf
+
+
+def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, start_params, *,
+              config: FitConfig = FitConfig(), frame: int = 0, prepared: PreparedFrame | None = None,
+              want_samples: bool = True) -> FrameFit:
+    """Fit one frame: the six stages in order, each from the result of the ones before.
+
+    Parameters
+    ----------
+    features : list of ViewFeatures
+        One per view (``vf.camera`` names a camera of ``rig``).
+    rig : Rig
+    skeleton : Skeleton
+        Bone lengths (metres).
+    start_params : (29,) array
+        Where the search starts (initialisation or the previous frame's result).
+    config : FitConfig
+    frame : int
+        Frame number stored in the result.
+    prepared : PreparedFrame, optional
+        Precomputed trees (built from ``features`` if not given).
+
+    Returns
+    -------
+    FrameFit
+        ``params`` (29,), ``joints`` (15, 3) metres, ``stages`` with every Nelder-Mead iteration,
+        ``seconds`` per stage (plus "prepare" and "total"), ``cost`` the sum of the stages'
+        final costs (pixels).
+    """
+    t0 = time.perf_counter()
+    start = np.asarray(start_params, float).copy()
+    if start.shape != (N_PARAMS,):
+        raise ValueError(f"start_params must have {N_PARAMS} entries, got {start.shape}")
+    seconds: dict[str, float] = {}
+    if prepared is None:
+        tp = time.perf_counter()
+        prepared = prepare_frame(features, rig, config.objective)
+        seconds["prepare"] = time.perf_counter() - tp
+    p = start.copy()
+    stages = []
+    warnings = []
+    for pass_ in range(max(1, config.passes)):
+        last = pass_ == max(1, config.passes) - 1
+        for name in config.stages:
+            p, sf = fit_stage(prepared, skeleton, p, name, config, want_samples=want_samples and last)
+            key = name if pass_ == 0 else f"{name}#{pass_ + 1}"
+            seconds[key] = sf.seconds
+            stages.append(sf)
+            if not sf.views_used:
+                warnings.append(f"stage {name}: no view shows its limb; kept the start values")
+    cost = float(sum(s.search.cost for s in stages[-len(config.stages):]))
+    seconds["total"] = time.perf_counter() - t0
+    return FrameFit(frame, p, forward_kinematics(p, skeleton), start, forward_kinematics(start, skeleton),
+                    tuple(stages), seconds, tuple(warnings), cost)
+
+
+def fit_sequence(frames: Iterable[Sequence[ViewFeatures]], rig: Rig, skeleton: Skeleton, start_params, *,
+                 config: FitConfig = FitConfig(), first_frame: int = 0,
+                 features_for: Callable | None = None, want_samples: bool = False) -> list[FrameFit]:
+    """Track a sequence: frame t starts from frame t-1's result (frame ``first_frame`` from
+    ``start_params``).
+
+    frames: iterable of per-frame feature lists. features_for: optional
+    ``f(features, prev_params) -> features`` applied before fitting each frame (e.g. the
+    contour relabelling with the predicted 2D joints as prior).
+    """
+    out = []
+    p = np.asarray(start_params, float)
+    for k, feats in enumerate(frames):
+        if features_for is not None:
+            feats = features_for(feats, p)
+        ff = fit_frame(feats, rig, skeleton, p, config=config, frame=first_frame + k, want_samples=want_samples)
+        out.append(ff)
+        p = ff.params
+    return out
+
+
+def predicted_joints_2d(params, skeleton: Skeleton, camera: Camera) -> dict[str, np.ndarray]:
+    """Pixels of the 15 joints of a pose in one camera: joint name -> (2,) (the labelling prior)."""
+    J = forward_kinematics(np.asarray(params, float), skeleton)
+    uv = camera.project(J)
+    return {n: uv[i].copy() for i, n in enumerate(JOINTS)}

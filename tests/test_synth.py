@@ -256,6 +256,9 @@ def test_long_sleeves_and_skin_tone(walk):
     assert not long_.skin[long_.parts == fore].any()
     with pytest.raises(ValueError):
         Appearance(skin="purple")
+    assert Appearance(skin="200,150,120").skin_rgb == (200, 150, 120)
+    with pytest.raises(InputError):
+        SyntheticSequence(SynthOptions(size=SMALL, sleeves="none"))
 
 
 def test_distorted_rig_matches_projection(walk):

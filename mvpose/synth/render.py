@@ -69,6 +69,11 @@ class Appearance:
         if self.sleeves not in ("short", "long"):
             raise ValueError(f"sleeves must be 'short' or 'long', not {self.sleeves!r}")
         s = self.skin
+        if isinstance(s, str) and "," in s:  # "R,G,B" as typed on a command line
+            try:
+                s = tuple(int(v) for v in s.split(","))
+            except ValueError:
+                raise ValueError(f"skin colour must be R,G,B integers, got {self.skin!r}") from None
         if isinstance(s, str):
             if s not in SKIN_TONES:
                 raise ValueError(f"unknown skin tone {s!r} (choose {', '.join(SKIN_TONES)} or an RGB triple)")
@@ -410,19 +415,31 @@ def background_plate(camera: Camera, appearance: Appearance | None = None, rng: 
     """
     ap = appearance or Appearance()
     w, h = camera.size
-    d = _rays(camera, (0, 0, w, h))
+    step = 4  # the plate is smooth: shade a coarse grid of pixels, then interpolate
+    us, vs = np.arange(0, w, step), np.arange(0, h, step)
+    grid = _normalised_grid(camera)
+    if grid is None:
+        K = camera.K
+        y = (vs - K[1, 2]) / K[1, 1]
+        X = (us[None, :] - K[0, 2] - K[0, 1] * y[:, None]) / K[0, 0]
+        Y = np.broadcast_to(y[:, None], X.shape)
+    else:
+        g = grid[::step, ::step].astype(np.float64)
+        X, Y = g[..., 0], g[..., 1]
+    d = np.stack([X, Y, np.ones_like(X)], -1).reshape(-1, 3)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
     P, on_floor = _floor_hits(camera, d)
     rad = np.linalg.norm(P[:, :2], axis=1)
     floor_w = np.where(on_floor, np.clip((6.0 - rad) / 1.0, 0.0, 1.0), 0.0)
     wall = np.asarray(ap.wall, float)
     floor = np.asarray(ap.floor, float)
     # wall brightness: a bit darker higher up (lights point down)
-    dw = d @ camera.R
-    elev = dw[:, 2]
+    elev = (d @ camera.R)[:, 2]
     wall_gain = 1.0 - 0.25 * np.clip(elev, 0, 1)
     floor_gain = 1.0 - 0.18 * np.clip(rad / 6.0, 0, 1)
     col = (1 - floor_w)[:, None] * (wall * wall_gain[:, None]) + floor_w[:, None] * (floor * floor_gain[:, None])
-    img = col.reshape(h, w, 3)
+    img = cv2.resize(col.reshape(vs.size, us.size, 3).astype(np.float32), (us.size * step, vs.size * step),
+                     interpolation=cv2.INTER_LINEAR)[:h, :w]
     # vignetting (cos^4-like falloff from the principal point)
     K = camera.K
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
@@ -470,7 +487,6 @@ def _shadow(camera: Camera, joints: np.ndarray, ap: Appearance, out: np.ndarray)
     P, ok = _floor_hits(camera, d)
     dark = np.zeros(d.shape[0])
     for c, s, a in blobs:
-        h_off = max(0.0, 1.0)  # unused: heights of feet handled by amplitude
         r2 = np.sum((P[:, :2] - c) ** 2, axis=1) / (s * s)
         dark = np.maximum(dark, a * np.exp(-0.5 * r2))
     dark = np.where(ok, dark, 0.0) * ap.shadow_strength / 0.6

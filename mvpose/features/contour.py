@@ -1,0 +1,322 @@
+"""Contour labelling with a graph (paper section 3-3, Fig. 5).
+
+The silhouette's contour pixels are the vertices of a graph; 8-connected contour pixels are
+joined by edges weighted by their Euclidean distance (1 or sqrt 2). The shortest path (eq. 2,
+``scipy.sparse.csgraph.dijkstra``) between a source and a destination contour keypoint labels the
+contour pixels between them as one body part. Hands are labelled from the skin regions.
+
+Keypoints (found along the two head-top-to-sole arcs, see
+:func:`mvpose.features.silhouette.walk_side`): head top, neck_a/b, shoulder_a/b, hand_a/b
+(contour extremity of an arm that stands off the torso, or the contour point nearest a skin
+hand), armpit_a/b, hip_a/b, sole_a/b and the crotch. Paths and labels, per image side a / b::
+
+    head_top -> neck          head            (head side)
+    neck     -> shoulder      torso
+    shoulder -> hand          arm   side1 (outer)
+    hand     -> armpit        arm   side2 (inner)
+    armpit   -> hip           torso side (torso side1 = side a, side2 = side b)
+    hip      -> sole          leg   side2 (outer)
+    sole     -> crotch        leg   side1 (inner)
+
+Without an armpit (an arm along or in front of the torso) the path neck -> hip is torso and
+that arm is not visible. With one sole (legs merged) there is no crotch: the merged leg region
+is split between the legs by the nearest predicted leg bone when a prior is given, otherwise
+all of it goes to one leg, and both legs get the merged region's two sides with
+``visible=False``.
+
+Left / right naming of the image sides: with a ``prior`` (joint name -> predicted pixel, e.g.
+the previous pose projected) arms and legs are named independently by the assignment with the
+smaller total distance between the side's keypoints (hand, shoulder / sole, knee) and the
+predicted joints. Without a prior the person is assumed to face the camera: image side a
+(image-left) is the person's **right**.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse.csgraph import dijkstra
+
+from ..parts import LIMB_ID
+from .silhouette import _nearest, side_arcs, walk_side
+from .types import ContourLabels, LimbSides, Silhouette, Skin
+
+_EMPTY = np.zeros((0, 2))
+
+
+# -- the graph -----------------------------------------------------------------------------
+def contour_graph(points: np.ndarray) -> tuple[sparse.csr_matrix, np.ndarray, np.ndarray]:
+    """Graph of contour pixels: (V x V) symmetric CSR weights, the unique pixels (V, 2) and the
+    vertex of each contour position (K,)."""
+    P = np.asarray(points, np.int64).reshape(-1, 2)
+    if P.shape[0] == 0:
+        return sparse.csr_matrix((0, 0)), np.zeros((0, 2), np.int64), np.zeros(0, np.int64)
+    x0, y0 = P.min(0) - 1
+    W = int(P[:, 0].max() - x0 + 2)
+    code = (P[:, 1] - y0) * W + (P[:, 0] - x0)
+    ucode, inv = np.unique(code, return_inverse=True)
+    V = len(ucode)
+    uy, ux = np.divmod(ucode, W)
+    rows, cols, wts = [], [], []
+    for dx, dy, w in ((1, 0, 1.0), (0, 1, 1.0), (1, 1, np.sqrt(2.0)), (-1, 1, np.sqrt(2.0))):
+        nb = ucode + dy * W + dx
+        j = np.searchsorted(ucode, nb)
+        j = np.minimum(j, V - 1)
+        ok = ucode[j] == nb
+        i = np.flatnonzero(ok)
+        rows.append(i)
+        cols.append(j[ok])
+        wts.append(np.full(i.size, w))
+    r = np.concatenate(rows)
+    c = np.concatenate(cols)
+    w = np.concatenate(wts)
+    G = sparse.csr_matrix((np.concatenate([w, w]), (np.concatenate([r, c]), np.concatenate([c, r]))), shape=(V, V))
+    pix = np.stack([ux + x0, uy + y0], 1)
+    return G, pix, inv.ravel()
+
+
+def shortest_path(G: sparse.csr_matrix, src: int, dst: int, allowed: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Vertices of the shortest path src -> dst (eq. 2) and its weight; ``allowed`` restricts the
+    graph to a vertex subset (e.g. one arc of the contour). Empty path and inf if unreachable."""
+    if allowed is not None:
+        allowed = np.unique(np.asarray(allowed, np.int64))
+        sub = G[allowed][:, allowed]
+        pos = {int(v): k for k, v in enumerate(allowed)}
+        if int(src) not in pos or int(dst) not in pos:
+            return np.zeros(0, np.int64), np.inf
+        s, d = pos[int(src)], pos[int(dst)]
+        dist, pred = dijkstra(sub, directed=False, indices=s, return_predecessors=True)
+        if not np.isfinite(dist[d]):
+            return np.zeros(0, np.int64), np.inf
+        path = [d]
+        while path[-1] != s:
+            path.append(pred[path[-1]])
+        return allowed[np.array(path[::-1])], float(dist[d])
+    dist, pred = dijkstra(G, directed=False, indices=int(src), return_predecessors=True)
+    if not np.isfinite(dist[dst]):
+        return np.zeros(0, np.int64), np.inf
+    path = [int(dst)]
+    while path[-1] != src:
+        path.append(int(pred[path[-1]]))
+    return np.array(path[::-1], np.int64), float(dist[dst])
+
+
+# -- labelling -----------------------------------------------------------------------------
+def _sil_height(sil: Silhouette) -> float:
+    kp = sil.keypoints
+    return float(kp.get("bottom", kp["root"])[1] - kp["head_top"][1])
+
+
+def _empty_sides() -> dict[str, LimbSides]:
+    return {n: LimbSides(n, _EMPTY.copy(), _EMPTY.copy(), False)
+            for n in ("head", "torso", "left_arm", "right_arm", "left_leg", "right_leg")}
+
+
+def _hand_points(skin: Skin | None) -> list[np.ndarray]:
+    if skin is None:
+        return []
+    return [np.asarray(v, float) for k, v in skin.joints.items() if k.endswith("hand") or k.startswith("hand_")]
+
+
+def _seg_cost(pairs) -> float | None:
+    ds = [float(np.linalg.norm(np.asarray(a, float) - np.asarray(b, float))) for a, b in pairs
+          if a is not None and b is not None and np.all(np.isfinite(b))]
+    return sum(ds) if ds else None
+
+
+def _name_sides(kp_ab: dict, prior: dict | None, kind: str) -> tuple[dict[str, str], bool]:
+    """Map image sides a / b to 'left' / 'right' for arms or legs. Returns (map, from_prior)."""
+    default = {"a": "right", "b": "left"}  # facing the camera
+    if not prior:
+        return default, False
+    P = {k: np.asarray(v, float) for k, v in prior.items() if v is not None}
+    if kind == "arm":
+        names = (("hand", "hand", 1.0), ("shoulder", "shoulder", 0.5), ("elbow", "elbow", 0.5))
+    else:
+        names = (("sole", "ankle", 1.0), ("foot", "ankle", 1.0), ("knee", "knee", 0.7))
+    costs = {}
+    for assign in (default, {"a": "left", "b": "right"}):
+        c, n = 0.0, 0
+        for tag in "ab":
+            for mine, theirs, w in names:
+                p, q = kp_ab.get(f"{mine}_{tag}"), P.get(f"{assign[tag]}_{theirs}")
+                if p is not None and q is not None and np.all(np.isfinite(q)):
+                    c += w * float(np.linalg.norm(p - q))
+                    n += 1
+        costs[tuple(assign.items())] = (c, n)
+    (c0, n0), (c1, n1) = costs.values()
+    if n0 == 0:
+        return default, False
+    return (default if c0 <= c1 else {"a": "left", "b": "right"}), True
+
+
+def _dist_to_segments(X: np.ndarray, segs: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    d = np.full(len(X), np.inf)
+    for a, b in segs:
+        ab = b - a
+        t = np.clip(((X - a) @ ab) / max(float(ab @ ab), 1e-9), 0, 1)
+        d = np.minimum(d, np.linalg.norm(X - (a + t[:, None] * ab), axis=1))
+    return d
+
+
+def label_segments(silhouette: Silhouette, skin: Skin | None = None, prior: dict | None = None, *,
+                   hand_radius: float = 0.055, min_armpit_depth: float = 0.03, hip_offset: float = 0.05,
+                   neck_range=(0.07, 0.22)) -> ContourLabels:
+    """Label the silhouette contour (see the module docstring).
+
+    hand_radius: contour pixels within this fraction of the silhouette height of a skin hand
+    estimate, and on skin, get the hand label; the other parameters as in
+    :func:`mvpose.features.silhouette.walk_side`.
+    """
+    c = np.asarray(silhouette.contour).reshape(-1, 2)
+    K = len(c)
+    labels = np.zeros(K, np.uint8)
+    kp = silhouette.keypoints
+    if K < 16 or "head_top" not in kp:
+        return ContourLabels(points=c.astype(np.int32), labels=labels, sides=_empty_sides(), keypoints={})
+    height = _sil_height(silhouette)
+    G, pix, vert = contour_graph(c)
+    arcs = side_arcs(c, kp)
+    hands = _hand_points(skin)
+    walk = {tag: walk_side(c, arcs[f"arc_{tag}"], kp, height, neck_range=neck_range, min_armpit_depth=min_armpit_depth,
+                           hip_offset=hip_offset, hand_points=hands) for tag in "ab"}
+    # keypoints (contour positions, pixels)
+    kpos: dict[str, int] = {"head_top": int(arcs["top"])}
+    for tag in "ab":
+        for name, j in walk[tag].items():
+            kpos[f"{name}_{tag}"] = int(arcs[f"arc_{tag}"][j])
+    kpos["sole_a"] = int(arcs["sole_a"])
+    if "sole_b" in arcs:
+        kpos["sole_b"] = int(arcs["sole_b"])
+    inner = arcs["inner_ab"]
+    crotch_j = None
+    if inner.size > 2:
+        ref = kp.get("crotch")
+        if ref is not None:
+            crotch_j = int(np.argmin(np.linalg.norm(c[inner] - ref[None], axis=1)))
+        else:
+            crotch_j = int(np.argmin(c[inner, 1]))
+        if 0 < crotch_j < inner.size - 1:
+            kpos["crotch"] = int(inner[crotch_j])
+        else:
+            crotch_j = None
+
+    def path_positions(arc_idx: np.ndarray, j0: int, j1: int) -> np.ndarray:
+        """Contour positions of the arc between arc positions j0 and j1, after the shortest path on
+        the arc's sub-graph (positions whose pixel lies off the path, diagonal corners cut by a
+        sqrt(2) edge, belong to the same arc and are kept)."""
+        if j1 < j0:
+            j0, j1 = j1, j0
+        sel = arc_idx[j0:j1 + 1]
+        if sel.size >= 2:
+            shortest_path(G, vert[sel[0]], vert[sel[-1]], allowed=vert[sel])
+        return sel
+
+    # arcs per image side
+    seg: dict[str, np.ndarray] = {}
+    for tag in "ab":
+        arc = arcs[f"arc_{tag}"]
+        w = walk[tag]
+        n = len(arc) - 1
+        if "neck" not in w:
+            seg[f"torso_{tag}"] = path_positions(arc, 0, n)
+            continue
+        neck, hip = w["neck"], w.get("hip", n)
+        seg[f"head_{tag}"] = path_positions(arc, 0, neck)
+        if "armpit" in w and "hand" in w:
+            sh, hd, ap = w["shoulder"], w["hand"], w["armpit"]
+            seg[f"torso_top_{tag}"] = path_positions(arc, neck, sh)
+            seg[f"arm_outer_{tag}"] = path_positions(arc, sh, hd)
+            seg[f"arm_inner_{tag}"] = path_positions(arc, hd, ap)
+            seg[f"torso_{tag}"] = path_positions(arc, ap, hip)
+        else:
+            seg[f"torso_{tag}"] = path_positions(arc, neck, hip)
+        seg[f"leg_outer_{tag}"] = path_positions(arc, hip, n)
+    if crotch_j is not None:
+        seg["leg_inner_a"] = path_positions(inner, 0, crotch_j)
+        seg["leg_inner_b"] = path_positions(inner, crotch_j, inner.size - 1)
+
+    # naming
+    kp_ab = {k: c[v].astype(float) for k, v in kpos.items()}
+    for tag in "ab":
+        if f"hand_{tag}" in kp_ab:
+            pass
+        for src in (f"foot_{tag}", f"knee_{tag}"):
+            if src in kp:
+                kp_ab[src] = kp[src]
+    arm_map, _ = _name_sides(kp_ab, prior, "arm")
+    legs_merged = crotch_j is None
+    leg_map, _ = _name_sides(kp_ab, prior, "leg")
+
+    def put(positions, limb):
+        labels[positions] = LIMB_ID[limb]
+
+    for tag in "ab":
+        put(seg.get(f"head_{tag}", []), "head")
+        put(seg.get(f"torso_top_{tag}", []), "torso")
+        put(seg.get(f"torso_{tag}", []), "torso")
+        put(seg.get(f"arm_outer_{tag}", []), f"{arm_map[tag]}_arm")
+        put(seg.get(f"arm_inner_{tag}", []), f"{arm_map[tag]}_arm")
+    sides = _empty_sides()
+    # head and torso
+    ha, hb = seg.get("head_a"), seg.get("head_b")
+    if ha is not None and hb is not None:
+        sides["head"] = LimbSides("head", c[ha].astype(float), c[hb].astype(float), True)
+    ta, tb = seg.get("torso_a"), seg.get("torso_b")
+    if ta is not None and tb is not None:
+        sides["torso"] = LimbSides("torso", c[ta].astype(float), c[tb].astype(float), True)
+    for tag in "ab":
+        if f"arm_outer_{tag}" in seg:
+            nm = f"{arm_map[tag]}_arm"
+            sides[nm] = LimbSides(nm, c[seg[f"arm_outer_{tag}"]].astype(float), c[seg[f"arm_inner_{tag}"]].astype(float), True)
+    # legs
+    if not legs_merged:
+        for tag in "ab":
+            nm = f"{leg_map[tag]}_leg"
+            outer = seg.get(f"leg_outer_{tag}", np.zeros(0, int))
+            inn = seg.get(f"leg_inner_{tag}", np.zeros(0, int))
+            put(outer, nm)
+            put(inn, nm)
+            sides[nm] = LimbSides(nm, c[inn].astype(float), c[outer].astype(float), bool(inn.size and outer.size))
+    else:
+        la = seg.get("leg_outer_a", np.zeros(0, int))
+        lb = seg.get("leg_outer_b", np.zeros(0, int))
+        allpos = np.concatenate([la, lb])
+        P = {k: np.asarray(v, float) for k, v in (prior or {}).items() if v is not None}
+        bones = {s: [(P[f"{s}_hip"], P[f"{s}_knee"]), (P[f"{s}_knee"], P[f"{s}_ankle"])]
+                 for s in ("left", "right") if all(f"{s}_{j}" in P for j in ("hip", "knee", "ankle"))}
+        if len(bones) == 2 and allpos.size:
+            X = c[allpos].astype(float)
+            dl = _dist_to_segments(X, bones["left"])
+            dr = _dist_to_segments(X, bones["right"])
+            labels[allpos] = np.where(dl <= dr, LIMB_ID["left_leg"], LIMB_ID["right_leg"])
+        else:
+            put(allpos, f"{leg_map['a']}_leg")
+        for nm in ("left_leg", "right_leg"):
+            sides[nm] = LimbSides(nm, c[la].astype(float), c[lb].astype(float), False)
+
+    # hands from skin
+    if skin is not None and skin.mask is not None and skin.mask.any() and height > 0:
+        hj = {}
+        for k, v in skin.joints.items():
+            if k in ("left_hand", "right_hand"):
+                hj[k] = v
+            elif k in ("hand_a", "hand_b"):
+                hj[f"{arm_map[k[-1]]}_hand"] = v
+        if hj:
+            m = skin.mask
+            Hm, Wm = m.shape
+            hit = np.zeros(K, bool)
+            xs, ys = c[:, 0], c[:, 1]
+            for dy in (-3, 0, 3):
+                for dx in (-3, 0, 3):
+                    hit |= m[np.clip(ys + dy, 0, Hm - 1), np.clip(xs + dx, 0, Wm - 1)]
+            r = hand_radius * height
+            best = np.full(K, np.inf)
+            for nm, p in hj.items():
+                d = np.linalg.norm(c - np.asarray(p, float)[None], axis=1)
+                sel = hit & (d < r) & (d < best)
+                labels[sel] = LIMB_ID[nm]
+                best[sel] = d[sel]
+
+    keypoints = {k: c[v].astype(float) for k, v in kpos.items()}
+    return ContourLabels(points=c.astype(np.int32), labels=labels, sides=sides, keypoints=keypoints)

@@ -1,0 +1,447 @@
+"""Silhouette by background subtraction / chroma keying, and its keypoints (paper Fig. 2).
+
+Background model:
+
+* with a background plate: per pixel, the brightness distortion ``a = (I.B)/(B.B)`` and the
+  relative chromaticity distortion ``cd = |I - a B| / |B|`` (Horprasert et al. 1999). A pixel is
+  foreground when its chroma differs from the plate (``cd > plate_chroma``) or when it is far
+  darker / brighter than the plate (``a`` outside ``[plate_dark, plate_bright]``); shadows and
+  vignetting only scale the brightness and stay background.
+* without a plate: a Gaussian in normalised (r, g) chromaticity learnt robustly (trimmed
+  re-estimation) from a border strip of the image; a pixel is foreground when its Mahalanobis
+  distance exceeds ``chroma_sigma`` or when it is darker than ``dark_fraction`` of the median
+  border brightness (chroma is meaningless for very dark pixels: hair, dark clothes). A soft
+  shadow only darkens, so it keeps the background chroma.
+
+Clean-up at the working resolution: opening, closing, filling holes smaller than
+``max_hole_fraction`` of the silhouette, keeping the largest component plus components of at
+least ``reattach_min_fraction`` of it within ``reattach_gap`` (fraction of the silhouette
+height) of it (re-attaching a body part split off by a break in the mask).
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .types import Silhouette
+
+_EMPTY_CONTOUR = np.zeros((0, 2), np.int32)
+
+
+def empty(shape: tuple[int, int]) -> Silhouette:
+    """A silhouette with nothing in it."""
+    return Silhouette(mask=np.zeros(shape, bool), keypoints={}, contour=_EMPTY_CONTOUR.copy(), area=0)
+
+
+def _resize(img: np.ndarray, size_wh: tuple[int, int], interp=cv2.INTER_AREA) -> np.ndarray:
+    if (img.shape[1], img.shape[0]) == size_wh:
+        return img
+    return cv2.resize(img, size_wh, interpolation=interp)
+
+
+def foreground_plate(img: np.ndarray, plate: np.ndarray, *, plate_chroma: float = 0.12, plate_dark: float = 0.45,
+                     plate_bright: float = 1.35) -> np.ndarray:
+    """Raw foreground (bool) against a background plate (both RGB, same size)."""
+    I = img.astype(np.float32)
+    B = plate.astype(np.float32) + 1.0
+    bb = cv2.transform(B * B, np.ones((1, 3), np.float32))
+    a = cv2.transform(I * B, np.ones((1, 3), np.float32)) / bb
+    diff = I - a[..., None] * B
+    cd = np.sqrt(cv2.transform(diff * diff, np.ones((1, 3), np.float32)) / bb)
+    return (cd > plate_chroma) | (a < plate_dark) | (a > plate_bright)
+
+
+def border_model(img: np.ndarray, border: float = 0.04, iters: int = 3, trim_sigma: float = 3.0, min_chroma_std: float = 0.004):
+    """Robust Gaussian (mean (2,), inverse covariance (2,2)) of normalised rg on the image border,
+    and the median border brightness."""
+    h, w = img.shape[:2]
+    b = max(2, int(round(border * min(h, w))))
+    strips = [img[:b].reshape(-1, 3), img[-b:].reshape(-1, 3), img[b:-b, :b].reshape(-1, 3), img[b:-b, -b:].reshape(-1, 3)]
+    px = np.concatenate(strips)
+    px = px[:: max(1, len(px) // 20000)].astype(np.float32)
+    s = px.sum(1) + 1.0
+    rg = px[:, :2] / s[:, None]
+    keep = np.ones(len(rg), bool)
+    mean = np.median(rg, 0)
+    cov = np.cov(rg.T) + np.eye(2) * 1e-6
+    for _ in range(iters):
+        icov = np.linalg.inv(cov)
+        d = rg - mean
+        m2 = np.einsum("ni,ij,nj->n", d, icov, d)
+        keep = m2 < trim_sigma**2
+        if keep.sum() < 10:
+            break
+        mean = rg[keep].mean(0)
+        cov = np.cov(rg[keep].T) + np.eye(2) * 1e-6
+    # a floor on the chroma spread: a perfectly flat synthetic background would otherwise make
+    # every sensor-noise speck foreground
+    ev, V = np.linalg.eigh(cov)
+    ev = np.maximum(ev, min_chroma_std**2)
+    return mean, V @ np.diag(1.0 / ev) @ V.T, float(np.median(s[keep]))
+
+
+def foreground_border(img: np.ndarray, *, chroma_sigma: float = 5.0, dark_fraction: float = 0.22, border: float = 0.04,
+                      min_chroma_std: float = 0.004) -> np.ndarray:
+    """Raw foreground (bool) from a chroma model of the image border."""
+    mean, icov, bright = border_model(img, border, min_chroma_std=min_chroma_std)
+    return _mahalanobis_fg(img, mean, icov, bright, chroma_sigma, dark_fraction)
+
+
+def _mahalanobis_fg(img, mean, icov, bright, chroma_sigma, dark_fraction) -> np.ndarray:
+    # whitening of (r - mr, g - mg) written as a linear map of RGB divided by the sum s:
+    # (u, v) = W A [R, G, B] / s, Mahalanobis distance = |(u, v)| / s
+    Lc = np.linalg.cholesky(icov).T
+    A = np.array([[1 - mean[0], -mean[0], -mean[0]], [-mean[1], 1 - mean[1], -mean[1]]])
+    M = np.vstack([Lc @ A, np.ones((1, 3))]).astype(np.float32)
+    t = cv2.transform(img.astype(np.float32), M)
+    u, v, s = cv2.split(t)
+    q = cv2.magnitude(u, v)
+    return (q > chroma_sigma * (s + 1.0)) | (s < dark_fraction * bright)
+
+
+def clean(fg: np.ndarray, *, open_px: int = 3, close_px: int = 3, max_hole_fraction: float = 0.004,
+          reattach_gap: float = 0.04, reattach_min_fraction: float = 0.002) -> np.ndarray:
+    """Morphological clean-up of a raw foreground mask (uint8 0/1 in, uint8 0/1 out)."""
+    m = fg.astype(np.uint8)
+    if open_px > 1:
+        m = cv2.morphologyEx(m, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px)))
+    if close_px > 1:
+        m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close_px, close_px)))
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    if n <= 1:
+        return np.zeros_like(m)
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    big = 1 + int(np.argmax(areas))
+    keep = np.zeros(n, bool)
+    keep[big] = True
+    main_h = stats[big, cv2.CC_STAT_HEIGHT]
+    cand = [i for i in range(1, n) if i != big and stats[i, cv2.CC_STAT_AREA] >= reattach_min_fraction * areas.max()]
+    if cand and reattach_gap > 0:
+        r = max(1, int(round(reattach_gap * main_h)))
+        x, y, w, h = stats[big, :4]
+        y0, y1, x0, x1 = max(0, y - r), min(m.shape[0], y + h + r), max(0, x - r), min(m.shape[1], x + w + r)
+        near = cv2.dilate((lab[y0:y1, x0:x1] == big).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+        touched = np.unique(lab[y0:y1, x0:x1][near.astype(bool)])
+        for i in cand:
+            if i in touched:
+                keep[i] = True
+    m = keep[lab].astype(np.uint8)
+    # fill small holes (background components not touching the border)
+    inv = (1 - m).astype(np.uint8)
+    n2, lab2, st2, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
+    if n2 > 2:
+        area = int(m.sum())
+        H, W = m.shape
+        x, y, w, h, a = st2[:, 0], st2[:, 1], st2[:, 2], st2[:, 3], st2[:, 4]
+        inner = (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (a <= max_hole_fraction * area)
+        inner[0] = False  # label 0 of the inverted mask is the person
+        fill = inner[lab2]
+        m[fill] = 1
+    return m
+
+
+def extract(image: np.ndarray, background: np.ndarray | None = None, *, working_scale: float = 0.5,
+            plate_chroma: float = 0.12, plate_dark: float = 0.45, plate_bright: float = 1.35,
+            chroma_sigma: float = 5.0, dark_fraction: float = 0.22, border: float = 0.04,
+            open_px: int = 3, close_px: int = 3, max_hole_fraction: float = 0.004,
+            reattach_gap: float = 0.04, reattach_min_fraction: float = 0.002, min_area_fraction: float = 0.0005,
+            foot_band: float = 0.10, knee_height: float = 0.27, knee_band: float = 0.04, refine: bool = True) -> Silhouette:
+    """The silhouette of one RGB uint8 image (H, W, 3) and its keypoints.
+
+    ``background``: optional RGB plate of the empty studio (same size). ``working_scale``:
+    resolution of the masks and morphology (``*_px`` sizes are working-resolution pixels).
+    ``min_area_fraction``: a silhouette smaller than this fraction of the image is reported
+    empty (area 0, no keypoints). ``foot_band``: height of the foot rectangles as a fraction of
+    the silhouette height; ``knee_height`` / ``knee_band``: the knee rectangle's centre above
+    the bottom and half height, same unit. ``refine``: redo the pixel test at full resolution
+    in a band around the coarse boundary (exact edges at the cost of a few ms).
+    """
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f"expected an RGB image (H, W, 3), got shape {img.shape}")
+    Hf, Wf = img.shape[:2]
+    s = float(working_scale)
+    wh = (max(1, int(round(Wf * s))), max(1, int(round(Hf * s))))
+    small = _resize(img, wh)
+    if background is not None:
+        bg = np.asarray(background)
+        if bg.shape != img.shape:
+            raise ValueError(f"background plate shape {bg.shape} differs from the image's {img.shape}")
+        fg = foreground_plate(small, _resize(bg, wh), plate_chroma=plate_chroma, plate_dark=plate_dark, plate_bright=plate_bright)
+    else:
+        fg = foreground_border(small, chroma_sigma=chroma_sigma, dark_fraction=dark_fraction, border=border)
+    m = clean(fg, open_px=open_px, close_px=close_px, max_hole_fraction=max_hole_fraction,
+              reattach_gap=reattach_gap, reattach_min_fraction=reattach_min_fraction)
+    full = None
+    if refine and s != 1.0 and m.any():
+        full = _refine_full(img, background, m, plate_chroma=plate_chroma, plate_dark=plate_dark, plate_bright=plate_bright,
+                            chroma_sigma=chroma_sigma, dark_fraction=dark_fraction, border=border, small=small)
+    return from_mask_small(m, (Hf, Wf), min_area_fraction=min_area_fraction, foot_band=foot_band,
+                           knee_height=knee_height, knee_band=knee_band, full=full)
+
+
+def _refine_full(img, background, m, *, small, **kw) -> np.ndarray:
+    """Full-resolution mask: the raw foreground test at full resolution inside the bounding box
+    of the cleaned working-resolution mask, kept within a band around the coarse boundary; the
+    coarse mask's interior (holes filled, re-attached parts) is kept as is."""
+    Hf, Wf = img.shape[:2]
+    hs, ws = m.shape
+    up = cv2.resize(m * 255, (Wf, Hf), interpolation=cv2.INTER_LINEAR) > 127
+    ys, xs = np.nonzero(m)
+    r = int(np.ceil(3 * Wf / ws))
+    y0, y1 = max(0, int(ys.min() * Hf / hs) - 2 * r), min(Hf, int((ys.max() + 1) * Hf / hs) + 2 * r)
+    x0, x1 = max(0, int(xs.min() * Wf / ws) - 2 * r), min(Wf, int((xs.max() + 1) * Wf / ws) + 2 * r)
+    roi = np.ascontiguousarray(img[y0:y1, x0:x1])
+    if background is not None:
+        raw = foreground_plate(roi, np.ascontiguousarray(np.asarray(background)[y0:y1, x0:x1]), plate_chroma=kw["plate_chroma"],
+                               plate_dark=kw["plate_dark"], plate_bright=kw["plate_bright"])
+    else:
+        mean, icov, bright = border_model(small, kw["border"])
+        raw = _mahalanobis_fg(roi, mean, icov, bright, kw["chroma_sigma"], kw["dark_fraction"])
+    cu = up[y0:y1, x0:x1].astype(np.uint8)
+    ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    band_out = cv2.dilate(cu, ker).astype(bool)
+    inner = cv2.erode(cu, ker).astype(bool)
+    f = ((raw & band_out) | inner).astype(np.uint8)
+    k3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    f = cv2.morphologyEx(cv2.morphologyEx(f, cv2.MORPH_OPEN, k3), cv2.MORPH_CLOSE, k3)
+    out = np.zeros((Hf, Wf), bool)
+    out[y0:y1, x0:x1] = f.astype(bool)
+    return out
+
+
+def from_mask(mask: np.ndarray, **kw) -> Silhouette:
+    """Keypoints and contour of a given full-resolution boolean mask (no clean-up)."""
+    mask = np.asarray(mask).astype(np.uint8)
+    return from_mask_small(mask, mask.shape, **kw)
+
+
+def from_mask_small(m: np.ndarray, full_shape: tuple[int, int], *, min_area_fraction: float = 0.0005,
+                    foot_band: float = 0.10, knee_height: float = 0.27, knee_band: float = 0.04,
+                    full: np.ndarray | None = None) -> Silhouette:
+    """Silhouette from a working-resolution 0/1 mask: upsample (or use the given full-resolution
+    mask ``full``), contour, keypoints."""
+    Hf, Wf = full_shape
+    hs, ws = m.shape
+    sx, sy = ws / Wf, hs / Hf
+    if m.sum() < max(1.0, min_area_fraction * hs * ws):
+        return empty((Hf, Wf))
+    if full is not None:
+        full = np.asarray(full, bool)
+    elif (hs, ws) == (Hf, Wf):
+        full = m.astype(bool)
+    else:
+        full = cv2.resize(m * 255, (Wf, Hf), interpolation=cv2.INTER_LINEAR) > 127
+    fu = full.astype(np.uint8)
+    contours, _ = cv2.findContours(fu, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not contours:
+        return empty((Hf, Wf))
+    c = max(contours, key=cv2.contourArea).reshape(-1, 2).astype(np.int32)
+    area = int(cv2.countNonZero(fu))
+    kp = keypoints_small(m, sx, sy, foot_band=foot_band, knee_height=knee_height, knee_band=knee_band)
+    if kp:
+        kp.update(contour_keypoints(c, kp))
+    return Silhouette(mask=full, keypoints=kp, contour=c, area=area)
+
+
+def _full(x: float, y: float, sx: float, sy: float) -> np.ndarray:
+    return np.array([(x + 0.5) / sx - 0.5, (y + 0.5) / sy - 0.5])
+
+
+def keypoints_small(m: np.ndarray, sx: float, sy: float, *, foot_band: float = 0.10, knee_height: float = 0.27,
+                    knee_band: float = 0.04) -> dict[str, np.ndarray]:
+    """Region keypoints from a working-resolution mask, returned in full-resolution pixels:
+    root, head_top, foot_a/b, sole_a/b, knee_a/b, crotch, and ``bottom`` (lowest row)."""
+    M = cv2.moments(m, binaryImage=True)
+    if M["m00"] <= 0:
+        return {}
+    kp: dict[str, np.ndarray] = {}
+    cx, cy = M["m10"] / M["m00"], M["m01"] / M["m00"]
+    kp["root"] = _full(cx, cy, sx, sy)
+    rows = np.flatnonzero(m.any(1))
+    y0, y1 = int(rows[0]), int(rows[-1])
+    top_x = np.flatnonzero(m[y0])
+    kp["head_top"] = _full(float(np.median(top_x)), float(y0), sx, sy)
+    hgt = y1 - y0 + 1
+    kp["bottom"] = _full(cx, float(y1), sx, sy)
+    # feet: components of the bottom rectangle
+    b0 = max(y0, int(round(y1 - foot_band * hgt)))
+    band = np.ascontiguousarray(m[b0:y1 + 1])
+    n, lab, st, cen = cv2.connectedComponentsWithStats(band, connectivity=8)
+    feet = []
+    if n > 1:
+        tot = st[1:, cv2.CC_STAT_AREA].sum()
+        order = sorted(range(1, n), key=lambda i: -st[i, cv2.CC_STAT_AREA])
+        feet = [i for i in order[:2] if st[i, cv2.CC_STAT_AREA] >= 0.12 * tot]
+        feet.sort(key=lambda i: cen[i][0])
+    for tag, i in zip("ab", feet):
+        kp[f"foot_{tag}"] = _full(cen[i][0], cen[i][1] + b0, sx, sy)
+        ys, xs = np.nonzero(lab == i)
+        yb = ys.max()
+        kp[f"sole_{tag}"] = _full(float(np.median(xs[ys == yb])), float(yb + b0), sx, sy)
+    # knees: components of a band at knee height, matched to the feet by x
+    kc = y1 - knee_height * hgt
+    k0, k1 = max(y0, int(round(kc - knee_band * hgt))), min(y1, int(round(kc + knee_band * hgt)))
+    if k1 > k0 and feet:
+        kb = np.ascontiguousarray(m[k0:k1 + 1])
+        n2, lab2, st2, cen2 = cv2.connectedComponentsWithStats(kb, connectivity=8)
+        comps = [i for i in range(1, n2) if st2[i, cv2.CC_STAT_AREA] >= 0.12 * st2[1:, cv2.CC_STAT_AREA].sum()]
+        fx = [cen[i][0] for i in feet]
+        if len(comps) >= 2 and len(feet) == 2:
+            comps = sorted(sorted(comps, key=lambda i: -st2[i, cv2.CC_STAT_AREA])[:2], key=lambda i: cen2[i][0])
+            for tag, i in zip("ab", comps):
+                kp[f"knee_{tag}"] = _full(cen2[i][0], cen2[i][1] + k0, sx, sy)
+        elif comps:
+            i = max(comps, key=lambda i: st2[i, cv2.CC_STAT_AREA])
+            if len(feet) == 2:  # one blob at knee height: shift towards each foot
+                for tag, f in zip("ab", fx):
+                    kp[f"knee_{tag}"] = _full(0.5 * (cen2[i][0] + f), cen2[i][1] + k0, sx, sy)
+            else:
+                kp["knee_a"] = _full(cen2[i][0], cen2[i][1] + k0, sx, sy)
+    # crotch: top of the background between the legs that is open to the floor
+    if len(feet) == 2:
+        xa, xb = int(round(cen[feet[0]][0])), int(round(cen[feet[1]][0]))
+        r0 = int(round(cy))
+        if xb - xa >= 2 and y1 > r0:
+            sub = 1 - np.ascontiguousarray(m[r0:y1 + 1, xa:xb + 1])
+            sub = np.vstack([sub, np.ones((1, sub.shape[1]), np.uint8)])  # the floor row joins the gaps
+            n3, lab3 = cv2.connectedComponents(sub, connectivity=4)
+            floor = lab3[-1, 0]
+            ys, xs = np.nonzero(lab3[:-1] == floor)
+            if ys.size:
+                yt = ys.min()
+                kp["crotch"] = _full(float(np.median(xs[ys == yt])) + xa, float(yt + r0), sx, sy)
+    return kp
+
+
+# -- keypoints on the contour ----------------------------------------------------------------
+def _nearest(c: np.ndarray, p: np.ndarray) -> int:
+    d = c - np.asarray(p, float)[None]
+    return int(np.argmin(np.einsum("ij,ij->i", d, d)))
+
+
+def _smooth(v: np.ndarray, w: int) -> np.ndarray:
+    if w <= 1 or v.size < 3:
+        return v.astype(float)
+    k = np.ones(w) / w
+    pad = w // 2
+    vp = np.concatenate([np.full(pad, v[0]), v, np.full(w - 1 - pad, v[-1])]).astype(float)
+    return np.convolve(vp, k, mode="valid")
+
+
+def side_arcs(c: np.ndarray, kp: dict) -> dict:
+    """Contour indices of the head top and soles and the two head-to-sole arcs.
+
+    Returns ``{"top": i, "sole_a": i, "sole_b": i?, "arc_a": idx array (head top -> sole a),
+    "arc_b": idx array (head top -> sole b or the other way round to the single sole),
+    "inner": idx array sole a -> sole b (not through the head), or empty}``.
+    """
+    K = len(c)
+    top = _nearest(c, kp["head_top"])
+    out: dict = {"top": top}
+    soles = [k for k in ("sole_a", "sole_b") if k in kp]
+    if not soles:
+        soles_pts = [kp.get("bottom", kp["root"])]
+    else:
+        soles_pts = [kp[k] for k in soles]
+    si = [_nearest(c, p) for p in soles_pts]
+    rel = [(i - top) % K for i in si]
+    fwd = lambda a, n: (a + np.arange(n + 1)) % K  # noqa: E731
+    if len(si) == 2 and rel[0] != rel[1]:
+        first = 0 if rel[0] < rel[1] else 1
+        second = 1 - first
+        arc_first = fwd(top, rel[first])  # top -> first sole going forward
+        arc_second = (top - np.arange((top - si[second]) % K + 1)) % K  # top -> second sole going backward
+        inner = fwd(si[first], (si[second] - si[first]) % K)
+        arcs = {first: arc_first, second: arc_second}
+        out.update(sole_a=si[0], sole_b=si[1], arc_a=arcs[0], arc_b=arcs[1], inner_ab=inner if first == 0 else inner[::-1])
+    else:
+        s0 = si[0]
+        a1 = fwd(top, (s0 - top) % K)
+        a2 = (top - np.arange((top - s0) % K + 1)) % K
+        if c[a1, 0].mean() > c[a2, 0].mean():
+            a1, a2 = a2, a1
+        out.update(sole_a=s0, arc_a=a1, arc_b=a2, inner_ab=np.zeros(0, int))
+    return out
+
+
+def walk_side(c: np.ndarray, arc: np.ndarray, kp: dict, height: float, *, neck_range=(0.07, 0.22),
+              min_armpit_depth: float = 0.03, hip_offset: float = 0.05, hand_points=(), hand_radius: float = 0.05) -> dict:
+    """Keypoint positions along one head-to-sole arc, as positions into ``arc``.
+
+    neck: the point closest (in x) to the head axis in the neck height range; armpit: the top
+    of the deepest downward-open gap after the neck (depth >= ``min_armpit_depth`` of the
+    height), hand: the lowest point between neck and armpit (or the arc point nearest a skin
+    hand within ``hand_radius``), shoulder: the point between neck and hand nearest the armpit,
+    hip: the first point after the armpit (or neck) below ``root + hip_offset``.
+    """
+    P = c[arc].astype(float)
+    n = len(P)
+    res: dict = {}
+    if n < 8 or height <= 0:
+        return res
+    top_y = kp["head_top"][1]
+    y = _smooth(P[:, 1], max(1, int(0.01 * height)))
+    ax = kp["head_top"][0]
+    lo, hi = top_y + neck_range[0] * height, top_y + neck_range[1] * height
+    cand = np.flatnonzero((P[:, 1] >= lo) & (P[:, 1] <= hi))
+    if cand.size == 0:
+        return res
+    neck = int(cand[np.argmin(np.abs(P[cand, 0] - ax))])
+    res["neck"] = neck
+    hip_y = kp["root"][1] + hip_offset * height
+    below = np.flatnonzero(P[neck:, 1] >= hip_y)
+    hip_limit = neck + int(below[0]) if below.size else n - 1
+    # armpit search between neck and the hip line
+    seg = y[neck:hip_limit + 1]
+    armpit = None
+    if seg.size > 3:
+        cm = np.maximum.accumulate(seg)
+        depth = cm - seg
+        j = int(np.argmax(depth))
+        if depth[j] >= min_armpit_depth * height:
+            armpit = neck + j
+    hand = None
+    if hand_points is not None and len(hand_points):
+        end = armpit if armpit is not None else hip_limit
+        if end > neck + 1:
+            best = None
+            for hp in hand_points:
+                d = np.linalg.norm(P[neck:end] - np.asarray(hp, float)[None], axis=1)
+                j = int(np.argmin(d))
+                if d[j] <= hand_radius * height and (best is None or d[j] < best[0]):
+                    best = (d[j], neck + j)
+            if best is not None:
+                hand = best[1]
+    if armpit is not None:
+        if hand is None:
+            hand = neck + int(np.argmax(y[neck:armpit + 1]))
+        res["armpit"] = armpit
+    if hand is not None and hand > neck:
+        res["hand"] = hand
+        ref = P[armpit] if armpit is not None else P[hand]
+        if armpit is not None:
+            d = np.linalg.norm(P[neck:hand + 1] - ref[None], axis=1)
+            res["shoulder"] = neck + int(np.argmin(d))
+        else:
+            res["shoulder"] = neck + max(1, (hand - neck) // 3)
+    start = res.get("armpit", res.get("hand", neck))
+    below = np.flatnonzero(P[start:, 1] >= hip_y)
+    res["hip"] = start + int(below[0]) if below.size else n - 1
+    return res
+
+
+def contour_keypoints(c: np.ndarray, kp: dict, hand_points=(), **kw) -> dict[str, np.ndarray]:
+    """Contour keypoints (full-resolution pixels): neck_a/b, shoulder_a/b, hand_a/b (contour
+    extremity of a separated arm), armpit_a/b, hip_a/b."""
+    if len(c) < 16 or "head_top" not in kp:
+        return {}
+    height = float(kp.get("bottom", kp["root"])[1] - kp["head_top"][1])
+    arcs = side_arcs(c, kp)
+    out = {}
+    for tag in "ab":
+        arc = arcs[f"arc_{tag}"]
+        w = walk_side(c, arc, kp, height, hand_points=hand_points, **kw)
+        for name, j in w.items():
+            out[f"{name}_{tag}" if name != "hand" else f"contour_hand_{tag}"] = c[arc[j]].astype(float)
+    return out

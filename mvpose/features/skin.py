@@ -1,0 +1,493 @@
+"""Skin detection with RGB histograms (paper section 3-2, after Conaire, O'Connor et al. 2007).
+
+Two 32x32x32 RGB histograms, H of skin pixels and h of non-skin pixels, give the skin
+log-likelihood of a colour ``L(r,g,b) = log(H(r,g,b) / h(r,g,b))`` (eq. 1). Thresholding L
+inside the (slightly dilated) silhouette, removing small regions and cleaning with morphology
+gives the skin regions; a direct least-squares ellipse (Fitzgibbon, Pilu, Fisher 1999;
+``cv2.fitEllipseDirect``) is fitted to each region's boundary and the end points of its major
+axis are interpreted as joint candidates: the face ellipse gives head (P9) and lower neck (P8),
+the others hands (and with short sleeves the elbow at the far end of a forearm region).
+
+Empty bins: both histograms are normalised to densities, smoothed with a small Gaussian over
+neighbouring bins (a kernel density estimate; colours one bin away from seen skin are still
+skin-like) and floored with a small density ``eps``, so a colour unseen in both classes gets
+L close to 0 (no evidence) instead of +-inf.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from ..errors import InputError
+from .types import Ellipse, Silhouette, Skin
+
+BINS = 32
+_SHIFT = 3  # 256 / 32 = 8 = 2**3
+DEFAULT_PATH = Path(__file__).resolve().parent.parent / "data" / "skin_histograms.npz"
+
+
+@dataclass(frozen=True, eq=False)
+class SkinModel:
+    """Skin / non-skin RGB histograms (counts, (32, 32, 32), index [r>>3, g>>3, b>>3]).
+
+    ``smooth_sigma``: Gaussian smoothing of the normalised histograms, in bins.
+    ``eps``: density floor added to both normalised histograms (per bin, as a fraction of 1).
+    ``lut``: (32768,) float32 log-likelihood table indexed by ``(r>>3)<<10 | (g>>3)<<5 | (b>>3)``.
+    """
+
+    H: np.ndarray
+    h: np.ndarray
+    smooth_sigma: float = 1.0
+    eps: float = 1e-6
+    lut: np.ndarray | None = None
+
+    def __post_init__(self):
+        H = np.asarray(self.H, np.float64).reshape(BINS, BINS, BINS)
+        h = np.asarray(self.h, np.float64).reshape(BINS, BINS, BINS)
+        object.__setattr__(self, "H", H)
+        object.__setattr__(self, "h", h)
+        if self.lut is None:
+            object.__setattr__(self, "lut", self._compute_lut())
+
+    def _density(self, c: np.ndarray) -> np.ndarray:
+        tot = c.sum()
+        d = c / tot if tot > 0 else np.zeros_like(c)
+        if self.smooth_sigma > 0:
+            d = ndimage.gaussian_filter(d, self.smooth_sigma, mode="constant")
+        return d
+
+    def _compute_lut(self) -> np.ndarray:
+        L = np.log(self._density(self.H) + self.eps) - np.log(self._density(self.h) + self.eps)
+        return L.astype(np.float32).ravel()  # C order: r major, then g, then b
+
+    @property
+    def L(self) -> np.ndarray:
+        """(32, 32, 32) log-likelihood ratio log(H/h) (eq. 1) after smoothing and the floor."""
+        return self.lut.reshape(BINS, BINS, BINS)
+
+    def save(self, path) -> None:
+        """Write the counts compactly (compressed npz, uint32 counts)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, H=np.rint(self.H).astype(np.uint32), h=np.rint(self.h).astype(np.uint32),
+                            smooth_sigma=np.float64(self.smooth_sigma), eps=np.float64(self.eps))
+
+    @staticmethod
+    def load(path) -> "SkinModel":
+        path = Path(path)
+        try:
+            with np.load(path) as z:
+                return SkinModel(z["H"], z["h"], float(z["smooth_sigma"]), float(z["eps"]))
+        except FileNotFoundError:
+            raise InputError(f"{path}: skin model file not found") from None
+        except (KeyError, ValueError, OSError) as e:
+            raise InputError(f"{path}: not a skin model file ({e})") from None
+
+    @staticmethod
+    def from_pixels(skin_rgb: np.ndarray, nonskin_rgb: np.ndarray, smooth_sigma: float = 1.0, eps: float = 1e-6) -> "SkinModel":
+        """Histograms from (N, 3) uint8 RGB samples of each class."""
+        return SkinModel(_hist(skin_rgb), _hist(nonskin_rgb), smooth_sigma, eps)
+
+
+def _index(rgb: np.ndarray) -> np.ndarray:
+    """Flat histogram index of uint8 RGB values (..., 3)."""
+    rgb = np.asarray(rgb, np.uint8)
+    r = (rgb[..., 0] >> _SHIFT).astype(np.int32)
+    g = (rgb[..., 1] >> _SHIFT).astype(np.int32)
+    b = (rgb[..., 2] >> _SHIFT).astype(np.int32)
+    return (r << 10) | (g << 5) | b
+
+
+def _hist(rgb: np.ndarray) -> np.ndarray:
+    idx = _index(np.asarray(rgb).reshape(-1, 3))
+    return np.bincount(idx, minlength=BINS**3).astype(np.float64).reshape(BINS, BINS, BINS)
+
+
+_DEFAULT: SkinModel | None = None
+
+
+def load_default() -> SkinModel:
+    """The shipped model (``mvpose/data/skin_histograms.npz``, trained on the UCI data set)."""
+    global _DEFAULT
+    if _DEFAULT is None:
+        _DEFAULT = SkinModel.load(DEFAULT_PATH)
+    return _DEFAULT
+
+
+# -- training ------------------------------------------------------------------------------
+def train_from_uci(path, smooth_sigma: float = 1.0, eps: float = 1e-6) -> SkinModel:
+    """Histograms from the UCI Skin Segmentation text file.
+
+    The file's header says ``r,g,b,skin`` but the columns are **B, G, R, label** (the order of
+    the original UCI file), and label 1 = skin, 2 = non-skin.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: UCI skin file not found")
+    try:
+        data = np.loadtxt(path, delimiter=",", skiprows=1, dtype=np.int64, ndmin=2)
+    except ValueError as e:
+        raise InputError(f"{path}: not a UCI skin file of B,G,R,label rows ({e})") from None
+    if data.ndim != 2 or data.shape[1] != 4 or data.shape[0] == 0:
+        raise InputError(f"{path}: expected rows of 4 integers B,G,R,label")
+    if data[:, :3].min() < 0 or data[:, :3].max() > 255 or not np.isin(data[:, 3], (1, 2)).all():
+        raise InputError(f"{path}: colour values must be 0..255 and labels 1 (skin) or 2 (non-skin)")
+    rgb = data[:, [2, 1, 0]].astype(np.uint8)
+    lab = data[:, 3]
+    if not (lab == 1).any() or not (lab == 2).any():
+        raise InputError(f"{path}: needs both skin (1) and non-skin (2) rows")
+    return SkinModel.from_pixels(rgb[lab == 1], rgb[lab == 2], smooth_sigma, eps)
+
+
+def train_from_images(images, masks, smooth_sigma: float = 1.0, eps: float = 1e-6, valid=None) -> SkinModel:
+    """Histograms from RGB images (H, W, 3) uint8 and boolean skin masks (H, W).
+
+    ``valid``: optional masks of the pixels to use at all (e.g. exclude unlabelled pixels).
+    """
+    H = np.zeros((BINS, BINS, BINS))
+    h = np.zeros((BINS, BINS, BINS))
+    n = 0
+    for i, (img, m) in enumerate(zip(images, masks)):
+        img = np.asarray(img)
+        m = np.asarray(m).astype(bool)
+        if img.ndim != 3 or img.shape[2] != 3 or img.shape[:2] != m.shape:
+            raise InputError(f"image {i}: shape {img.shape} does not match mask shape {m.shape}")
+        v = np.ones_like(m) if valid is None else np.asarray(valid[i]).astype(bool)
+        H += _hist(img[m & v])
+        h += _hist(img[~m & v])
+        n += 1
+    if n == 0:
+        raise InputError("no training images given")
+    if H.sum() == 0 or h.sum() == 0:
+        raise InputError("training masks hold no skin pixels or no non-skin pixels")
+    return SkinModel(H, h, smooth_sigma, eps)
+
+
+_IMG_EXT = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+def train(source: Path, masks: Path | None, out: Path) -> SkinModel:
+    """Train a skin model and write it to ``out`` (npz).
+
+    ``source`` is either the UCI ``Skin_NonSkin.txt`` file (``masks`` None) or a folder of RGB
+    images, with ``masks`` a folder of skin masks of the same file stems (non-zero = skin).
+    Raises :class:`mvpose.errors.InputError` with a one-line message for bad input.
+    """
+    source, out = Path(source), Path(out)
+    if not source.exists():
+        raise InputError(f"{source}: not found")
+    if source.is_file():
+        if masks is not None:
+            raise InputError(f"{source}: a text file needs no masks; give a folder of images to use masks")
+        model = train_from_uci(source)
+    else:
+        if masks is None:
+            raise InputError(f"{source}: a folder of images needs a folder of skin masks (--masks)")
+        masks = Path(masks)
+        if not masks.is_dir():
+            raise InputError(f"{masks}: mask folder not found")
+        imgs = sorted(p for p in source.iterdir() if p.suffix.lower() in _IMG_EXT)
+        if not imgs:
+            raise InputError(f"{source}: no images ({', '.join(_IMG_EXT)}) found")
+        mask_by_stem = {p.stem: p for p in masks.iterdir() if p.suffix.lower() in _IMG_EXT}
+        pairs = []
+        for p in imgs:
+            mp = mask_by_stem.get(p.stem)
+            if mp is None:
+                raise InputError(f"{p}: no mask named {p.stem}.* in {masks}")
+            pairs.append((p, mp))
+
+        def _images():
+            for p, _ in pairs:
+                im = cv2.imread(str(p), cv2.IMREAD_COLOR)
+                if im is None:
+                    raise InputError(f"{p}: cannot read image")
+                yield cv2.cvtColor(im, cv2.COLOR_BGR2RGB)
+
+        def _masks():
+            for _, mp in pairs:
+                m = cv2.imread(str(mp), cv2.IMREAD_GRAYSCALE)
+                if m is None:
+                    raise InputError(f"{mp}: cannot read mask")
+                yield m > 0
+
+        model = train_from_images(_images(), _masks())
+    try:
+        model.save(out)
+    except OSError as e:
+        raise InputError(f"{out}: cannot write skin model ({e.strerror or e})") from None
+    return model
+
+
+# -- detection -----------------------------------------------------------------------------
+def likelihood(image: np.ndarray, model: SkinModel | None = None) -> np.ndarray:
+    """(H, W) float32 skin log-likelihood L of an RGB uint8 image (one table lookup per pixel)."""
+    model = model or load_default()
+    return model.lut[_index(image)]
+
+
+def _to_full(p: np.ndarray, scale: float) -> np.ndarray:
+    return (np.asarray(p, float) + 0.5) / scale - 0.5
+
+
+def _ellipse_from_points(pts: np.ndarray, area: int) -> Ellipse | None:
+    """cv2.fitEllipseDirect on (N, 2) boundary points; None when degenerate."""
+    pts = np.asarray(pts, np.float32).reshape(-1, 1, 2)
+    if pts.shape[0] < 5:
+        return None
+    try:
+        (cx, cy), (w, h), ang = cv2.fitEllipseDirect(pts)
+    except cv2.error:
+        return None
+    if not (np.isfinite([cx, cy, w, h, ang]).all()) or w <= 0 or h <= 0:
+        return None
+    # OpenCV: the axis of length w lies along angle ang; make the first axis the major one
+    if w >= h:
+        major, minor, a = w, h, ang
+    else:
+        major, minor, a = h, w, ang + 90.0
+    a = float(a % 180.0)
+    d = np.array([np.cos(np.deg2rad(a)), np.sin(np.deg2rad(a))]) * major / 2
+    c = np.array([cx, cy], float)
+    return Ellipse(center=c, axes=np.array([major, minor], float), angle_deg=a, ends=np.stack([c - d, c + d]), area=int(area))
+
+
+def fit_ellipses(mask: np.ndarray, min_area: int = 1, scale: float = 1.0) -> tuple[Ellipse, ...]:
+    """A direct least-squares ellipse on the outer boundary of each region of a boolean mask.
+
+    ``scale``: the mask's resolution relative to full resolution (coordinates are returned at
+    full resolution). Regions smaller than ``min_area`` (mask pixels) are skipped.
+    Ellipses are sorted by area, largest first.
+    """
+    m = np.ascontiguousarray(mask, dtype=np.uint8)
+    if m.size == 0 or not m.any():
+        return ()
+    contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    out = []
+    for c in contours:
+        area = int(cv2.contourArea(c)) + len(c) // 2  # pixel count approx (area + half the boundary)
+        if area < min_area:
+            continue
+        e = _ellipse_from_points(c.reshape(-1, 2), area)
+        if e is None:
+            continue
+        if scale != 1.0:
+            e = Ellipse(_to_full(e.center, scale), e.axes / scale, e.angle_deg, _to_full(e.ends, scale),
+                        int(round(e.area / scale**2)), e.role)
+        out.append(e)
+    out.sort(key=lambda e: -e.area)
+    return tuple(out)
+
+
+def _resize_mask(m: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    if m.shape == shape:
+        return m.astype(bool)
+    return cv2.resize(m.astype(np.uint8) * 255, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR) > 127
+
+
+def detect(image: np.ndarray, silhouette: Silhouette | None = None, model: SkinModel | None = None, *,
+           threshold: float = 0.0, min_area: int = 150, working_scale: float = 0.5, dilate_px: int = 6,
+           hand_inset: float = 0.2, face_max_drop: float = 0.25) -> Skin:
+    """Skin regions, their ellipses and the interpreted joint candidates in one view.
+
+    threshold: on L (eq. 1); min_area: smallest kept region, full-resolution pixels;
+    working_scale: resolution of the likelihood and the masks; dilate_px: the silhouette is
+    dilated by this many full-resolution pixels before restricting skin to it;
+    hand_inset: the hand estimate is placed this fraction of the major axis inside the hand
+    end of a forearm ellipse (the hand centre rather than the fingertips); face_max_drop: the
+    face is the highest region whose top lies within this fraction of the silhouette height
+    below head_top.
+    """
+    model = model or load_default()
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f"expected an RGB image (H, W, 3), got shape {img.shape}")
+    Hf, Wf = img.shape[:2]
+    s = float(working_scale)
+    small = img if s == 1.0 else cv2.resize(img, (max(1, round(Wf * s)), max(1, round(Hf * s))), interpolation=cv2.INTER_AREA)
+    hs, ws = small.shape[:2]
+    sx, sy = ws / Wf, hs / Hf
+    s = 0.5 * (sx + sy)
+    L = likelihood(small, model)
+    m = L > threshold
+    if silhouette is not None:
+        sil = silhouette.mask
+        if sil is None or not np.any(sil):
+            m[:] = False
+        else:
+            sm = _resize_mask(sil, (hs, ws)).astype(np.uint8)
+            r = max(1, int(round(dilate_px * s)))
+            sm = cv2.dilate(sm, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+            m &= sm.astype(bool)
+    mu = m.astype(np.uint8)
+    k3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    mu = cv2.morphologyEx(mu, cv2.MORPH_OPEN, k3)
+    mu = cv2.morphologyEx(mu, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(mu, connectivity=8)
+    min_small = max(1, int(round(min_area * s * s)))
+    keep = np.zeros(n, bool)
+    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_small
+    mu = keep[lab].astype(np.uint8)
+    # fill holes inside each region (eyes, mouth, specular highlights)
+    if mu.any():
+        cs, _ = cv2.findContours(mu, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        cv2.drawContours(mu, cs, -1, 1, thickness=cv2.FILLED)
+    ellipses = fit_ellipses(mu, min_area=min_small, scale=s)
+    mask_full = _resize_mask(mu, (Hf, Wf))
+    skin = Skin(likelihood=L, scale=s, mask=mask_full, ellipses=ellipses, joints={}, hand_visible={})
+    return interpret(skin, silhouette, hand_inset=hand_inset, face_max_drop=face_max_drop)
+
+
+def interpret(skin: Skin, silhouette: Silhouette | None, *, hand_inset: float = 0.2, face_max_drop: float = 0.25) -> Skin:
+    """Give the ellipses roles and turn their major-axis end points into joint candidates.
+
+    Face: the highest region near ``head_top`` (its top within ``face_max_drop`` of the
+    silhouette height); its upper end is the head (P9), its lower end the lower neck (P8).
+    Other regions (up to two, largest first) are hands. An elongated one (major/minor >= 1.8,
+    short sleeves: forearm + hand) gives the hand at the end farther from the torso (the
+    silhouette centroid), moved ``hand_inset`` of the major axis inwards, and the elbow at the
+    other end; a round one gives the hand at its centre.
+    """
+    ells = list(skin.ellipses)
+    if not ells:
+        return replace(skin, joints={}, hand_visible={})
+    kp = silhouette.keypoints if silhouette is not None else {}
+    height = _sil_height(silhouette)
+    face_i = None
+    if "head_top" in kp and height > 0:
+        top = kp["head_top"]
+        cands = []
+        for i, e in enumerate(ells):
+            e_top = e.center[1] - _half_extent_y(e)
+            if e_top - top[1] <= face_max_drop * height and abs(e.center[0] - top[0]) < 0.25 * height:
+                cands.append((e.center[1], i))
+        if cands:
+            face_i = min(cands)[1]
+    elif ells:  # no silhouette: the highest sizeable region
+        face_i = int(np.argmin([e.center[1] for e in ells]))
+    joints: dict[str, np.ndarray] = {}
+    roles = ["unknown"] * len(ells)
+    if face_i is not None:
+        e = ells[face_i]
+        roles[face_i] = "face"
+        up, down = (e.ends[0], e.ends[1]) if e.ends[0][1] < e.ends[1][1] else (e.ends[1], e.ends[0])
+        joints["head"] = up.copy()
+        joints["neck"] = down.copy()
+    root = kp.get("root")
+    others = [i for i in range(len(ells)) if i != face_i][:2]
+    hands = []
+    for i in others:
+        e = ells[i]
+        elongated = e.axes[0] >= 1.8 * max(e.axes[1], 1e-6)
+        if elongated:
+            ref = root if root is not None else (joints.get("neck") if "neck" in joints else e.center)
+            d0 = np.linalg.norm(e.ends[0] - ref)
+            d1 = np.linalg.norm(e.ends[1] - ref)
+            far, near = (e.ends[0], e.ends[1]) if d0 >= d1 else (e.ends[1], e.ends[0])
+            hand = far + hand_inset * (near - far)
+            roles[i] = "arm"
+            hands.append((hand, near.copy(), i))
+        else:
+            roles[i] = "hand"
+            hands.append((e.center.copy(), None, i))
+    hands.sort(key=lambda t: t[0][0])  # image-left first
+    for tag, (hand, elbow, _) in zip("ab", hands):
+        joints[f"hand_{tag}"] = hand
+        if elbow is not None:
+            joints[f"elbow_{tag}"] = elbow
+    ells = [replace(e, role=r) for e, r in zip(ells, roles)]
+    return replace(skin, ellipses=tuple(ells), joints=joints, hand_visible={})
+
+
+def _sil_height(sil: Silhouette | None) -> float:
+    if sil is None or sil.area == 0 or "head_top" not in sil.keypoints:
+        return 0.0
+    ys = [v[1] for k, v in sil.keypoints.items() if k.startswith("foot")]
+    bottom = max(ys) if ys else sil.keypoints["root"][1] * 2 - sil.keypoints["head_top"][1]
+    return float(bottom - sil.keypoints["head_top"][1])
+
+
+def _half_extent_y(e: Ellipse) -> float:
+    a, b = e.axes[0] / 2, e.axes[1] / 2
+    t = np.deg2rad(e.angle_deg)
+    return float(np.sqrt((a * np.sin(t)) ** 2 + (b * np.cos(t)) ** 2))
+
+
+def assign_hands(skin: Skin, prior: dict | None) -> Skin:
+    """Name the hand candidates left / right from predicted 2D joints.
+
+    ``prior``: joint name -> (2,) pixel (e.g. the previous pose projected), using ``left_hand``,
+    ``right_hand`` and, when present, ``left_elbow`` / ``right_elbow``. The assignment of the
+    image-side candidates ``hand_a`` / ``hand_b`` to left / right with the minimum total distance
+    wins. ``hand_visible[left_hand / right_hand]`` is False for a hand no skin region matched.
+    Without a prior (or without hand predictions) the candidates keep their ``_a`` / ``_b``
+    names and both hands count as visible when two candidates exist.
+    """
+    j = {k: v for k, v in skin.joints.items() if not k.startswith(("left_", "right_"))}
+    cands = []
+    for tag in "ab":
+        if f"hand_{tag}" in j:
+            cands.append((j.pop(f"hand_{tag}"), j.pop(f"elbow_{tag}", None)))
+    # candidates that were already assigned earlier
+    for side in ("left", "right"):
+        if f"{side}_hand" in skin.joints:
+            cands.append((skin.joints[f"{side}_hand"], skin.joints.get(f"{side}_elbow")))
+    P = {k: np.asarray(v, float) for k, v in (prior or {}).items() if v is not None and np.all(np.isfinite(v))}
+    if "left_hand" not in P and "right_hand" not in P:
+        out = dict(j)
+        for tag, (hnd, elb) in zip("ab", sorted(cands, key=lambda c: c[0][0])):
+            out[f"hand_{tag}"] = hnd
+            if elb is not None:
+                out[f"elbow_{tag}"] = elb
+        vis = {"left_hand": len(cands) >= 2, "right_hand": len(cands) >= 2} if cands else {"left_hand": False, "right_hand": False}
+        return replace(skin, joints=out, hand_visible=vis)
+
+    def cost(c, side):
+        hnd, elb = c
+        p = P.get(f"{side}_hand")
+        if p is None:
+            return 1e9
+        d = float(np.linalg.norm(hnd - p))
+        e = P.get(f"{side}_elbow")
+        if elb is not None and e is not None:
+            d += 0.5 * float(np.linalg.norm(elb - e))
+        return d
+
+    best, best_cost = {}, np.inf
+    sides = ("left", "right")
+    n = len(cands)
+    # enumerate injective maps candidate -> side (at most 2 candidates)
+    options = [{}]
+    if n >= 1:
+        options += [{0: s} for s in sides]
+    if n >= 2:
+        options += [{1: s} for s in sides] + [{0: "left", 1: "right"}, {0: "right", 1: "left"}]
+    scale = _prior_scale(P)
+    for opt in options:
+        c_tot = sum(cost(cands[i], s) for i, s in opt.items())
+        # every unmatched candidate or predicted hand costs a gate distance
+        c_tot += (n - len(opt)) * scale + (2 - len(opt)) * scale
+        if c_tot < best_cost:
+            best, best_cost = opt, c_tot
+    out = dict(j)
+    vis = {"left_hand": False, "right_hand": False}
+    for i, s in best.items():
+        hnd, elb = cands[i]
+        out[f"{s}_hand"] = hnd
+        if elb is not None:
+            out[f"{s}_elbow"] = elb
+        vis[f"{s}_hand"] = True
+    return replace(skin, joints=out, hand_visible=vis)
+
+
+def _prior_scale(P: dict) -> float:
+    """Gate distance for the hand assignment: half the predicted forearm + upper arm, or 150 px."""
+    for s in ("left", "right"):
+        a, b, c = P.get(f"{s}_shoulder"), P.get(f"{s}_elbow"), P.get(f"{s}_hand")
+        if a is not None and b is not None and c is not None:
+            return max(20.0, 0.6 * (np.linalg.norm(a - b) + np.linalg.norm(b - c)))
+    return 150.0

@@ -1,0 +1,927 @@
+"""The Rerun recording of a run: every intermediate of the pipeline, replayable offline.
+
+This is the only module of mvpose that imports ``rerun``. A :class:`Recorder` receives the rig,
+then one call per frame with whatever the pipeline produced (images, per-view features, the
+fit with its Nelder-Mead traces, ground truth), and writes it to an ``.rrd`` file (``save``),
+to a running viewer (``connect``) or to a viewer it starts (``spawn``), with a default
+blueprint embedded (one 2D view per camera, a 3D view, the error and cost plots, the log and
+the run description).
+
+Timelines
+---------
+``frame`` (sequence): the frame number. ``iteration`` (sequence): a counter of Nelder-Mead
+iterations that increases monotonically over the whole run (frame ``f``'s searches occupy a
+contiguous range after frame ``f - 1``'s). Per-frame data carry both timelines: the inputs and
+features at the first iteration of their frame, the results (3D skeletons, errors, samples) one
+tick after its last iteration; the per-iteration traces carry only ``iteration``. Everything in
+``world`` that does not change (cameras, annotation context, floor) is static.
+
+Entity layout
+-------------
+(``<cam>``: camera name, ``<joint>``: :data:`mvpose.skeleton.JOINTS`, ``<stage>``: the stage
+names of :data:`mvpose.skeleton.STAGES`; the same table is returned by :func:`entity_table`)
+
+=========================================  ==========================  ======================================================================
+entity                                     archetype                   what
+=========================================  ==========================  ======================================================================
+``world``                                  ViewCoordinates, AnnotationContext  static: world frame (right-handed, Z up, metres); class ids of limbs, parts, joints
+``world/floor``                            LineStrips3D                static: a 1 m grid on the floor z = 0 around the capture volume
+``world/cameras/<cam>``                    Transform3D, Pinhole        static: world-to-camera pose (OpenCV R, t), intrinsics K, image size
+``world/cameras/<cam>/background``         EncodedImage                static: the empty-scene background plate (when given)
+``world/cameras/<cam>/image``              EncodedImage or Image       the input image (JPEG quality 85; raw RGB with raw_images=True)
+``world/cameras/<cam>/silhouette``         SegmentationImage           the silhouette mask, uint8, lossless (class 40 = person, 0 = none)
+``world/cameras/<cam>/skin``               SegmentationImage           the skin mask, uint8, lossless (class 41 = skin, 0 = none)
+``world/cameras/<cam>/keypoints``          Points2D                    silhouette keypoints and skin joints, labelled by name
+``world/cameras/<cam>/skin_ellipses``      LineStrips2D, Points2D, mvpose.EllipseParams  skin ellipse outlines, major-axis end points, and their parameters
+``world/cameras/<cam>/contour``            Points2D                    labelled contour pixels, class id = limb id (:data:`mvpose.parts.LIMBS`)
+``world/cameras/<cam>/skeleton``           LineStrips2D                the estimated skeleton projected into the view, one strip per bone
+``world/cameras/<cam>/search/simplex``     LineStrips2D                per iteration: the current stage's bones for every simplex vertex
+``world/cameras/<cam>/search/best_bone``   LineStrips2D                per iteration: the current stage's bones for the best vertex
+``world/cameras/<cam>/search/samples``     Points2D, LineStrips2D      final-iteration bone samples and lines to the nearest side-1 (red) / side-2 (green) points
+``world/skeleton/estimate``                Points3D                    the fitted 15 joints, keypoint ids, connected by the bones
+``world/skeleton/ground_truth``            Points3D                    the ground-truth joints (when known)
+``errors/<joint>``                         Scalars, SeriesLines        per-joint 3D error, mm
+``errors/mean``                            Scalars, SeriesLines        mean 3D joint error of the frame, mm
+``optimizer/<stage>``                      mvpose.StageStats           per frame: iterations, evaluations, converged, final cost
+``optimizer/<stage>/cost``                 Scalars, SeriesLines        the best cost after every iteration (``iteration`` timeline only)
+``optimizer/<stage>/final_cost``           Scalars, SeriesPoints       the final cost of the stage per frame
+``log``                                    TextLog                     one line per frame (error, iterations); warnings (WARN), failed frames (ERROR)
+``description``                            TextDocument                static: Markdown: input, cameras, options, and the summary table
+``summary``                                TextDocument                static: the run summary as JSON, without wall-clock figures
+=========================================  ==========================  ======================================================================
+
+Determinism
+-----------
+The same input and options give recordings that ``rerun rrd compare --unordered`` finds equal:
+the recording id is fixed (``recording_id``, default ``"mvpose"``), no recording properties are
+sent (they hold the start time), the automatic ``log_time`` timeline is off, and **no
+wall-clock figure is logged as data**: per-stage seconds never enter the recording, and the
+``summary`` / ``description`` documents are stripped of every key that names a time
+(:func:`deterministic_summary`); the timings stay in the ``--summary`` JSON file only. The
+embedded blueprint has random view ids, which ``rrd compare`` does not look at (it compares the
+recording store).
+
+Files
+-----
+With ``save``, the recording is written to a hidden temporary file beside the target and renamed
+onto it by :meth:`Recorder.close` (or :meth:`Recorder.abort` with ``keep=True``) only once the
+stream is flushed and the footer written, so a crash never leaves half a file at the target path.
+"""
+from __future__ import annotations
+
+import atexit
+import contextlib
+import json
+import math
+import os
+import re
+import tempfile
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+import rerun.blueprint as rrb
+
+from .parts import LIMB_COLORS, LIMBS, PARTS, part_color
+from .skeleton import BONE_JOINT_PAIRS, BONES, JOINT_INDEX, JOINTS, STAGES, Skeleton
+
+# ------------------------------------------------------------------------------------------
+# Class ids of the one annotation context (logged static at ``world``)
+# ------------------------------------------------------------------------------------------
+#: Limbs keep their :data:`mvpose.parts.LIMBS` ids (0..8): the contour labels are class ids.
+PART_CLASS_OFFSET = 20  #: fine part ``p`` of :data:`mvpose.parts.PARTS` has class id 20 + p
+SILHOUETTE_CLASS = 40
+SKIN_CLASS = 41
+ESTIMATE_CLASS = 50  #: the fitted skeleton (keypoint id = joint index)
+GROUND_TRUTH_CLASS = 51
+
+#: The limb each joint is drawn in (its colour).
+JOINT_LIMB: dict[str, str] = {
+    "pelvis": "torso", "neck": "torso", "head": "head",
+    "left_hip": "left_leg", "left_knee": "left_leg", "left_ankle": "left_leg",
+    "right_hip": "right_leg", "right_knee": "right_leg", "right_ankle": "right_leg",
+    "left_shoulder": "left_arm", "left_elbow": "left_arm", "left_hand": "left_hand",
+    "right_shoulder": "right_arm", "right_elbow": "right_arm", "right_hand": "right_hand",
+}
+#: The limb each bone is drawn in.
+BONE_DRAW_LIMB: dict[str, str] = {
+    "torso": "torso", "left_hip": "torso", "right_hip": "torso", "head": "head",
+    "left_clavicle": "torso", "right_clavicle": "torso",
+    "left_upper_arm": "left_arm", "left_forearm": "left_arm",
+    "right_upper_arm": "right_arm", "right_forearm": "right_arm",
+    "left_thigh": "left_leg", "left_shin": "left_leg",
+    "right_thigh": "right_leg", "right_shin": "right_leg",
+}
+SILHOUETTE_COLOR = (40, 120, 255, 255)
+SKIN_COLOR = (255, 170, 0, 255)
+ESTIMATE_COLOR = (255, 255, 255)
+GROUND_TRUTH_COLOR = (60, 255, 60)
+SIDE1_COLOR = (255, 40, 40)
+SIDE2_COLOR = (40, 230, 40)
+SIMPLEX_COLOR = (255, 255, 255, 70)
+BEST_COLOR = (255, 0, 255)
+
+JPEG_QUALITY = 85
+ELLIPSE_POINTS = 48
+
+_ENTITY_TABLE: tuple[tuple[str, str, str], ...] = (
+    ("world", "ViewCoordinates, AnnotationContext", "static: world frame (right-handed, Z up, metres); class ids of limbs, parts, joints"),
+    ("world/floor", "LineStrips3D", "static: a 1 m grid on the floor z = 0 around the capture volume"),
+    ("world/cameras/<cam>", "Transform3D, Pinhole", "static: world-to-camera pose (OpenCV R, t), intrinsics K, image size"),
+    ("world/cameras/<cam>/background", "EncodedImage", "static: the empty-scene background plate (when given)"),
+    ("world/cameras/<cam>/image", "EncodedImage or Image", "the input image (JPEG quality 85; raw RGB with raw_images=True)"),
+    ("world/cameras/<cam>/silhouette", "SegmentationImage", "the silhouette mask, uint8, lossless (class 40 = person, 0 = none)"),
+    ("world/cameras/<cam>/skin", "SegmentationImage", "the skin mask, uint8, lossless (class 41 = skin, 0 = none)"),
+    ("world/cameras/<cam>/keypoints", "Points2D", "silhouette keypoints and skin joints, labelled by name"),
+    ("world/cameras/<cam>/skin_ellipses", "LineStrips2D, Points2D, mvpose.EllipseParams",
+     "skin ellipse outlines, major-axis end points, and their parameters"),
+    ("world/cameras/<cam>/contour", "Points2D", "labelled contour pixels, class id = limb id (mvpose.parts.LIMBS)"),
+    ("world/cameras/<cam>/skeleton", "LineStrips2D", "the estimated skeleton projected into the view, one strip per bone"),
+    ("world/cameras/<cam>/search/simplex", "LineStrips2D", "per iteration: the current stage's bones for every simplex vertex"),
+    ("world/cameras/<cam>/search/best_bone", "LineStrips2D", "per iteration: the current stage's bones for the best vertex"),
+    ("world/cameras/<cam>/search/samples", "Points2D, LineStrips2D",
+     "final-iteration bone samples and lines to the nearest side-1 (red) / side-2 (green) points"),
+    ("world/skeleton/estimate", "Points3D", "the fitted 15 joints, keypoint ids, connected by the bones"),
+    ("world/skeleton/ground_truth", "Points3D", "the ground-truth joints (when known)"),
+    ("errors/<joint>", "Scalars, SeriesLines", "per-joint 3D error, mm"),
+    ("errors/mean", "Scalars, SeriesLines", "mean 3D joint error of the frame, mm"),
+    ("optimizer/<stage>", "mvpose.StageStats", "per frame: iterations, evaluations, converged, final cost"),
+    ("optimizer/<stage>/cost", "Scalars, SeriesLines", "the best cost after every iteration (iteration timeline only)"),
+    ("optimizer/<stage>/final_cost", "Scalars, SeriesPoints", "the final cost of the stage per frame"),
+    ("log", "TextLog", "one line per frame (error, iterations); warnings (WARN), failed frames (ERROR)"),
+    ("description", "TextDocument", "static: Markdown: input, cameras, options, and the summary table"),
+    ("summary", "TextDocument", "static: the run summary as JSON, without wall-clock figures"),
+)
+
+
+def entity_table() -> list[tuple[str, str, str]]:
+    """The entity layout of a recording: (path pattern, archetype(s), what), as in the module doc.
+
+    Patterns use ``<cam>``, ``<joint>`` and ``<stage>`` placeholders; :func:`match_entity`
+    maps a concrete path onto its pattern.
+    """
+    return list(_ENTITY_TABLE)
+
+
+def _pattern_regex(pattern: str) -> re.Pattern:
+    parts = []
+    for tok in re.split(r"(<cam>|<joint>|<stage>)", pattern):
+        if tok == "<cam>":
+            parts.append(r"[^/]+")
+        elif tok == "<joint>":
+            parts.append("(?:" + "|".join(JOINTS) + ")")
+        elif tok == "<stage>":
+            parts.append(r"[^/]+")
+        else:
+            parts.append(re.escape(tok))
+    return re.compile("^" + "".join(parts) + "$")
+
+
+_PATTERNS = [(p, _pattern_regex(p)) for p, _, _ in _ENTITY_TABLE]
+
+
+def match_entity(path: str) -> str | None:
+    """The :func:`entity_table` pattern a concrete entity path belongs to (None: not in the table)."""
+    p = path.lstrip("/")
+    for pattern, rx in _PATTERNS:
+        if rx.match(p):
+            return pattern
+    return None
+
+
+# ------------------------------------------------------------------------------------------
+# Deterministic summary
+# ------------------------------------------------------------------------------------------
+_VOLATILE_KEY = re.compile(r"(^|_|\.)(seconds|second|secs|time|times|timing|timings|fps|wall|elapsed|duration)(_|$)", re.I)
+
+
+def deterministic_summary(summary: Any) -> Any:
+    """The summary without wall-clock figures: every dict key that names a time is dropped.
+
+    A key is volatile when one of its ``_``-separated words is ``seconds``, ``time``,
+    ``timing``, ``fps``, ``wall``, ``elapsed`` or ``duration`` (e.g. ``seconds_per_frame``,
+    ``total_time``). This is what the recording stores, so that two runs compare equal.
+    """
+    if isinstance(summary, Mapping):
+        return {k: deterministic_summary(v) for k, v in summary.items() if not _VOLATILE_KEY.search(str(k))}
+    if isinstance(summary, (list, tuple)):
+        return [deterministic_summary(v) for v in summary]
+    if isinstance(summary, np.generic):
+        return summary.item()
+    if isinstance(summary, np.ndarray):
+        return summary.tolist()
+    return summary
+
+
+def _summary_markdown(summary: Mapping) -> str:
+    rows = []
+
+    def walk(prefix, v):
+        if isinstance(v, Mapping):
+            for k, x in v.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), x)
+        elif isinstance(v, (list, tuple)) and len(v) > 8:
+            rows.append((prefix, f"[{len(v)} values]"))
+        else:
+            rows.append((prefix, json.dumps(v) if not isinstance(v, str) else v))
+
+    walk("", summary)
+    return "| figure | value |\n|---|---|\n" + "\n".join(f"| `{k}` | {v} |" for k, v in rows)
+
+
+# ------------------------------------------------------------------------------------------
+# Batched forward kinematics (the NM trace draws thousands of poses per frame)
+# ------------------------------------------------------------------------------------------
+def _rot_xyz(rx: np.ndarray, ry: np.ndarray, rz: np.ndarray) -> np.ndarray:
+    """Batched :func:`mvpose.skeleton.rotation_xyz`: (B,) angles -> (B, 3, 3)."""
+    cx, sx = np.cos(rx), np.sin(rx)
+    cy, sy = np.cos(ry), np.sin(ry)
+    cz, sz = np.cos(rz), np.sin(rz)
+    R = np.empty(rx.shape + (3, 3))
+    R[..., 0, 0] = cz * cy
+    R[..., 0, 1] = cz * sy * sx - sz * cx
+    R[..., 0, 2] = cz * sy * cx + sz * sx
+    R[..., 1, 0] = sz * cy
+    R[..., 1, 1] = sz * sy * sx + cz * cx
+    R[..., 1, 2] = sz * sy * cx - cz * sx
+    R[..., 2, 0] = -sy
+    R[..., 2, 1] = cy * sx
+    R[..., 2, 2] = cy * cx
+    return R
+
+
+def _needed_bones(bones: Iterable[str]) -> set[str]:
+    """The bones and all their ancestors (what forward kinematics must compute to place them)."""
+    by_name = {b.name: b for b in BONES}
+    need: set[str] = set()
+    for name in bones:
+        while name is not None and name not in need:
+            need.add(name)
+            name = by_name[name].parent_bone
+    return need
+
+
+def fk_batch(params: np.ndarray, skeleton: Skeleton, bones: Iterable[str] | None = None) -> np.ndarray:
+    """:func:`mvpose.skeleton.forward_kinematics` for a batch: (B, 29) -> (B, 15, 3).
+
+    With ``bones``, only those bones and their ancestors are computed (other joints stay 0).
+    """
+    P = np.asarray(params, float)
+    B = P.shape[0]
+    need = _needed_bones(bones) if bones is not None else None
+    joints = np.zeros((B, len(JOINTS), 3))
+    joints[:, 0] = P[:, 0:3]
+    frames: dict[str, np.ndarray] = {}
+    zero = np.zeros(B)
+    for b in BONES:
+        if need is not None and b.name not in need:
+            continue
+        ang = {"x": zero, "y": zero, "z": zero}
+        for axis, i in zip(b.axes, b.params):
+            ang[axis] = P[:, i]
+        R_local = _rot_xyz(ang["x"], ang["y"], ang["z"])
+        R = R_local if b.parent_bone is None else frames[b.parent_bone] @ R_local
+        frames[b.name] = R
+        joints[:, JOINT_INDEX[b.child]] = joints[:, JOINT_INDEX[b.parent]] + R @ skeleton.offset(b)
+    return joints
+
+
+def stage_base_params(fit) -> list[np.ndarray]:
+    """The 29-vector each stage's search varied, one per stage: the parameters it did not own
+    are those of the initialisation updated by the earlier stages' results (Fig. 7)."""
+    current = np.asarray(fit.init_params, float).copy()
+    out = []
+    for st in fit.stages:
+        out.append(current.copy())
+        idx = list(st.param_index)
+        if idx and np.asarray(st.search.x).size == len(idx):
+            current[idx] = st.search.x
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# Small geometry helpers
+# ------------------------------------------------------------------------------------------
+def ellipse_outline(center, axes, angle_deg, n: int = ELLIPSE_POINTS) -> np.ndarray:
+    """(n + 1, 2) closed outline of an ellipse with full axis lengths ``axes``."""
+    t = np.linspace(0.0, 2 * np.pi, n + 1)
+    a, b = float(axes[0]) / 2, float(axes[1]) / 2
+    th = math.radians(float(angle_deg))
+    c, s = math.cos(th), math.sin(th)
+    x, y = a * np.cos(t), b * np.sin(t)
+    return np.stack([center[0] + c * x - s * y, center[1] + s * x + c * y], axis=1)
+
+
+def _jpeg(img: np.ndarray) -> bytes:
+    a = np.asarray(img)
+    if a.dtype != np.uint8:
+        a = np.clip(a, 0, 255).astype(np.uint8)
+    if a.ndim == 3 and a.shape[2] == 3:
+        a = cv2.cvtColor(a, cv2.COLOR_RGB2BGR)
+    elif a.ndim == 3 and a.shape[2] == 4:
+        a = cv2.cvtColor(a, cv2.COLOR_RGBA2BGR)
+    ok, buf = cv2.imencode(".jpg", a, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    if not ok:  # pragma: no cover - cv2 failure
+        raise ValueError("JPEG encoding failed")
+    return buf.tobytes()
+
+
+def strips_array(segs: np.ndarray) -> pa.Array:
+    """(S, P, 2) points of S strips of P points each as the LineStrip2D arrow column, built
+    with numpy (rerun's own conversion loops over strips in Python: 25 ms per frame here)."""
+    segs = np.ascontiguousarray(segs, dtype=np.float32)
+    S, P = segs.shape[0], segs.shape[1]
+    dtype = rr.components.LineStrip2DBatch._ARROW_DATATYPE
+    flat = pa.array(segs.reshape(-1))
+    inner = pa.FixedSizeListArray.from_arrays(flat, type=dtype.value_type)
+    offsets = pa.array(np.arange(0, S * P + 1, P, dtype=np.int32))
+    return pa.ListArray.from_arrays(offsets, inner, type=dtype)
+
+
+def _as_u8(mask: np.ndarray) -> np.ndarray:
+    """A 0/1 uint8 view (bool masks: no copy) of a mask."""
+    m = np.asarray(mask)
+    if m.dtype == np.bool_:
+        return m.view(np.uint8)
+    return (m > 0).view(np.uint8)
+
+
+def _finite_rows(a: np.ndarray) -> np.ndarray:
+    a = np.asarray(a, float).reshape(-1, a.shape[-1] if np.ndim(a) else 1)
+    return np.all(np.isfinite(a), axis=1)
+
+
+# ------------------------------------------------------------------------------------------
+# The blueprint
+# ------------------------------------------------------------------------------------------
+def default_blueprint(cameras: list[str]) -> rrb.Blueprint:
+    """One 2D view per camera on top; below, the 3D world, the joint errors, the optimiser cost,
+    and the log / description tabs. View names differ from their origins."""
+    cam_views = [
+        rrb.Spatial2DView(
+            origin=f"world/cameras/{c}",
+            name=f"Camera {c}",
+            contents=["$origin/**", f"- world/cameras/{c}/background"],
+        )
+        for c in cameras
+    ]
+    cams = rrb.Grid(*cam_views, grid_columns=min(3, max(1, len(cam_views)))) if len(cam_views) > 3 else rrb.Horizontal(*cam_views)
+    hide_3d = ["+ world/**"]
+    for c in cameras:
+        hide_3d += [f"- world/cameras/{c}/background", f"- world/cameras/{c}/search/**", f"- world/cameras/{c}/contour",
+                    f"- world/cameras/{c}/skin_ellipses", f"- world/cameras/{c}/keypoints"]
+    bottom = rrb.Horizontal(
+        rrb.Spatial3DView(origin="world", name="3D: cameras and skeletons", contents=hide_3d),
+        rrb.TimeSeriesView(origin="errors", name="Joint errors (mm)"),
+        rrb.TimeSeriesView(origin="optimizer", name="Optimiser cost"),
+        rrb.Tabs(
+            rrb.TextLogView(origin="log", name="Run log"),
+            rrb.TextDocumentView(origin="description", name="About this run"),
+        ),
+        column_shares=[3, 3, 2, 2],
+    )
+    return rrb.Blueprint(
+        rrb.Vertical(cams, bottom, row_shares=[3, 2]),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline="frame"),
+        collapse_panels=False,
+    )
+
+
+def annotation_context() -> rr.AnnotationContext:
+    """Limbs (ids 0..8), fine parts (20 + part id), the masks (40, 41) and the two skeletons
+    (50 estimate, 51 ground truth, keypoint id = joint index, connected by the bones)."""
+    classes: list[Any] = []
+    for i, name in LIMBS.items():
+        classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=i, label=name, color=LIMB_COLORS[name])))
+    for i, name in PARTS.items():
+        classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=PART_CLASS_OFFSET + i, label=name, color=part_color(name))))
+    classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=SILHOUETTE_CLASS, label="silhouette", color=SILHOUETTE_COLOR)))
+    classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=SKIN_CLASS, label="skin", color=SKIN_COLOR)))
+    est_kp = [rr.AnnotationInfo(id=i, label=j, color=LIMB_COLORS[JOINT_LIMB[j]]) for i, j in enumerate(JOINTS)]
+    gt_kp = [rr.AnnotationInfo(id=i, label=j) for i, j in enumerate(JOINTS)]
+    pairs = [tuple(int(x) for x in p) for p in BONE_JOINT_PAIRS]
+    classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=ESTIMATE_CLASS, label="estimate", color=ESTIMATE_COLOR),
+                                       keypoint_annotations=est_kp, keypoint_connections=pairs))
+    classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=GROUND_TRUTH_CLASS, label="ground_truth", color=GROUND_TRUTH_COLOR),
+                                       keypoint_annotations=gt_kp, keypoint_connections=pairs))
+    return rr.AnnotationContext(classes)
+
+
+# ------------------------------------------------------------------------------------------
+# The recorder
+# ------------------------------------------------------------------------------------------
+class Recorder:
+    """Writes one run to Rerun. See the module docstring for the entity layout.
+
+    rig: the cameras (:class:`mvpose.cameras.Rig`). save: ``.rrd`` target (written atomically).
+    connect: a viewer's gRPC URL (``rerun+http://HOST:PORT/proxy``; ``""`` for the default).
+    spawn: start a native viewer and stream to it. With none of the three the recorder is a
+    no-op. raw_images: log the images uncompressed instead of JPEG. recording_id: fixed so that
+    two runs compare equal. description_md: Markdown shown in the description view.
+    record_timing: also log wall-clock seconds (``timing/<stage>`` scalars, and in the log
+    lines); off by default because it makes recordings differ between identical runs.
+    """
+
+    def __init__(self, rig, *, save: str | os.PathLike | None = None, connect: str | None = None, spawn: bool = False,
+                 raw_images: bool = False, recording_id: str = "mvpose", description_md: str = "",
+                 app_id: str = "mvpose", record_timing: bool = False):
+        self.rig = rig
+        self.cameras = [c.name for c in rig]
+        self.raw_images = raw_images
+        self.record_timing = record_timing
+        self.description_md = description_md
+        self.target: Path | None = Path(save) if save is not None else None
+        self._tmp: Path | None = None
+        self._done = False
+        self._iteration = 0
+        self._frames = 0
+        self.enabled = bool(save is not None or connect is not None or spawn)
+        self.rec = rr.RecordingStream(app_id, recording_id=recording_id, send_properties=False)
+        self.rec.set_log_time_enabled(False)
+        self.blueprint = default_blueprint(self.cameras)
+        sinks: list[Any] = []
+        if self.target is not None:
+            self.target.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.target.name}.", suffix=".tmp", dir=self.target.parent)
+            os.close(fd)
+            self._tmp = Path(tmp)
+            atexit.register(self._cleanup_tmp)
+            sinks.append(rr.FileSink(str(self._tmp)))
+        if spawn:
+            rr.spawn(connect=False, hide_welcome_screen=True)
+            if connect is None:
+                connect = ""
+        if connect is not None:
+            sinks.append(rr.GrpcSink(connect or None))
+        if sinks:
+            self.rec.set_sinks(*sinks, default_blueprint=self.blueprint)
+        self.mean_error_mm: list[float] = []
+        self._pool = None
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def _cleanup_tmp(self) -> None:
+        if self._tmp is not None and not self._done:
+            with contextlib.suppress(OSError):
+                self._tmp.unlink()
+
+    def _finish(self, keep: bool) -> None:
+        if self._done:
+            return
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+        try:
+            self.rec.flush()
+            self.rec.disconnect()  # drops the file sink: writes the footer and closes the file
+            if self._tmp is not None:
+                if keep:
+                    umask = os.umask(0)
+                    os.umask(umask)
+                    os.chmod(self._tmp, 0o666 & ~umask)  # mkstemp made it 0600
+                    os.replace(self._tmp, self.target)
+                else:
+                    self._tmp.unlink(missing_ok=True)
+        except BaseException:
+            if self._tmp is not None:
+                with contextlib.suppress(OSError):
+                    self._tmp.unlink()
+            raise
+        finally:
+            self._done = True
+
+    def close(self) -> None:
+        """Flush everything; with ``save``, rename the finished file onto the target."""
+        self._finish(keep=True)
+
+    def abort(self, keep: bool = True) -> None:
+        """Stop after an interruption: with ``keep`` the frames so far become a valid file at the
+        target (footer written, then renamed); without it the temporary file is removed."""
+        if not self._done and keep:
+            with contextlib.suppress(Exception):
+                self.rec.log("log", rr.TextLog(f"run interrupted after {self._frames} frame(s)", level=rr.TextLogLevel.WARN))
+        self._finish(keep=keep)
+
+    def __enter__(self) -> "Recorder":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort(keep=exc_type is KeyboardInterrupt)
+
+    # -- setup -------------------------------------------------------------------------------
+    def log_setup(self, rig=None, backgrounds: Mapping[str, np.ndarray] | None = None) -> None:
+        """Static data: world coordinates, annotation context, floor, cameras, backgrounds, description."""
+        rig = rig if rig is not None else self.rig
+        rec = self.rec
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, annotation_context(), static=True)
+        centres = np.array([c.center for c in rig]) if len(rig) else np.zeros((1, 3))
+        mid = centres.mean(axis=0)
+        dist = float(np.median(np.linalg.norm(centres - mid, axis=1))) if len(rig) > 1 else 3.0
+        plane = float(np.clip(0.12 * dist, 0.15, 1.0))
+        # floor grid: 1 m lines covering the cameras' footprint
+        lo = np.floor(np.min(centres[:, :2], axis=0) * 0.6) - 1
+        hi = np.ceil(np.max(centres[:, :2], axis=0) * 0.6) + 1
+        lines = [np.array([[x, lo[1], 0.0], [x, hi[1], 0.0]]) for x in np.arange(lo[0], hi[0] + 1)]
+        lines += [np.array([[lo[0], y, 0.0], [hi[0], y, 0.0]]) for y in np.arange(lo[1], hi[1] + 1)]
+        rec.log("world/floor", rr.LineStrips3D(lines, colors=[(110, 110, 110)], radii=rr.Radius.ui_points(0.5)), static=True)
+        for cam in rig:
+            path = f"world/cameras/{cam.name}"
+            rec.log(
+                path,
+                rr.Transform3D(translation=cam.t, mat3x3=cam.R, relation=rr.TransformRelation.ChildFromParent),
+                rr.Pinhole(image_from_camera=cam.K, resolution=[cam.width, cam.height], camera_xyz=rr.ViewCoordinates.RDF,
+                           image_plane_distance=plane),
+                static=True,
+            )
+            if backgrounds and cam.name in backgrounds and backgrounds[cam.name] is not None:
+                rec.log(f"{path}/background", self._image(backgrounds[cam.name]), static=True)
+        for name in JOINTS:
+            rec.log(f"errors/{name}", rr.SeriesLines(colors=[LIMB_COLORS[JOINT_LIMB[name]]], names=[name], widths=[1.0]), static=True)
+        rec.log("errors/mean", rr.SeriesLines(colors=[(255, 255, 255)], names=["mean"], widths=[3.0]), static=True)
+        for i, (stage, _) in enumerate(STAGES):
+            color = LIMB_COLORS.get(stage, LIMB_COLORS["torso"] if stage == "torso" else (200, 200, 200))
+            rec.log(f"optimizer/{stage}/cost", rr.SeriesLines(colors=[color], names=[f"{stage} cost"]), static=True)
+            rec.log(f"optimizer/{stage}/final_cost", rr.SeriesPoints(colors=[color], names=[f"{stage} final"],
+                                                                     marker_sizes=[3.0]), static=True)
+        rec.log("description", rr.TextDocument(self._description(), media_type=rr.MediaType.MARKDOWN), static=True)
+
+    def _description(self, summary_md: str = "") -> str:
+        md = self.description_md or f"# mvpose run\n\nCameras: {', '.join(self.cameras)}\n"
+        if summary_md:
+            md = md.rstrip() + "\n\n## Summary\n\n" + summary_md.strip() + "\n"
+        md += ("\n\n## Reading this recording\n\nTimelines: `frame` (per frame) and `iteration` (every Nelder-Mead "
+               "iteration of the run, monotonic). Switch to `iteration` to replay the searches: the simplex (faint) "
+               "and the best vertex (magenta) of the current stage in every view, and the cost per stage. "
+               "Wall-clock timings are not in the recording (they would make identical runs differ); see the "
+               "`--summary` JSON.\n")
+        return md
+
+    def _images(self, imgs: list[np.ndarray]) -> list:
+        """Image archetypes for several images; JPEG encoding runs on two threads (cv2 releases the GIL)."""
+        if self.raw_images or len(imgs) < 2:
+            return [self._image(im) for im in imgs]
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(2, thread_name_prefix="mvpose-jpeg")
+        return [rr.EncodedImage(contents=b, media_type=rr.MediaType.JPEG) for b in self._pool.map(_jpeg, imgs)]
+
+    def _image(self, img: np.ndarray):
+        if self.raw_images:
+            return rr.Image(np.ascontiguousarray(img), color_model="RGB" if np.ndim(img) == 3 else "L")
+        return rr.EncodedImage(contents=_jpeg(img), media_type=rr.MediaType.JPEG)
+
+    # -- one frame ---------------------------------------------------------------------------
+    def log_frame(self, frame: int, images: Mapping[str, np.ndarray] | None = None,
+                  features: Mapping[str, Any] | None = None, fit=None, skeleton: Skeleton | None = None,
+                  gt_joints: np.ndarray | None = None, errors_mm: np.ndarray | None = None,
+                  seconds: Mapping[str, float] | None = None, failed: str | None = None,
+                  warnings: Iterable[str] = ()) -> None:
+        """Log everything that exists for one frame (any argument may be None / empty)."""
+        rec = self.rec
+        it0 = self._iteration
+        n_iter = sum(st.search.n_iterations for st in fit.stages) if fit is not None else 0
+        it_end = it0 + n_iter  # results tick: one after the last search iteration
+        self._iteration = it_end + 1
+        self._frames += 1
+
+        rec.set_time("frame", sequence=int(frame))
+        rec.set_time("iteration", sequence=it0)
+        imgs = [(c, im) for c, im in (images or {}).items() if im is not None]
+        for cam_name, arch in zip([c for c, _ in imgs], self._images([im for _, im in imgs])):
+            rec.log(f"world/cameras/{cam_name}/image", arch)
+        for cam_name, vf in (features or {}).items():
+            if vf is not None:
+                self._log_features(f"world/cameras/{cam_name}", vf)
+
+        if fit is not None and skeleton is not None:
+            self._log_search(fit, skeleton, it0)
+
+        rec.set_time("frame", sequence=int(frame))
+        rec.set_time("iteration", sequence=it_end)
+        if fit is not None:
+            self._log_fit_results(fit, skeleton)
+        if gt_joints is not None:
+            g = np.asarray(gt_joints, float)
+            ok = _finite_rows(g)
+            rec.log("world/skeleton/ground_truth",
+                    rr.Points3D(g[ok], class_ids=GROUND_TRUTH_CLASS, keypoint_ids=np.flatnonzero(ok), radii=0.02))
+        mean = None
+        if errors_mm is not None:
+            e = np.asarray(errors_mm, float)
+            for name, v in zip(JOINTS, e):
+                if np.isfinite(v):
+                    rec.log(f"errors/{name}", rr.Scalars(float(v)))
+            if np.isfinite(e).any():
+                mean = float(np.nanmean(e))
+                rec.log("errors/mean", rr.Scalars(mean))
+                self.mean_error_mm.append(mean)
+        if self.record_timing and seconds:
+            for k, v in seconds.items():
+                rec.log(f"timing/{k}", rr.Scalars(float(v)))
+
+        # the log line: deterministic figures only (unless record_timing)
+        if failed:
+            rec.log("log", rr.TextLog(f"frame {frame}: FAILED: {failed}", level=rr.TextLogLevel.ERROR))
+        else:
+            parts = [f"frame {frame}:"]
+            parts.append(f"mean error {mean:.1f} mm" if mean is not None else "no ground truth" if fit is not None else "not fitted")
+            if fit is not None:
+                parts.append(f"{n_iter} iterations, {sum(st.search.n_evals for st in fit.stages)} evaluations")
+            if self.record_timing and seconds:
+                parts.append(f"{sum(seconds.values()):.3f} s")
+            rec.log("log", rr.TextLog(", ".join(parts), level=rr.TextLogLevel.INFO))
+        for w in warnings:
+            rec.log("log", rr.TextLog(f"frame {frame}: {w}", level=rr.TextLogLevel.WARN))
+
+    def _log_features(self, path: str, vf) -> None:
+        rec = self.rec
+        sil = getattr(vf, "silhouette", None)
+        skin = getattr(vf, "skin", None)
+        contour = getattr(vf, "contour", None)
+        if sil is not None and sil.mask is not None:
+            m = np.asarray(sil.mask)
+            rec.log(f"{path}/silhouette", rr.SegmentationImage(_as_u8(m) * np.uint8(SILHOUETTE_CLASS), opacity=0.35))
+        if skin is not None and skin.mask is not None:
+            m = np.asarray(skin.mask)
+            rec.log(f"{path}/skin", rr.SegmentationImage(_as_u8(m) * np.uint8(SKIN_CLASS), opacity=0.55, draw_order=1.5))
+        # keypoints: silhouette keypoints and skin joints
+        names, pts, colors = [], [], []
+        for src, color in ((getattr(sil, "keypoints", None), (255, 255, 0)), (getattr(skin, "joints", None), (0, 255, 255))):
+            for k, v in (src or {}).items():
+                v = np.asarray(v, float).ravel()
+                if v.size == 2 and np.all(np.isfinite(v)):
+                    names.append(k)
+                    pts.append(v)
+                    colors.append(color)
+        if contour is not None:
+            for k, v in (contour.keypoints or {}).items():
+                v = np.asarray(v, float).ravel()
+                if v.size == 2 and np.all(np.isfinite(v)) and k not in names:
+                    names.append(k)
+                    pts.append(v)
+                    colors.append((255, 128, 0))
+        if pts:
+            rec.log(f"{path}/keypoints", rr.Points2D(np.array(pts), labels=names, colors=colors,
+                                                    radii=rr.Radius.ui_points(4.0), show_labels=False, draw_order=30.0))
+        if skin is not None:
+            ells = list(skin.ellipses or ())
+            outlines = [ellipse_outline(e.center, e.axes, e.angle_deg) for e in ells]
+            ends = [np.asarray(e.ends, float).reshape(2, 2) for e in ells]
+            rec.log(
+                f"{path}/skin_ellipses",
+                rr.LineStrips2D(outlines, colors=[(255, 170, 0)], labels=[e.role for e in ells],
+                                radii=rr.Radius.ui_points(1.5), draw_order=20.0),
+                rr.Points2D(np.concatenate(ends) if ends else np.zeros((0, 2)), colors=[(255, 90, 0)],
+                            radii=rr.Radius.ui_points(3.0), draw_order=21.0),
+                rr.DynamicArchetype("mvpose.EllipseParams", components={
+                    "center_x": np.array([e.center[0] for e in ells], np.float64),
+                    "center_y": np.array([e.center[1] for e in ells], np.float64),
+                    "major": np.array([e.axes[0] for e in ells], np.float64),
+                    "minor": np.array([e.axes[1] for e in ells], np.float64),
+                    "angle_deg": np.array([e.angle_deg for e in ells], np.float64),
+                    "area": np.array([e.area for e in ells], np.int64),
+                    "role": [str(e.role) for e in ells],
+                }),
+            )
+        if contour is not None and contour.points is not None and len(contour.points):
+            rec.log(f"{path}/contour", rr.Points2D(np.asarray(contour.points, np.float32),
+                                                   class_ids=np.asarray(contour.labels, np.uint16),
+                                                   radii=rr.Radius.ui_points(1.5), draw_order=10.0))
+
+    def _log_search(self, fit, skeleton: Skeleton, it0: int) -> None:
+        """The Nelder-Mead traces: cost per iteration, and the simplex / best bones per view."""
+        rec = self.rec
+        rec.disable_timeline("frame")
+        bases = stage_base_params(fit)
+        it = it0
+        simplex_cols: dict[str, list] = {c: [] for c in self.cameras}
+        best_cols: dict[str, list] = {c: [] for c in self.cameras}
+        lens_simplex, lens_best, times = [], [], []
+        for st, base in zip(fit.stages, bases):
+            S = np.asarray(st.search.simplices, float)  # (I, n+1, n)
+            I = S.shape[0]
+            if I == 0:
+                continue
+            iters = np.arange(it, it + I, dtype=np.int64)
+            costs = np.asarray(st.search.costs, float)
+            best = costs[:, 0] if costs.ndim == 2 else costs.reshape(I, -1)[:, 0]
+            rec.send_columns(f"optimizer/{st.name}/cost", indexes=[rr.TimeColumn("iteration", sequence=iters)],
+                             columns=rr.Scalars.columns(scalars=best))
+            # poses of every vertex of every iteration
+            V = S.shape[1]
+            P = np.repeat(base[None], I * V, axis=0)
+            P[:, list(st.param_index)] = S.reshape(I * V, -1)
+            J = fk_batch(P, skeleton, st.bones).reshape(I, V, len(JOINTS), 3)
+            pairs = [(JOINT_INDEX[BONES[_bone_index(b)].parent], JOINT_INDEX[BONES[_bone_index(b)].child]) for b in st.bones]
+            seg_idx = np.array(pairs, int).reshape(-1, 2)  # (nb, 2)
+            nb = len(pairs)
+            seg = J[:, :, seg_idx, :]  # (I, V, nb, 2, 3)
+            for cam in self.rig:
+                uv = cam.project(seg).astype(np.float32)  # (I, V, nb, 2, 2)
+                simplex_cols[cam.name].append(uv[:, 1:].reshape(-1, 2, 2))
+                best_cols[cam.name].append(uv[:, 0].reshape(-1, 2, 2))
+            lens_simplex.append(np.full(I, (V - 1) * nb))
+            lens_best.append(np.full(I, nb))
+            times.append(iters)
+            it += I
+        if not times:
+            return
+        times_a = np.concatenate(times)
+        ls = np.concatenate(lens_simplex)
+        lb = np.concatenate(lens_best)
+        for cam in self.cameras:
+            base_path = f"world/cameras/{cam}/search"
+            rec.send_columns(f"{base_path}/simplex", indexes=[rr.TimeColumn("iteration", sequence=times_a)],
+                             columns=rr.LineStrips2D.columns(strips=strips_array(np.concatenate(simplex_cols[cam]))).partition(ls))
+            rec.send_columns(f"{base_path}/best_bone", indexes=[rr.TimeColumn("iteration", sequence=times_a)],
+                             columns=rr.LineStrips2D.columns(strips=strips_array(np.concatenate(best_cols[cam]))).partition(lb))
+        # constant styling, once per entity (static)
+        if not getattr(self, "_search_styled", False):
+            for cam in self.cameras:
+                base_path = f"world/cameras/{cam}/search"
+                rec.log(f"{base_path}/simplex", rr.LineStrips2D.from_fields(colors=[SIMPLEX_COLOR], radii=rr.Radius.ui_points(1.0),
+                                                                            draw_order=40.0), static=True)
+                rec.log(f"{base_path}/best_bone", rr.LineStrips2D.from_fields(colors=[BEST_COLOR], radii=rr.Radius.ui_points(2.5),
+                                                                              draw_order=41.0), static=True)
+            self._search_styled = True
+
+    def _log_fit_results(self, fit, skeleton) -> None:
+        rec = self.rec
+        J = np.asarray(fit.joints, float)
+        ok = _finite_rows(J)
+        rec.log("world/skeleton/estimate", rr.Points3D(J[ok], class_ids=ESTIMATE_CLASS, keypoint_ids=np.flatnonzero(ok), radii=0.025))
+        # projected skeleton per view
+        bone_colors = [LIMB_COLORS[BONE_DRAW_LIMB[b.name]] for b in BONES]
+        pairs = np.array(BONE_JOINT_PAIRS, int)
+        for cam in self.rig:
+            uv = cam.project(J[pairs])  # (14, 2, 2)
+            good = np.all(np.isfinite(uv.reshape(len(pairs), -1)), axis=1)
+            rec.log(f"world/cameras/{cam.name}/skeleton",
+                    rr.LineStrips2D(uv[good].astype(np.float32), colors=[c for c, g in zip(bone_colors, good) if g],
+                                    labels=[b.name for b, g in zip(BONES, good) if g], radii=rr.Radius.ui_points(2.5),
+                                    draw_order=35.0, show_labels=False))
+        # per-stage statistics and the final cost
+        for st in fit.stages:
+            rec.log(f"optimizer/{st.name}", rr.DynamicArchetype("mvpose.StageStats", components={
+                "iterations": np.array([st.search.n_iterations], np.int64),
+                "evaluations": np.array([st.search.n_evals], np.int64),
+                "converged": np.array([bool(st.search.converged)]),
+                "final_cost": np.array([float(st.search.cost)], np.float64),
+            }))
+            if np.isfinite(st.search.cost):
+                rec.log(f"optimizer/{st.name}/final_cost", rr.Scalars(float(st.search.cost)))
+        # final-iteration samples, lines to the nearest boundary points (Fig. 9)
+        by_cam: dict[str, list] = {}
+        for st in fit.stages:
+            for s in st.samples:
+                by_cam.setdefault(s.camera, []).append(s)
+        for cam, samples in by_cam.items():
+            pts = [np.asarray(s.points, np.float32).reshape(-1, 2) for s in samples]
+            n1 = [np.asarray(s.nearest1, np.float32).reshape(-1, 2) for s in samples]
+            n2 = [np.asarray(s.nearest2, np.float32).reshape(-1, 2) for s in samples]
+            P = np.concatenate(pts) if pts else np.zeros((0, 2), np.float32)
+            A = np.concatenate(n1) if n1 else np.zeros((0, 2), np.float32)
+            B = np.concatenate(n2) if n2 else np.zeros((0, 2), np.float32)
+            seg1 = np.stack([P, A], axis=1)
+            seg2 = np.stack([P, B], axis=1)
+            k1 = np.all(np.isfinite(seg1.reshape(len(P), -1)), axis=1)
+            k2 = np.all(np.isfinite(seg2.reshape(len(P), -1)), axis=1)
+            strips = np.concatenate([seg1[k1], seg2[k2]])
+            colors = np.array([SIDE1_COLOR] * int(k1.sum()) + [SIDE2_COLOR] * int(k2.sum()), np.uint8).reshape(-1, 3)
+            rec.log(f"world/cameras/{cam}/search/samples",
+                    rr.Points2D(P, colors=[(255, 255, 255)], radii=rr.Radius.ui_points(2.0), draw_order=45.0),
+                    rr.LineStrips2D(strips, colors=colors, radii=rr.Radius.ui_points(0.75), draw_order=44.0))
+
+    # -- the end -----------------------------------------------------------------------------
+    def log_summary(self, summary: Mapping, markdown_table: str = "") -> None:
+        """Store the summary (static ``summary`` JSON and the description's table), with every
+        wall-clock figure removed (:func:`deterministic_summary`)."""
+        clean = deterministic_summary(dict(summary))
+        text = json.dumps(clean, indent=1, sort_keys=True, allow_nan=True, default=str)
+        self.rec.log("summary", rr.TextDocument(text, media_type=rr.MediaType.TEXT), static=True)
+        md = markdown_table.strip() if markdown_table else ""
+        md = (md + "\n\n" if md else "") + _summary_markdown({k: v for k, v in clean.items() if k not in ("warnings",)})
+        self.rec.log("description", rr.TextDocument(self._description(md), media_type=rr.MediaType.MARKDOWN), static=True)
+
+
+def _bone_index(name: str) -> int:
+    from .skeleton import BONE_INDEX
+
+    return BONE_INDEX[name]
+
+
+# ------------------------------------------------------------------------------------------
+# Reading recordings back (for ``mvpose inspect`` and the snapshot tests)
+# ------------------------------------------------------------------------------------------
+class RecordingReadError(ValueError):
+    """The file is not a readable Rerun recording."""
+
+
+class ChunkData:
+    """One chunk of a recording read back: entity path, static flag, timeline columns (numpy
+    int64 per timeline), component columns (pyarrow, one list entry per row, keyed by
+    ``Archetype:component``), and the rows' ids (for ordering)."""
+
+    __slots__ = ("entity", "static", "times", "columns", "row_ids")
+
+    def __init__(self, entity: str, static: bool, times: dict, columns: dict, row_ids: list):
+        self.entity, self.static, self.times, self.columns, self.row_ids = entity, static, times, columns, row_ids
+
+    @property
+    def num_rows(self) -> int:
+        return len(self.row_ids)
+
+
+def read_recording(path: str | os.PathLike) -> tuple[dict, list[ChunkData]]:
+    """All chunks of the first recording store of an ``.rrd``, plus store info
+    (``application_id``, ``recording_id``, ``blueprints``: number of blueprint stores).
+
+    Raises :class:`RecordingReadError` (one line) when the file cannot be read as a recording.
+    """
+    from rerun.chunk import RrdReader
+
+    p = Path(path)
+    try:
+        reader = RrdReader(p)
+        recs = reader.recordings()
+        if not recs:
+            raise RecordingReadError("holds no recording")
+        n_bp = len(reader.blueprints())
+        chunks = reader.stream(store=recs[0]).to_chunks()
+    except RecordingReadError:
+        raise
+    except Exception as e:  # the bindings raise ValueError / OSError / RuntimeError variants
+        msg = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise RecordingReadError(f"not a readable Rerun recording ({msg})") from None
+    out = []
+    for ch in chunks:
+        rb = ch.to_record_batch()
+        tl = set(ch.timeline_names)
+        times, cols, rows = {}, {}, []
+        for i, f in enumerate(rb.schema):
+            col = rb.column(i)
+            if f.name == "rerun.controls.RowId":
+                rows = [bytes(x) for x in col.to_pylist()]
+            elif f.name in tl:
+                times[f.name] = np.asarray(col.to_numpy(zero_copy_only=False), dtype=np.int64)
+            else:
+                cols[f.name] = col
+        if not rows:
+            rows = list(range(rb.num_rows))
+        out.append(ChunkData(ch.entity_path, bool(ch.is_static), times, cols, rows))
+    info = {"application_id": recs[0].application_id, "recording_id": recs[0].recording_id, "blueprints": n_bp}
+    return info, out
+
+
+def entity_rows(chunks: list[ChunkData], entity: str, column: str, timeline: str = "frame") -> list[tuple[int | None, Any]]:
+    """(time on ``timeline`` or None for static, row value as Python) of one column of one
+    entity, in logging order."""
+    ent = "/" + entity.lstrip("/")
+    rows = []
+    for ch in chunks:
+        if ch.entity != ent or column not in ch.columns:
+            continue
+        vals = ch.columns[column].to_pylist()
+        t = ch.times.get(timeline)
+        for k, v in enumerate(vals):
+            if v is None:
+                continue
+            rows.append((ch.row_ids[k], None if t is None else int(t[k]), v))
+    rows.sort(key=lambda r: r[0])
+    return [(t, v) for _, t, v in rows]
+
+
+def _flat_numpy(value) -> np.ndarray:
+    """Flatten a pyarrow (nested list / fixed-size list) scalar or array to a 1-D numpy array."""
+    arr = value.values if isinstance(value, pa.Scalar) else value
+    if arr is None:
+        return np.zeros(0)
+    while pa.types.is_list(arr.type) or pa.types.is_large_list(arr.type) or pa.types.is_fixed_size_list(arr.type):
+        arr = arr.flatten()
+    return arr.to_numpy(zero_copy_only=False)
+
+
+def entity_arrays(chunks: list[ChunkData], entity: str, column: str, timeline: str = "frame") -> list[tuple[int | None, np.ndarray]]:
+    """Like :func:`entity_rows` but each row's value flattened to a 1-D numpy array (fast for
+    images and point clouds; reshape to (-1, 2) / (-1, 3) / (h, w) as the archetype says)."""
+    ent = "/" + entity.lstrip("/")
+    rows = []
+    for ch in chunks:
+        if ch.entity != ent or column not in ch.columns:
+            continue
+        col = ch.columns[column]
+        t = ch.times.get(timeline)
+        for k in range(len(col)):
+            if not col[k].is_valid:
+                continue
+            rows.append((ch.row_ids[k], None if t is None else int(t[k]), _flat_numpy(col[k])))
+    rows.sort(key=lambda r: r[0])
+    return [(t, v) for _, t, v in rows]

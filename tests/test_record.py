@@ -1,0 +1,319 @@
+"""The recorder: entity layout, blueprint, determinism, atomic files, inspect, size/speed, snapshots.
+
+Built on synthetic inputs (tests/fake_run.py) so it does not depend on the other stages; the
+real pipeline's snapshot runs when ``mvpose.pipeline`` is importable.
+
+Regenerate the snapshots: ``MVPOSE_UPDATE_SNAPSHOTS=1 python -m pytest tests/test_record.py -q``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import fake_run  # noqa: E402
+import snapshot_tools  # noqa: E402
+from mvpose import record  # noqa: E402
+from mvpose.errors import InputError  # noqa: E402
+from mvpose.inspect import format_inspect, inspect, print_inspect  # noqa: E402
+from mvpose.skeleton import Skeleton, forward_kinematics, standing_params  # noqa: E402
+
+RERUN = shutil.which("rerun", path=os.path.dirname(sys.executable)) or shutil.which("rerun")
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _record(path, frames=3, iterations=12, size=(320, 240), perturb=None, **kw):
+    rig = fake_run.make_rig(3, size)
+    rec = record.Recorder(rig, save=path, description_md="# test run\n", **kw)
+    times = fake_run.run_fake(rec, rig, frames=frames, iterations=iterations, perturb=perturb)
+    rec.close()
+    return times
+
+
+@pytest.fixture(scope="module")
+def small_rrd(tmp_path_factory):
+    p = tmp_path_factory.mktemp("rec") / "small.rrd"
+    _record(p)
+    return p
+
+
+def test_fk_batch_matches_forward_kinematics():
+    sk = Skeleton.default(1.8)
+    rng = np.random.default_rng(3)
+    P = standing_params(sk)[None] + rng.normal(0, 0.4, (20, 29))
+    J = record.fk_batch(P, sk)
+    for p, j in zip(P, J):
+        np.testing.assert_allclose(j, forward_kinematics(p, sk), atol=1e-12)
+    # restricted to one chain: the chain's joints agree
+    Jl = record.fk_batch(P, sk, ("left_forearm",))
+    idx = [0, 7, 9, 10, 11]  # pelvis, neck, left shoulder, elbow, hand
+    np.testing.assert_allclose(Jl[:, idx], J[:, idx], atol=1e-12)
+
+
+def test_entity_layout_matches_table(small_rrd):
+    info = inspect(small_rrd)
+    assert info["unknown_entities"] == []
+    table = {p: a for p, a, _ in record.entity_table()}
+    assert set(info["table"]) == set(table), set(table) ^ set(info["table"])
+    for path, e in info["entities"].items():
+        allowed = {x.strip() for x in table[e["pattern"]].replace(" or ", ", ").split(",")}
+        assert set(e["archetypes"]) <= allowed, (path, e["archetypes"], allowed)
+    assert info["frames"] == 3 and info["frame_range"] == [0, 2]
+    assert sorted(info["cameras"]) == ["cam0", "cam1", "cam2"]
+    assert info["cameras"]["cam0"]["resolution"] == [320, 240]
+    # the docstring table lists the same patterns
+    for p, _, _ in record.entity_table():
+        assert f"``{p}``" in record.__doc__, p
+    text = format_inspect(info)
+    assert "world/cameras/<cam>/search/simplex" in text and "mean joint error" in text
+
+
+def test_only_record_imports_rerun():
+    offenders = [str(f.relative_to(ROOT)) for f in (ROOT / "mvpose").rglob("*.py")
+                 if f.name != "record.py" and any(l.strip().startswith(("import rerun", "from rerun"))
+                                                  for l in f.read_text(encoding="utf-8").splitlines())]
+    assert offenders == []
+
+
+def test_iteration_timeline_is_monotonic(small_rrd):
+    _, chunks = record.read_recording(small_rrd)
+    ticks = []
+    for st in ("torso", "head", "left_arm"):
+        ticks += [t for t, _ in record.entity_rows(chunks, f"optimizer/{st}/cost", "Scalars:scalars", "iteration") if t is not None]
+    assert len(ticks) == len(set(ticks)) == 3 * 3 * 12
+    frames = record.entity_rows(chunks, "log", "TextLog:text", "iteration")
+    its = [t for t, _ in frames]
+    assert its == sorted(its)
+    # images sit at the start of their frame on the iteration timeline, results after the searches
+    img = [t for t, _ in record.entity_rows(chunks, "world/cameras/cam0/image", "EncodedImage:media_type", "iteration")]
+    est = [t for t, _ in record.entity_rows(chunks, "world/skeleton/estimate", "Points3D:keypoint_ids", "iteration")]
+    assert img == [0, 73, 146] and est == [72, 145, 218]
+
+
+def test_blueprint_embedded_with_named_views(small_rrd):
+    from rerun.chunk import RrdReader
+
+    r = RrdReader(small_rrd)
+    assert len(r.blueprints()) == 1
+    names, origins = [], []
+    for ch in r.stream(store=r.blueprints()[0]).to_chunks():
+        rb = ch.to_record_batch()
+        for f in rb.schema:
+            if f.name == "ViewBlueprint:display_name":
+                names += [v[0] for v in rb.column(f.name).to_pylist() if v]
+            if f.name.endswith(":space_origin"):
+                origins += [v[0] for v in rb.column(f.name).to_pylist() if v]
+    assert {"Camera cam0", "Camera cam1", "Camera cam2", "3D: cameras and skeletons", "Joint errors (mm)",
+            "Optimiser cost", "Run log", "About this run"} <= set(names), names
+    assert not set(names) & set(origins)
+
+
+@pytest.mark.skipif(RERUN is None, reason="rerun CLI not found")
+def test_deterministic_and_valid(tmp_path):
+    a, b = tmp_path / "a.rrd", tmp_path / "b.rrd"
+    _record(a)
+    _record(b)
+    for p in (a, b):
+        r = subprocess.run([RERUN, "rrd", "verify", str(p)], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+    r = subprocess.run([RERUN, "rrd", "compare", "--unordered", str(a), str(b)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+@pytest.mark.skipif(RERUN is None, reason="rerun CLI not found")
+def test_timing_never_enters_the_recording(tmp_path):
+    """Different wall-clock seconds and summaries with times still give equal recordings."""
+    paths = []
+    for k, secs in enumerate((0.1, 7.5)):
+        p = tmp_path / f"t{k}.rrd"
+        rig = fake_run.make_rig(2, (160, 120))
+        rec = record.Recorder(rig, save=p)
+        rec.log_setup(rig)
+        rec.log_frame(0, {}, seconds={"features": secs}, warnings=())
+        rec.log_summary({"frames": 1, "seconds_per_frame": {"total": secs}, "x": {"fit_seconds": secs, "total_time": secs,
+                                                                                    "error_mm": 3.0}})
+        rec.close()
+        paths.append(p)
+    r = subprocess.run([RERUN, "rrd", "compare", "--unordered", *map(str, paths)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    s = inspect(paths[0])["summary"]
+    assert s == {"frames": 1, "x": {"error_mm": 3.0}}
+
+
+def test_deterministic_summary_rule():
+    s = {"seconds_per_frame": 1, "seconds_per_frame_detail": {}, "error_mm": {"mean": 2}, "fps": 3, "wall_time": 4,
+         "timing": 5, "interrupted": False, "frames": 2, "stage_time_s": 1, "times": [1]}
+    assert record.deterministic_summary(s) == {"error_mm": {"mean": 2}, "interrupted": False, "frames": 2}
+
+
+def test_close_is_atomic(tmp_path):
+    target = tmp_path / "out.rrd"
+    rig = fake_run.make_rig(2, (160, 120))
+    rec = record.Recorder(rig, save=target)
+    rec.log_setup(rig)
+    rec.log_frame(0, {c.name: np.zeros((120, 160, 3), np.uint8) for c in rig})
+    assert not target.exists()  # only the hidden temporary exists while recording
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".out.rrd.")]
+    rec.close()
+    assert target.is_file() and inspect(target)["frames"] == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["out.rrd"]
+    assert (target.stat().st_mode & 0o777) != 0o600
+
+
+def test_abort_keeps_valid_file_or_removes_it(tmp_path):
+    rig = fake_run.make_rig(2, (160, 120))
+    kept = tmp_path / "kept.rrd"
+    rec = record.Recorder(rig, save=kept)
+    rec.log_setup(rig)
+    for f in range(2):
+        rec.log_frame(f, {c.name: np.zeros((120, 160, 3), np.uint8) for c in rig})
+    rec.abort()
+    info = inspect(kept)
+    assert info["frames"] == 2
+    gone = tmp_path / "gone.rrd"
+    rec = record.Recorder(rig, save=gone)
+    rec.log_setup(rig)
+    rec.abort(keep=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept.rrd"]
+
+
+def test_crash_never_leaves_a_file_at_the_target(tmp_path):
+    target = tmp_path / "crash.rrd"
+    code = textwrap.dedent(f"""
+        import sys, os, numpy as np
+        sys.path.insert(0, {str(ROOT)!r}); sys.path.insert(0, {str(ROOT / 'tests')!r})
+        import fake_run
+        from mvpose.record import Recorder
+        rig = fake_run.make_rig(2, (160, 120))
+        rec = Recorder(rig, save={str(target)!r})
+        rec.log_setup(rig)
+        rec.log_frame(0, {{c.name: np.zeros((120, 160, 3), np.uint8) for c in rig}})
+        os._exit(3) if sys.argv[1] == "hard" else (_ for _ in ()).throw(RuntimeError("boom"))
+    """)
+    for mode in ("hard", "exception"):
+        r = subprocess.run([sys.executable, "-c", code, mode], capture_output=True, text=True)
+        assert r.returncode != 0
+        assert not target.exists(), mode
+    # an uncaught exception runs atexit: the temporary is cleaned up as well
+    leftovers = [p for p in tmp_path.iterdir()]
+    assert len(leftovers) <= 1  # the os._exit one may stay behind as a hidden .crash.rrd.*.tmp
+    assert all(p.name.startswith(".crash.rrd.") for p in leftovers)
+
+
+@pytest.mark.parametrize("content", [b"", os.urandom(5000), b"RRF2" + os.urandom(200)])
+def test_inspect_rejects_non_recordings(tmp_path, content):
+    p = tmp_path / "bad.rrd"
+    p.write_bytes(content)
+    with pytest.raises(InputError) as e:
+        inspect(p)
+    msg = str(e.value)
+    assert str(p) in msg and "\n" not in msg
+
+
+def test_inspect_rejects_missing_and_folders(tmp_path):
+    for p in (tmp_path / "nope.rrd", tmp_path):
+        with pytest.raises(InputError) as e:
+            print_inspect(p)
+        assert str(p) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_summary_readable_by_inspect(small_rrd, capsys):
+    info = print_inspect(small_rrd)
+    out = capsys.readouterr().out
+    assert info["summary"]["frames"] == 3 and "seconds_per_frame" not in info["summary"]
+    assert "mean joint error" in out and "embedded default blueprint: yes" in out
+
+
+def test_size_and_speed_at_1080p(tmp_path):
+    """3 cameras at 1920x1080 with 150 NM iterations per stage: the size of 50 frames is
+    extrapolated from 8 (plus the static part) and must stay under 100 MB; logging a frame must
+    cost well under 0.1 s (measured: ~0.03-0.05 s on an idle 2-core machine)."""
+    p = tmp_path / "hd.rrd"
+    n = 8
+    times = _record(p, frames=n, iterations=150, size=(1920, 1080))
+    size = p.stat().st_size
+    per_frame = size / n
+    est_50 = per_frame * 50
+    print(f"\n1080p x3: {size / 1e6:.1f} MB for {n} frames -> {est_50 / 1e6:.0f} MB for 50; "
+          f"log_frame median {np.median(times) * 1000:.0f} ms, max {np.max(times) * 1000:.0f} ms")
+    assert est_50 < 100e6
+    assert np.median(times) < 0.1 * max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
+
+
+# -- snapshots ---------------------------------------------------------------------------------
+def test_snapshot_fake_run(small_rrd):
+    snapshot_tools.check_snapshot("fake_run", snapshot_tools.extract(small_rrd))
+
+
+def test_snapshot_catches_a_perturbed_array(small_rrd, tmp_path):
+    """A recording with one perturbed logged array differs from the snapshot: a silhouette with
+    one pixel flipped (exact hash), and an ellipse moved by half a pixel (beyond the tolerance)."""
+    expected = snapshot_tools.extract(small_rrd)
+
+    def flip_pixel(frame, cam, vf):
+        if frame == 1 and cam == "cam2":
+            m = vf.silhouette.mask.copy()
+            m[5, 5] = ~m[5, 5]
+            vf = dataclasses.replace(vf, silhouette=dataclasses.replace(vf.silhouette, mask=m))
+        return vf
+
+    def move_ellipse(frame, cam, vf):
+        if frame == 2 and cam == "cam0":
+            e = vf.skin.ellipses[0]
+            e2 = dataclasses.replace(e, center=e.center + [0.5, 0.0])
+            vf = dataclasses.replace(vf, skin=dataclasses.replace(vf.skin, ellipses=(e2,)))
+        return vf
+
+    for name, fn, where in (("pixel", flip_pixel, "views.cam2.1.silhouette"), ("ellipse", move_ellipse, "views.cam0.2.ellipses[0].center_x")):
+        p = tmp_path / f"{name}.rrd"
+        _record(p, perturb=fn)
+        diffs = snapshot_tools.compare(snapshot_tools.extract(p), expected)
+        assert diffs and all(d.startswith(where) for d in diffs), diffs
+    # and the perturbation of an extracted copy is caught too, while float32 noise is not
+    actual = snapshot_tools.extract(small_rrd)
+    est = actual["joints"]["estimate"]["0"]["pelvis"]
+    est[2] += 1e-7
+    assert snapshot_tools.compare(actual, expected) == []
+    est[2] += 0.01
+    assert snapshot_tools.compare(actual, expected) == ["joints.estimate.0.pelvis[2]: "
+                                                        + snapshot_tools.compare(actual, expected)[0].split(": ", 1)[1]]
+
+
+def _pipeline():
+    try:
+        from mvpose import pipeline  # noqa: F401
+        return pipeline
+    except Exception as e:  # not landed yet, or its stages are missing
+        pytest.skip(f"mvpose.pipeline not available yet ({type(e).__name__}: {e})")
+
+
+def test_snapshot_pipeline_small_sequence(tmp_path):
+    """The real pipeline on a short synthetic sequence, recorded and compared with its snapshot."""
+    pipeline = _pipeline()
+    if not hasattr(pipeline, "RunOptions") or not hasattr(pipeline, "run"):
+        pytest.skip("mvpose.pipeline has no RunOptions / run yet")
+    opts = _small_options(pipeline, tmp_path / "pipe.rrd")
+    try:
+        pipeline.run(opts)
+    except ImportError as e:
+        pytest.skip(f"a pipeline stage is not there yet: {e}")
+    snapshot_tools.check_snapshot("pipeline_small", snapshot_tools.extract(tmp_path / "pipe.rrd"))
+
+
+def _small_options(pipeline, save):
+    fields = {f.name for f in dataclasses.fields(pipeline.RunOptions)}
+    kw = {"save": save}
+    for k, v in (("frames", 3), ("n_frames", 3), ("width", 480), ("height", 270), ("threads", 1)):
+        if k in fields:
+            kw[k] = v
+    return pipeline.RunOptions(**kw)

@@ -32,8 +32,8 @@ objective:
     weight of a joint-limit penalty: ``limits * N * violation`` (violation in degrees, of the
     stage's parameters against :data:`mvpose.skeleton.JOINT_LIMITS`).
 ``anchors``
-    weight of a weak prior pulling joints towards 2D keypoints of the views (feet, hands, head
-    from the skin ellipses, root from the silhouette centroid): ``anchors * N * sum_c rho(e_c)``
+    weight of a weak prior pulling joints towards 2D keypoints of the views (feet, hands from
+    the skin ellipses, the crown from the silhouette top, root from the silhouette centroid): ``anchors * N * sum_c rho(e_c)``
     with ``e_c`` the pixel distance of the projected joint to the nearest candidate keypoint and
     ``rho`` a robust (capped) distance.
 ``min_side_ratio``
@@ -86,15 +86,14 @@ class ObjectiveConfig:
 #: points (so unassigned pairs such as ``foot_a`` / ``foot_b`` are handled as candidates).
 ANCHOR_KEYPOINTS: dict[str, tuple[tuple[str, ...], ...]] = {
     "pelvis": (("root",),),
-    "head": (("head",),),
-    "neck": (("neck",),),
+    "head": (("head_top",), ("head",)),
     "left_ankle": (("left_foot",), ("foot_a", "foot_b")),
     "right_ankle": (("right_foot",), ("foot_a", "foot_b")),
     "left_hand": (("left_hand",), ("hand_a", "hand_b")),
     "right_hand": (("right_hand",), ("hand_a", "hand_b")),
 }
 #: Relative weight of each anchor (the silhouette centroid is a crude root estimate).
-ANCHOR_WEIGHT: dict[str, float] = {"pelvis": 0.3, "head": 1.0, "neck": 0.5, "left_ankle": 1.0, "right_ankle": 1.0,
+ANCHOR_WEIGHT: dict[str, float] = {"pelvis": 0.3, "head": 1.0, "left_ankle": 1.0, "right_ankle": 1.0,
                                    "left_hand": 1.0, "right_hand": 1.0}
 
 

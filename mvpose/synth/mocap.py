@@ -112,6 +112,48 @@ def joints_from_bvh(motion: Motion, fps: float = 25.0, drop_first: bool = True, 
     return out
 
 
+def clip_height(joints: np.ndarray) -> float:
+    """Standing height (m) that makes the default skeleton's legs as long as the clip's.
+
+    Uses the mean hip-to-ankle length over the clip and the default proportions of thigh and shin.
+    """
+    from ..skeleton import DEFAULT_PROPORTIONS, JOINT_INDEX as J
+
+    legs = []
+    for side in ("left", "right"):
+        h, k, a = J[f"{side}_hip"], J[f"{side}_knee"], J[f"{side}_ankle"]
+        legs.append(np.linalg.norm(joints[:, k] - joints[:, h], axis=-1) + np.linalg.norm(joints[:, a] - joints[:, k], axis=-1))
+    leg = float(np.mean(legs))
+    return leg / (DEFAULT_PROPORTIONS["left_thigh"] + DEFAULT_PROPORTIONS["left_shin"])
+
+
+def retarget(joints: np.ndarray, height: float | None = None) -> np.ndarray:
+    """Move the clip onto the default skeleton's proportions, keeping every bone's direction.
+
+    The cgspeed conversion of the CMU clips has a trunk and neck about 60 % of anthropometric
+    length (pelvis to lower neck 0.25 m for a 1.65 m subject) and a very short hand. Retargeting
+    keeps the captured motion (root trajectory and every bone's direction per frame) and gives
+    each bone the length of :meth:`mvpose.skeleton.Skeleton.default` at the subject's height
+    (from the clip's leg length), so the rendered person has standard human proportions.
+
+    joints: (T, 15, 3) metres. height: standing height (default: :func:`clip_height`).
+    Returns (T, 15, 3).
+    """
+    from ..skeleton import BONES, JOINT_INDEX as J, Skeleton
+
+    sk = Skeleton.default(clip_height(joints) if height is None else height)
+    out = np.array(joints, float, copy=True)
+    for b in BONES:
+        p, c = J[b.parent], J[b.child]
+        d = joints[:, c] - joints[:, p]
+        d /= np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
+        out[:, c] = out[:, p] + d * float(np.linalg.norm(sk.offset(b)))
+    # keep the lowest ankle of the clip on the same height as before
+    dz = joints[:, [J["left_ankle"], J["right_ankle"]], 2].min() - out[:, [J["left_ankle"], J["right_ankle"]], 2].min()
+    out[..., 2] += dz
+    return out
+
+
 def load_walk(path: str | Path | None = None, fps: float = 25.0) -> np.ndarray:
     """Joints (T, 15, 3) of a BVH clip (the shipped walk by default), centred, metres."""
     return joints_from_bvh(load_bvh(path or default_motion_path()), fps=fps)

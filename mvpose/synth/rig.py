@@ -17,7 +17,7 @@ DEFAULT_CAMERAS: tuple[str, ...] = ("cam3", "cam5", "cam7")
 #: The capture volume the default focal length keeps in view: x half width, y half length,
 #: height (metres). The shipped walk travels ~4.3 m along Y (centred, joints within |y| < 2.34 m);
 #: joints within |x| < 0.31 m; a person up to 1.9 m tall.
-WALK_VOLUME = (0.4, 2.4, 1.9)
+WALK_VOLUME = (0.45, 1.6, 1.9)
 
 
 def volume_points(volume=WALK_VOLUME, n: int = 9) -> np.ndarray:

@@ -29,7 +29,7 @@ from ..errors import InputError
 from ..io.atomic import write_bytes, write_text
 from ..skeleton import JOINTS, N_JOINTS
 from .bvh import load_bvh
-from .mocap import default_motion_path, joints_from_bvh
+from .mocap import default_motion_path, joints_from_bvh, retarget
 from .render import Appearance, Rendered, background_plate, render_view
 from .rig import DEFAULT_CAMERAS, studio_rig
 
@@ -48,10 +48,13 @@ class SynthOptions:
     noise: sensor noise sigma, grey levels. seed: seeds the noise and the backdrop texture.
     select: names of the cameras to keep (None = all). distortion: lens distortion
     coefficients (k1, k2, p1, p2[, k3]) applied to every camera (empty = none).
+    fps: frame rate the clip is resampled to (25 = i3DPost; higher gives longer sequences).
+    proportions: "standard" retargets the clip onto the default skeleton's proportions at the
+    subject's height (see :func:`mvpose.synth.mocap.retarget`); "clip" keeps the BVH's own.
     """
 
     motion: Path | None = None
-    frames: tuple[int, int, int] = (0, 50, 1)
+    frames: tuple[int, int, int] = (18, 68, 1)
     cameras: int = 8
     size: tuple[int, int] = (1920, 1080)
     radius: float = 4.0
@@ -62,6 +65,8 @@ class SynthOptions:
     seed: int = 0
     select: tuple[str, ...] | None = None
     distortion: tuple[float, ...] = ()
+    fps: float = FPS
+    proportions: str = "standard"
 
     def appearance(self) -> Appearance:
         try:
@@ -90,7 +95,13 @@ class SyntheticSequence:
         o = options or SynthOptions()
         self.options = o
         self.motion_path = Path(o.motion) if o.motion is not None else default_motion_path()
-        clip = joints_from_bvh(load_bvh(self.motion_path), fps=FPS)
+        if o.proportions not in ("standard", "clip"):
+            raise InputError(f"proportions must be 'standard' or 'clip', got {o.proportions!r}")
+        if not 1.0 <= float(o.fps) <= 120.0:
+            raise InputError(f"fps must lie in 1..120, got {o.fps!r}")
+        clip = joints_from_bvh(load_bvh(self.motion_path), fps=float(o.fps))
+        if o.proportions == "standard":
+            clip = retarget(clip)
         T = clip.shape[0]
         try:
             start, stop, step = (int(v) for v in o.frames)
@@ -99,7 +110,7 @@ class SyntheticSequence:
         if step < 1 or start < 0 or stop > T or start >= stop:
             raise InputError(
                 f"{self.motion_path.name}: frames {start}:{stop}:{step} out of range; the clip has {T} frames "
-                f"at {FPS:g} fps (0..{T - 1})"
+                f"at {float(o.fps):g} fps (0..{T - 1})"
             )
         self.frame_ids: list[int] = list(range(start, stop, step))
         self.joints: np.ndarray = clip[self.frame_ids]

@@ -39,8 +39,9 @@ class FeatureConfig:
         min_area_fraction 0.0005 (of the image: smaller is "no person").
         foot_band 0.10, knee_height 0.27, knee_band 0.04 (height): keypoint rectangles.
     Skin
-        skin_threshold 0.0: on L = log(H/h) (0 = equal likelihood of skin and non-skin colour,
-            i.e. the Bayes decision for equal priors); skin_min_area 150 full-resolution pixels;
+        skin_threshold 1.0: on L = log(H/h) (0 would be equal likelihood of skin and non-skin,
+            the Bayes decision for equal priors; 1.0 asks for e times more skin evidence); skin_min_area 150 full-resolution pixels; skin_scale 1.0: resolution of the skin test (inside the
+            silhouette's bounding box only);
         skin_dilate_px 6 (full resolution): the silhouette is dilated by this before restricting
             skin to it; hand_inset 0.2 (of the ellipse's major axis); face_max_drop 0.25 (height).
     Contour
@@ -64,7 +65,8 @@ class FeatureConfig:
     foot_band: float = 0.10
     knee_height: float = 0.27
     knee_band: float = 0.04
-    skin_threshold: float = 0.0
+    skin_threshold: float = 1.0
+    skin_scale: float = 1.0
     skin_min_area: int = 150
     skin_dilate_px: int = 6
     hand_inset: float = 0.2
@@ -81,7 +83,7 @@ class FeatureConfig:
         return {n: getattr(self, n) for n in names}
 
     def skin_kwargs(self) -> dict:
-        return dict(threshold=self.skin_threshold, min_area=self.skin_min_area, working_scale=self.working_scale,
+        return dict(threshold=self.skin_threshold, min_area=self.skin_min_area, working_scale=self.skin_scale,
                     dilate_px=self.skin_dilate_px, hand_inset=self.hand_inset, face_max_drop=self.face_max_drop)
 
     def contour_kwargs(self) -> dict:

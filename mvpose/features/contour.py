@@ -158,6 +158,44 @@ def _dist_to_segments(X: np.ndarray, segs: list[tuple[np.ndarray, np.ndarray]]) 
     return d
 
 
+_PRIOR_LIMBS = {
+    "head": (("neck", "head"),), "torso": (("pelvis", "neck"),),
+    "left_arm": (("left_shoulder", "left_elbow"), ("left_elbow", "left_hand")),
+    "right_arm": (("right_shoulder", "right_elbow"), ("right_elbow", "right_hand")),
+    "left_leg": (("left_hip", "left_knee"), ("left_knee", "left_ankle")),
+    "right_leg": (("right_hip", "right_knee"), ("right_knee", "right_ankle")),
+}
+#: capsule radii as fractions of the projected torso length (pelvis to neck)
+_PRIOR_RADII = {"head": 0.22, "torso": 0.33, "left_arm": 0.10, "right_arm": 0.10, "left_leg": 0.14, "right_leg": 0.14}
+
+
+def _prior_labels(c: np.ndarray, prior: dict | None) -> np.ndarray | None:
+    """Limb ids of contour pixels from the nearest predicted limb capsule, or None when the
+    prior lacks joints."""
+    if not prior:
+        return None
+    P = {k: np.asarray(v, float) for k, v in prior.items() if v is not None}
+    need = {j for segs in _PRIOR_LIMBS.values() for s in segs for j in s}
+    if not need <= set(P) or not all(np.all(np.isfinite(P[j])) for j in need):
+        return None
+    tl = float(np.linalg.norm(P["neck"] - P["pelvis"]))
+    if tl < 2:
+        return None
+    X = c.astype(float)
+    names = list(_PRIOR_LIMBS)
+    D = np.stack([_dist_to_segments(X, [(P[a], P[b]) for a, b in _PRIOR_LIMBS[n]]) - _PRIOR_RADII[n] * tl for n in names])
+    lab = np.array([LIMB_ID[n] for n in names], np.uint8)[np.argmin(D, 0)]
+    # majority filter along the contour (closed), window ~ 2% of the contour
+    w = max(3, (len(c) // 50) | 1)
+    ids = np.unique(lab)
+    pad = w // 2
+    votes = []
+    for i in ids:
+        v = np.concatenate([(lab == i)[-pad:], lab == i, (lab == i)[:pad]]).astype(float)
+        votes.append(np.convolve(v, np.ones(w), mode="valid"))
+    return ids[np.argmax(np.stack(votes), 0)]
+
+
 def label_segments(silhouette: Silhouette, skin: Skin | None = None, prior: dict | None = None, *,
                    hand_radius: float = 0.055, min_armpit_depth: float = 0.03, hip_offset: float = 0.05,
                    neck_range=(0.07, 0.22)) -> ContourLabels:
@@ -293,6 +331,22 @@ def label_segments(silhouette: Silhouette, skin: Skin | None = None, prior: dict
             put(allpos, f"{leg_map['a']}_leg")
         for nm in ("left_leg", "right_leg"):
             sides[nm] = LimbSides(nm, c[la].astype(float), c[lb].astype(float), False)
+
+    # with a full prior: each contour pixel takes the limb whose predicted bones (as capsules)
+    # are nearest; the labelled runs are the segments, arms not separated geometrically get
+    # their sides from their runs (split at the point farthest from the shoulder)
+    PR = _prior_labels(c, prior)
+    if PR is not None:
+        labels[:] = PR
+        for side in ("left", "right"):
+            nm = f"{side}_arm"
+            if not sides[nm].visible:
+                pos = np.flatnonzero(labels == LIMB_ID[nm])
+                P = {k: np.asarray(v, float) for k, v in prior.items()}
+                if pos.size >= 6:
+                    d = np.linalg.norm(c[pos] - P[f"{side}_shoulder"][None], axis=1)
+                    j = int(np.argmax(d))
+                    sides[nm] = LimbSides(nm, c[pos[:j + 1]].astype(float), c[pos[j:]].astype(float), True)
 
     # hands from skin
     if skin is not None and skin.mask is not None and skin.mask.any() and height > 0:

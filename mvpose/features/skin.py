@@ -119,11 +119,25 @@ def load_default() -> SkinModel:
 
 
 # -- training ------------------------------------------------------------------------------
-def train_from_uci(path, smooth_sigma: float = 1.0, eps: float = 1e-6) -> SkinModel:
+#: Brightness factors of the shading augmentation of the skin samples (see train_from_uci).
+SHADES = (0.45, 0.55, 0.7, 0.85, 1.0, 1.1)
+
+
+def _shade(rgb: np.ndarray, shades) -> np.ndarray:
+    out = [np.clip(np.rint(rgb.astype(np.float64) * f), 0, 255).astype(np.uint8) for f in shades]
+    return np.concatenate(out)
+
+
+def train_from_uci(path, smooth_sigma: float = 1.0, eps: float = 1e-6, shades=SHADES) -> SkinModel:
     """Histograms from the UCI Skin Segmentation text file.
 
     The file's header says ``r,g,b,skin`` but the columns are **B, G, R, label** (the order of
     the original UCI file), and label 1 = skin, 2 = non-skin.
+
+    ``shades``: photometric augmentation of the skin samples. The UCI skin pixels come from
+    frontally lit face photographs; on a body under studio light, shading and darker skin tones
+    scale RGB multiplicatively, so each skin sample is also counted at these brightness factors
+    (an empty tuple or (1.0,) trains on the raw samples only).
     """
     path = Path(path)
     if not path.is_file():
@@ -140,7 +154,10 @@ def train_from_uci(path, smooth_sigma: float = 1.0, eps: float = 1e-6) -> SkinMo
     lab = data[:, 3]
     if not (lab == 1).any() or not (lab == 2).any():
         raise InputError(f"{path}: needs both skin (1) and non-skin (2) rows")
-    return SkinModel.from_pixels(rgb[lab == 1], rgb[lab == 2], smooth_sigma, eps)
+    sk = rgb[lab == 1]
+    if shades and tuple(shades) != (1.0,):
+        sk = _shade(sk, shades)
+    return SkinModel.from_pixels(sk, rgb[lab == 2], smooth_sigma, eps)
 
 
 def train_from_images(images, masks, smooth_sigma: float = 1.0, eps: float = 1e-6, valid=None) -> SkinModel:
@@ -290,12 +307,13 @@ def _resize_mask(m: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
 
 
 def detect(image: np.ndarray, silhouette: Silhouette | None = None, model: SkinModel | None = None, *,
-           threshold: float = 0.0, min_area: int = 150, working_scale: float = 0.5, dilate_px: int = 6,
+           threshold: float = 1.0, min_area: int = 150, working_scale: float = 1.0, dilate_px: int = 6,
            hand_inset: float = 0.2, face_max_drop: float = 0.25) -> Skin:
     """Skin regions, their ellipses and the interpreted joint candidates in one view.
 
     threshold: on L (eq. 1); min_area: smallest kept region, full-resolution pixels;
-    working_scale: resolution of the likelihood and the masks; dilate_px: the silhouette is
+    working_scale: resolution of the likelihood and the masks (1.0: skin regions are small, and
+    only the silhouette's bounding box is looked up); dilate_px: the silhouette is
     dilated by this many full-resolution pixels before restricting skin to it;
     hand_inset: the hand estimate is placed this fraction of the major axis inside the hand
     end of a forearm ellipse (the hand centre rather than the fingertips); face_max_drop: the
@@ -308,21 +326,38 @@ def detect(image: np.ndarray, silhouette: Silhouette | None = None, model: SkinM
         raise ValueError(f"expected an RGB image (H, W, 3), got shape {img.shape}")
     Hf, Wf = img.shape[:2]
     s = float(working_scale)
-    small = img if s == 1.0 else cv2.resize(img, (max(1, round(Wf * s)), max(1, round(Hf * s))), interpolation=cv2.INTER_AREA)
-    hs, ws = small.shape[:2]
-    sx, sy = ws / Wf, hs / Hf
-    s = 0.5 * (sx + sy)
-    L = likelihood(small, model)
-    m = L > threshold
+    wh = (max(1, round(Wf * s)), max(1, round(Hf * s)))
+    hs, ws = wh[1], wh[0]
+    s = 0.5 * (ws / Wf + hs / Hf)
+    # restrict to the silhouette's bounding box (plus the dilation): the likelihood outside is
+    # the table's minimum (never skin)
+    y0, y1, x0, x1 = 0, hs, 0, ws
+    sm = None
     if silhouette is not None:
         sil = silhouette.mask
         if sil is None or not np.any(sil):
-            m[:] = False
-        else:
-            sm = _resize_mask(sil, (hs, ws)).astype(np.uint8)
-            r = max(1, int(round(dilate_px * s)))
-            sm = cv2.dilate(sm, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-            m &= sm.astype(bool)
+            L = np.full((hs, ws), model.lut.min(), np.float32)
+            return Skin(likelihood=L, scale=s, mask=np.zeros((Hf, Wf), bool), ellipses=(), joints={}, hand_visible={})
+        r = max(1, int(round(dilate_px * s)))
+        ys, xs = np.nonzero(sil.any(1))[0], np.nonzero(sil.any(0))[0]
+        y0, y1 = max(0, int(ys[0] * s) - r - 2), min(hs, int((ys[-1] + 1) * s) + r + 2)
+        x0, x1 = max(0, int(xs[0] * s) - r - 2), min(ws, int((xs[-1] + 1) * s) + r + 2)
+        smf = _resize_mask(sil, (hs, ws)) if s != 1.0 else sil
+        sm = cv2.dilate(np.ascontiguousarray(smf[y0:y1, x0:x1]).astype(np.uint8),
+                        cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))).astype(bool)
+    if s == 1.0:
+        crop = img[y0:y1, x0:x1]
+    else:
+        fy0, fy1, fx0, fx1 = int(y0 / s), min(Hf, int(np.ceil(y1 / s))), int(x0 / s), min(Wf, int(np.ceil(x1 / s)))
+        crop = cv2.resize(np.ascontiguousarray(img[fy0:fy1, fx0:fx1]), (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+    Lc = likelihood(crop, model)
+    L = np.full((hs, ws), model.lut.min(), np.float32)
+    L[y0:y1, x0:x1] = Lc
+    m = np.zeros((hs, ws), bool)
+    mc = Lc > threshold
+    if sm is not None:
+        mc &= sm
+    m[y0:y1, x0:x1] = mc
     mu = m.astype(np.uint8)
     k3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
     mu = cv2.morphologyEx(mu, cv2.MORPH_OPEN, k3)

@@ -175,7 +175,9 @@ def run(
 def synth(
     out_dir: Path = typer.Argument(..., help="Folder to write the sequence into (created)."),
     motion: Optional[Path] = typer.Option(None, "--motion", help="BVH motion file (default: the shipped CMU walk 07_06)."),
-    frames: str = typer.Option("0:50", "--frames", help="Frames A:B[:STEP] of the motion at 25 fps."),
+    frames: str = typer.Option("18:68", "--frames", help="Frames A:B[:STEP] of the motion at --fps (default: the middle 50 of the shipped walk)."),
+    fps: float = typer.Option(25.0, "--fps", min=1.0, max=120.0, help="Frame rate the motion is resampled to."),
+    proportions: str = typer.Option("standard", "--proportions", help="standard (retarget onto the default skeleton's proportions) or clip (the BVH's own)."),
     cameras: int = typer.Option(8, "--cameras", min=2, max=64, help="Number of cameras on the circle."),
     size: str = typer.Option("1920x1080", "--size", help="Image size WxH."),
     radius: float = typer.Option(4.0, "--radius", min=1.0, max=50.0, help="Camera circle radius, metres."),
@@ -191,6 +193,8 @@ def synth(
     """Render a synthetic multi-camera walking sequence to disk, with exact ground truth."""
     from .synth.sequence import SynthOptions, SyntheticSequence, write_sequence
 
+    if proportions not in ("standard", "clip"):
+        raise typer.BadParameter(f"{proportions!r}: choose standard or clip", param_hint="--proportions")
     if sleeves not in ("short", "long"):
         raise typer.BadParameter(f"{sleeves!r}: choose short or long", param_hint="--sleeves")
     tone: object = skin_tone
@@ -215,7 +219,8 @@ def synth(
         _fail(f"{out_dir}: folder is not empty (use --force to write into it)")
     fr = parse_frames(frames)
     kw = dict(motion=motion, frames=fr, cameras=cameras, size=parse_size(size), radius=radius,
-              camera_height=camera_height, skin_tone=tone, sleeves=sleeves, noise=noise, seed=seed)
+              camera_height=camera_height, skin_tone=tone, sleeves=sleeves, noise=noise, seed=seed, fps=fps,
+              proportions=proportions)
     if dist is not None:
         kw["distortion"] = dist
     seq = SyntheticSequence(SynthOptions(**kw))

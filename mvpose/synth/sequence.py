@@ -107,6 +107,8 @@ class SyntheticSequence:
             start, stop, step = (int(v) for v in o.frames)
         except (TypeError, ValueError):
             raise InputError(f"frames must be (start, stop, step) integers, got {o.frames!r}") from None
+        if stop == -1:  # "A:" = to the end of the clip
+            stop = T
         if step < 1 or start < 0 or stop > T or start >= stop:
             raise InputError(
                 f"{self.motion_path.name}: frames {start}:{stop}:{step} out of range; the clip has {T} frames "

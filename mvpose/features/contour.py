@@ -166,7 +166,7 @@ _PRIOR_LIMBS = {
     "right_leg": (("right_hip", "right_knee"), ("right_knee", "right_ankle")),
 }
 #: capsule radii as fractions of the projected torso length (pelvis to neck)
-_PRIOR_RADII = {"head": 0.22, "torso": 0.33, "left_arm": 0.10, "right_arm": 0.10, "left_leg": 0.14, "right_leg": 0.14}
+_PRIOR_RADII = {"head": 0.22, "torso": 0.42, "left_arm": 0.09, "right_arm": 0.09, "left_leg": 0.14, "right_leg": 0.14}
 
 
 def _prior_labels(c: np.ndarray, prior: dict | None) -> np.ndarray | None:

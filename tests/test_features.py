@@ -1,0 +1,165 @@
+"""Feature extraction: hand-made shapes with known answers, degenerate input, the skin model,
+and quality on a few synthetic frames at reduced size."""
+import cv2
+import numpy as np
+import pytest
+
+from mvpose.errors import InputError
+from mvpose.features import FeatureConfig, extract_view, relabel
+from mvpose.features import contour as C
+from mvpose.features import quality as Q
+from mvpose.features import silhouette as S
+from mvpose.features import skin as K
+
+BLUE = (38, 72, 168)
+
+
+def _figure(H=540, W=960):
+    img = np.zeros((H, W, 3), np.uint8)
+    img[:] = BLUE
+    cx = W // 2
+    skin, shirt, trousers = (205, 150, 112), (48, 128, 78), (66, 66, 70)
+    cv2.rectangle(img, (cx - 45, 150), (cx + 45, 300), shirt, -1)
+    cv2.ellipse(img, (cx, 100), (28, 36), 0, 0, 360, skin, -1)
+    cv2.rectangle(img, (cx - 12, 130), (cx + 12, 155), skin, -1)
+    cv2.line(img, (cx - 50, 160), (cx - 110, 280), skin, 22)
+    cv2.line(img, (cx + 50, 160), (cx + 110, 280), skin, 22)
+    cv2.line(img, (cx - 25, 300), (cx - 70, 500), trousers, 34)
+    cv2.line(img, (cx + 25, 300), (cx + 70, 500), trousers, 34)
+    return img
+
+
+def test_rectangle_centroid_and_feet():
+    m = np.zeros((200, 300), np.uint8)
+    m[40:161, 100:141] = 1
+    sil = S.from_mask(m)
+    assert np.allclose(sil.keypoints["root"], [120, 100], atol=0.01)
+    assert sil.area == 121 * 41
+    assert np.allclose(sil.keypoints["head_top"], [120, 40], atol=1)
+    assert "foot_a" in sil.keypoints and "foot_b" not in sil.keypoints
+    assert sil.contour.shape[1] == 2 and len(sil.contour) > 300
+
+
+def test_figure_keypoints_and_labels():
+    img = _figure()
+    vf = extract_view(img, "c", config=FeatureConfig(working_scale=0.5))
+    kp = vf.silhouette.keypoints
+    assert kp["foot_a"][0] < kp["foot_b"][0]
+    assert 290 < kp["crotch"][1] < 320
+    assert "armpit_a" in kp and "armpit_b" in kp
+    assert "head" in vf.skin.joints and abs(vf.skin.joints["head"][1] - 64) < 12
+    assert {"hand_a", "hand_b"} <= set(vf.skin.joints)
+    # no prior: image-left is the person's right (facing the camera)
+    assert vf.contour.sides["right_arm"].visible and vf.contour.sides["left_leg"].visible
+    assert set(np.unique(vf.contour.labels)) >= {1, 2, 3, 4, 5, 6}
+    for k in ("silhouette", "skin", "contour"):
+        assert vf.seconds[k] >= 0
+    # relabel with a prior saying the person faces away: sides swap
+    prior = {"left_hand": vf.skin.joints["hand_a"], "right_hand": vf.skin.joints["hand_b"],
+             "left_ankle": kp["foot_a"], "right_ankle": kp["foot_b"]}
+    vf2 = relabel(vf, prior)
+    assert vf2.skin.hand_visible == {"left_hand": True, "right_hand": True}
+    assert np.allclose(vf2.skin.joints["left_hand"], vf.skin.joints["hand_a"])
+    a_side = vf.contour.sides["right_leg"].side2
+    assert np.array_equal(vf2.contour.sides["left_leg"].side2, a_side)
+
+
+def test_ellipse_fit_axes_and_ends():
+    m = np.zeros((300, 300), np.uint8)
+    cv2.ellipse(m, (150, 140), (80, 30), 30, 0, 360, 1, -1)
+    (e,) = K.fit_ellipses(m)
+    assert abs(e.axes[0] - 160) < 4 and abs(e.axes[1] - 60) < 4
+    assert abs(e.angle_deg - 30) < 2
+    d = np.array([np.cos(np.deg2rad(30)), np.sin(np.deg2rad(30))]) * 80
+    ends = sorted(map(tuple, e.ends))
+    exp = sorted([tuple(np.array([150, 140]) - d), tuple(np.array([150, 140]) + d)])
+    assert np.allclose(ends, exp, atol=3)
+    # half-resolution mask, coordinates back at full resolution
+    (e2,) = K.fit_ellipses(cv2.resize(m, (150, 150), interpolation=cv2.INTER_NEAREST), scale=0.5)
+    assert np.allclose(e2.center, [150, 140], atol=2)
+
+
+def test_shortest_path_on_square_contour():
+    m = np.zeros((40, 40), np.uint8)
+    m[10:31, 10:31] = 1
+    cs, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    pts = cs[0].reshape(-1, 2)
+    G, pix, vert = C.contour_graph(pts)
+    assert len(pix) == 80
+    src = int(np.flatnonzero((pix == [10, 10]).all(1))[0])
+    dst = int(np.flatnonzero((pix == [30, 30]).all(1))[0])
+    path, w = C.shortest_path(G, src, dst)
+    assert w == pytest.approx(38 + np.sqrt(2))  # two sides, the corner cut by one diagonal edge
+    assert len(path) == 41
+
+
+def test_degenerate_inputs():
+    img = np.zeros((120, 160, 3), np.uint8)
+    img[:] = BLUE
+    vf = extract_view(img, "c")
+    assert vf.silhouette.area == 0 and vf.silhouette.keypoints == {}
+    assert vf.skin.joints == {} and not any(vf.skin.hand_visible.values())
+    assert not any(s.visible for s in vf.contour.sides.values())
+    sil = S.from_mask(np.zeros((50, 50), bool))
+    assert sil.area == 0 and sil.contour.shape == (0, 2)
+    # a mask touching the border
+    m = np.zeros((100, 100), np.uint8)
+    m[30:, 0:40] = 1
+    sil = S.from_mask(m)
+    assert sil.area == 70 * 40 and "root" in sil.keypoints
+    C.label_segments(sil, None, None)
+    # a person without skin (all clothes)
+    img2 = _figure()
+    img2[(img2 == (205, 150, 112)).all(2)] = (48, 128, 78)
+    vf2 = extract_view(img2, "c", prior={"left_hand": np.array([370.0, 292]), "right_hand": np.array([590.0, 292])})
+    assert vf2.skin.hand_visible == {"left_hand": False, "right_hand": False}
+
+
+def test_skin_model_column_order_and_io(tmp_path):
+    m = K.load_default()
+    L = K.likelihood(np.array([[[205, 150, 112], [40, 70, 200]]], np.uint8), m)
+    assert L[0, 0] > 1.0 > L[0, 1]
+    f = tmp_path / "uci.txt"
+    f.write_text("r,g,b,skin\r\n112,150,205,1\r\n200,70,40,2\r\n")  # B,G,R order
+    mm = K.train(f, None, tmp_path / "m.npz")
+    assert mm.H[205 >> 3, 150 >> 3, 112 >> 3] == 1 and mm.H.sum() == len(K.SHADES)  # one count per shade
+    assert mm.h[40 >> 3, 70 >> 3, 200 >> 3] == 1
+    m2 = K.SkinModel.load(tmp_path / "m.npz")
+    assert np.allclose(m2.lut, mm.lut)
+    with pytest.raises(InputError):
+        K.train(tmp_path / "missing.txt", None, tmp_path / "x.npz")
+    bad = tmp_path / "bad.txt"
+    bad.write_text("r,g,b,skin\n1,2,3,7\n")
+    with pytest.raises(InputError):
+        K.train(bad, None, tmp_path / "x.npz")
+
+
+def test_train_from_image_folder(tmp_path):
+    (tmp_path / "img").mkdir()
+    (tmp_path / "mask").mkdir()
+    img = _figure(120, 200)
+    cv2.imwrite(str(tmp_path / "img" / "a.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(tmp_path / "mask" / "a.png"), (img == (205, 150, 112)).all(2).astype(np.uint8) * 255)
+    m = K.train(tmp_path / "img", tmp_path / "mask", tmp_path / "o.npz")
+    assert m.H.sum() > 0 and m.h.sum() > 0
+    with pytest.raises(InputError):
+        K.train(tmp_path / "img", None, tmp_path / "o.npz")
+
+
+def test_synthetic_quality_reduced_size():
+    synth = pytest.importorskip("mvpose.synth.sequence")
+    from mvpose.skeleton import JOINTS
+    seq = synth.SyntheticSequence(synth.SynthOptions(cameras=8, select=("cam3", "cam7"), size=(960, 540), frames=(0, 20, 10)))
+    ious, counts, accs = [], [], []
+    for i in range(len(seq)):
+        for name, r in seq.render(i).items():
+            uv = seq.rig[name].project(seq.joints[i])
+            prior = {n: uv[k] for k, n in enumerate(JOINTS)}
+            vf = extract_view(r.image, name, background=seq.backgrounds[name], prior=prior)
+            ious.append(Q.silhouette_iou(vf.silhouette.mask, r.silhouette))
+            counts.append(Q.skin_precision_recall(vf.skin.mask, r.skin))
+            accs.append(Q.contour_label_accuracy(vf.contour, r.parts)["accuracy"])
+    p, rc = Q.pooled_precision_recall(counts)
+    assert np.mean(ious) > 0.95
+    assert p > 0.9 and rc > 0.85
+    assert np.mean(accs) > 0.6  # people are 100-200 px tall at this size

@@ -90,7 +90,7 @@ def test_shortest_path_on_square_contour():
     dst = int(np.flatnonzero((pix == [30, 30]).all(1))[0])
     path, w = C.shortest_path(G, src, dst)
     assert w == pytest.approx(38 + np.sqrt(2))  # two sides, the corner cut by one diagonal edge
-    assert len(path) == 41
+    assert len(path) == 40  # 41 pixels of the two sides less the cut corner
 
 
 def test_degenerate_inputs():

@@ -181,15 +181,17 @@ class Quality:
             self.iou.append(q.silhouette_iou(vf.silhouette.mask, sil > 0))
         skin = gt.get("skin")
         if skin is not None:
-            tp, fp, fn = q.skin_counts(vf.skin.mask, skin > 0)
-            self.skin_tp += tp
-            self.skin_fp += fp
-            self.skin_fn += fn
+            c = q.skin_precision_recall(vf.skin.mask, skin > 0)
+            self.skin_tp += c["tp"]
+            self.skin_fp += c["fp"]
+            self.skin_fn += c["fn"]
         if gt_joints_2d is not None:
-            self.endpoint_px.extend(q.ellipse_endpoint_errors(vf.skin, gt_joints_2d))
+            e = q.ellipse_endpoint_errors(vf.skin, gt_joints_2d)
+            self.endpoint_px.extend(v for k, v in e.items() if k != "median" and np.isfinite(v))
         parts = gt.get("parts")
         if parts is not None:
-            ok, n = q.contour_label_counts(vf.contour, parts)
+            c = q.contour_label_accuracy(vf.contour, parts)
+            ok, n = c["correct"], c["total"]
             self.contour_ok += ok
             self.contour_n += n
             if q.legs_overlap(parts):
@@ -231,7 +233,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     """Run the whole pipeline; returns the summary (the ``--summary`` JSON, see README)."""
     from . import evaluate
     from .features import extract_view, relabel
-    from .features.skin import SkinModel
+    from .features.skin import load_default as load_skin_model
     from .fit.init import initialise
     from .fit.stages import FitConfig, fit_frame
     from .record import Recorder
@@ -239,8 +241,10 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     t_start = time.perf_counter()
     source = open_source(options)
     rig = source.rig
-    skin_model = SkinModel.load_default()
+    skin_model = load_skin_model()
     fit_config = FitConfig.named(options.objective) if hasattr(FitConfig, "named") else FitConfig()
+    if options.objective != "paper" and not hasattr(FitConfig, "named"):
+        raise InputError(f"unknown objective {options.objective!r}")
     recorder = Recorder(rig, save=options.save, connect=options.connect, spawn=options.spawn,
                         raw_images=options.raw_images, recording_id=options.recording_id,
                         description_md=_description(source, options))
@@ -252,6 +256,8 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     errors: list[np.ndarray] = []
     init_errors: list[np.ndarray] = []
     estimates: list[tuple[int, np.ndarray]] = []
+    gts: list[np.ndarray] = []
+    init_joints_first = None  # the "initialisation only" baseline: the first frame's init, held
     failed: list[dict] = []
     warnings: list[str] = list(source.warnings)
     prev = None  # (params, skeleton)
@@ -297,7 +303,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
                 if options.fit:
                     if prev is None:
                         t0 = time.perf_counter()
-                        init = initialise(views, rig)
+                        init = initialise(views, rig, config=fit_config, relabel=relabel)
                         skeleton = init.skeleton
                         start = init.params
                         priors = {c.name: _project_joints(start, skeleton, c) for c in rig}
@@ -315,9 +321,10 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
                     prev = (fit.params, skeleton)
                     estimates.append((fr.frame, fit.joints))
                     if fr.gt_joints is not None:
-                        err_mm = evaluate.joint_errors_mm(fit.joints, fr.gt_joints)
+                        err_mm = evaluate.joint_errors(fit.joints, fr.gt_joints)
                         errors.append(err_mm)
-                        init_errors.append(evaluate.joint_errors_mm(fit.init_joints, fr.gt_joints))
+                        gts.append(fr.gt_joints)
+                        init_errors.append(evaluate.joint_errors(init_joints_first if init_joints_first is not None else fit.init_joints, fr.gt_joints))
                 if fr.gt_maps:
                     for cam in rig:
                         gm = fr.gt_maps.get(cam.name)
@@ -351,10 +358,15 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
         source.close()
 
     total = time.perf_counter() - t_start
+    table2 = None
+    if gts:
+        est = np.stack([e for _, e in estimates][-len(gts):])
+        table2 = {k: {kk: (round(vv, 1) if isinstance(vv, float) else vv) for kk, vv in v.items()}
+                  for k, v in evaluate.table2(est, np.stack(gts)).items()}
     summary = build_summary(rig, source, n_done, stage_seconds, total, quality, errors, init_errors, failed,
-                            warnings, interrupted)
+                            warnings, interrupted, table2)
     try:
-        recorder.log_summary(summary, evaluate.markdown_table(errors, init_errors) if errors else "")
+        recorder.log_summary(summary, evaluate.format_table(evaluate.table2(np.stack([e for _, e in estimates][-len(gts):]), np.stack(gts))) if gts else "")
         if interrupted:
             recorder.abort()
         else:
@@ -366,9 +378,9 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
         from .fit import export
 
         if options.csv:
-            export.write_csv(options.csv, estimates)
+            export.write_csv(options.csv, [j for _, j in estimates], frames=[f for f, _ in estimates])
         if options.trc:
-            export.write_trc(options.trc, estimates, fps=25.0)
+            export.write_trc(options.trc, [j for _, j in estimates], rate=25.0, frames=[f for f, _ in estimates])
     if options.summary:
         from .io.atomic import write_text
 
@@ -379,8 +391,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
 
 
 def build_summary(rig, source, n_done, stage_seconds, total, quality, errors, init_errors, failed, warnings,
-                  interrupted) -> dict:
-    from . import evaluate
+                  interrupted, table2=None) -> dict:
 
     n = max(n_done, 1)
     per_stage = {k: round(float(np.sum(v)) / n, 4) for k, v in stage_seconds.items()}
@@ -395,7 +406,7 @@ def build_summary(rig, source, n_done, stage_seconds, total, quality, errors, in
             "per_joint": {j: round(float(E[:, i].mean()), 2) for i, j in enumerate(JOINTS)},
             "init_mean": round(float(np.stack(init_errors).mean()), 2) if init_errors else None,
             "per_frame": [round(float(x), 2) for x in E.mean(axis=1)],
-            "table2": evaluate.table2(errors),
+            "table2": table2,
         }
     return {
         "schema": SUMMARY_SCHEMA_VERSION,

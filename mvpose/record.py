@@ -33,7 +33,7 @@ entity                                     archetype                   what
 ``world/cameras/<cam>/skin``               SegmentationImage           the skin mask, uint8, lossless (class 41 = skin, 0 = none)
 ``world/cameras/<cam>/keypoints``          Points2D                    silhouette keypoints and skin joints, labelled by name
 ``world/cameras/<cam>/skin_ellipses``      LineStrips2D, Points2D, mvpose.EllipseParams  skin ellipse outlines, major-axis end points, and their parameters
-``world/cameras/<cam>/contour``            Points2D                    labelled contour pixels, class id = limb id (:data:`mvpose.parts.LIMBS`)
+``world/cameras/<cam>/contour``            Points2D                    labelled contour pixels, class id = limb id (:data:`mvpose.parts.LIMBS`), coloured by limb
 ``world/cameras/<cam>/skeleton``           LineStrips2D                the estimated skeleton projected into the view, one strip per bone
 ``world/cameras/<cam>/search/simplex``     LineStrips2D                per iteration: the current stage's bones for every simplex vertex
 ``world/cameras/<cam>/search/best_bone``   LineStrips2D                per iteration: the current stage's bones for the best vertex
@@ -44,7 +44,7 @@ entity                                     archetype                   what
 ``errors/mean``                            Scalars, SeriesLines        mean 3D joint error of the frame, mm
 ``optimizer/<stage>``                      mvpose.StageStats           per frame: iterations, evaluations, converged, final cost
 ``optimizer/<stage>/cost``                 Scalars, SeriesLines        the best cost after every iteration (``iteration`` timeline only)
-``optimizer/<stage>/final_cost``           Scalars, SeriesPoints       the final cost of the stage per frame
+``optimizer/<stage>/final_cost``           Scalars, SeriesLines        the final cost of the stage per frame
 ``log``                                    TextLog                     one line per frame (error, iterations); warnings (WARN), failed frames (ERROR)
 ``description``                            TextDocument                static: Markdown: input, cameras, options, and the summary table
 ``summary``                                TextDocument                static: the run summary as JSON, without wall-clock figures
@@ -124,6 +124,10 @@ SIDE2_COLOR = (40, 230, 40)
 SIMPLEX_COLOR = (255, 255, 255, 70)
 BEST_COLOR = (255, 0, 255)
 
+#: Limb id -> RGB: contour points carry explicit colours too, so that unlabelled ones (class 0,
+#: transparent in the annotation context) stay visible.
+_LIMB_LUT = np.array([LIMB_COLORS[LIMBS[i]] for i in range(max(LIMBS) + 1)] + [(255, 255, 255)], np.uint8)
+
 JPEG_QUALITY = 85
 ELLIPSE_POINTS = 48
 
@@ -150,7 +154,7 @@ _ENTITY_TABLE: tuple[tuple[str, str, str], ...] = (
     ("errors/mean", "Scalars, SeriesLines", "mean 3D joint error of the frame, mm"),
     ("optimizer/<stage>", "mvpose.StageStats", "per frame: iterations, evaluations, converged, final cost"),
     ("optimizer/<stage>/cost", "Scalars, SeriesLines", "the best cost after every iteration (iteration timeline only)"),
-    ("optimizer/<stage>/final_cost", "Scalars, SeriesPoints", "the final cost of the stage per frame"),
+    ("optimizer/<stage>/final_cost", "Scalars, SeriesLines", "the final cost of the stage per frame"),
     ("log", "TextLog", "one line per frame (error, iterations); warnings (WARN), failed frames (ERROR)"),
     ("description", "TextDocument", "static: Markdown: input, cameras, options, and the summary table"),
     ("summary", "TextDocument", "static: the run summary as JSON, without wall-clock figures"),
@@ -357,27 +361,41 @@ def _finite_rows(a: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------------------------------
 # The blueprint
 # ------------------------------------------------------------------------------------------
-def default_blueprint(cameras: list[str]) -> rrb.Blueprint:
-    """One 2D view per camera on top; below, the 3D world, the joint errors, the optimiser cost,
-    and the log / description tabs. View names differ from their origins."""
+def default_blueprint(rig) -> rrb.Blueprint:
+    """One 2D view per camera on top; below, the 3D world (cameras, both skeletons), the joint
+    errors, the optimiser cost, and the log above the run description. Every view is visible
+    (no tabs) and named differently from its origin. ``rig``: a Rig, or a list of camera names."""
+    names = [c if isinstance(c, str) else c.name for c in rig]
     cam_views = [
         rrb.Spatial2DView(
             origin=f"world/cameras/{c}",
             name=f"Camera {c}",
             contents=["$origin/**", f"- world/cameras/{c}/background"],
         )
-        for c in cameras
+        for c in names
     ]
-    cams = rrb.Grid(*cam_views, grid_columns=min(3, max(1, len(cam_views)))) if len(cam_views) > 3 else rrb.Horizontal(*cam_views)
+    cams = rrb.Grid(*cam_views, grid_columns=min(4, max(1, math.ceil(math.sqrt(len(cam_views)) * 1.5)))) \
+        if len(cam_views) > 4 else rrb.Horizontal(*cam_views)
     hide_3d = ["+ world/**"]
-    for c in cameras:
+    for c in names:
         hide_3d += [f"- world/cameras/{c}/background", f"- world/cameras/{c}/search/**", f"- world/cameras/{c}/contour",
-                    f"- world/cameras/{c}/skin_ellipses", f"- world/cameras/{c}/keypoints"]
+                    f"- world/cameras/{c}/skin_ellipses", f"- world/cameras/{c}/keypoints",
+                    f"- world/cameras/{c}/skin", f"- world/cameras/{c}/silhouette"]
+    eye = None
+    centres = [c.center for c in rig if not isinstance(c, str)]
+    if centres:
+        C = np.array(centres)
+        target = np.array([C[:, 0].mean(), C[:, 1].mean(), 0.9])
+        r = float(np.median(np.linalg.norm(C[:, :2] - target[:2], axis=1))) or 3.0
+        d = C[0, :2] - target[:2]
+        ang = math.atan2(d[1], d[0]) + math.pi / max(2, len(C))  # between the first two cameras
+        pos = target + np.array([1.5 * r * math.cos(ang), 1.5 * r * math.sin(ang), 0.9 * r])
+        eye = rrb.EyeControls3D(position=pos.tolist(), look_target=target.tolist(), eye_up=[0.0, 0.0, 1.0])
     bottom = rrb.Horizontal(
-        rrb.Spatial3DView(origin="world", name="3D: cameras and skeletons", contents=hide_3d),
-        rrb.TimeSeriesView(origin="errors", name="Joint errors (mm)"),
-        rrb.TimeSeriesView(origin="optimizer", name="Optimiser cost"),
-        rrb.Tabs(
+        rrb.Spatial3DView(origin="world", name="3D: cameras and skeletons", contents=hide_3d, eye_controls=eye),
+        rrb.TimeSeriesView(origin="errors", name="Joint errors (mm)", plot_legend=rrb.PlotLegend(visible=False)),
+        rrb.TimeSeriesView(origin="optimizer", name="Optimiser cost", plot_legend=rrb.PlotLegend(visible=False)),
+        rrb.Vertical(
             rrb.TextLogView(origin="log", name="Run log"),
             rrb.TextDocumentView(origin="description", name="About this run"),
         ),
@@ -397,7 +415,9 @@ def annotation_context() -> rr.AnnotationContext:
     (50 estimate, 51 ground truth, keypoint id = joint index, connected by the bones)."""
     classes: list[Any] = []
     for i, name in LIMBS.items():
-        classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=i, label=name, color=LIMB_COLORS[name])))
+        # class 0 is also the background of the segmentation images: it must be transparent there
+        color = LIMB_COLORS[name] if i != 0 else (*LIMB_COLORS[name], 0)
+        classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=i, label=name, color=color)))
     for i, name in PARTS.items():
         classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=PART_CLASS_OFFSET + i, label=name, color=part_color(name))))
     classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=SILHOUETTE_CLASS, label="silhouette", color=SILHOUETTE_COLOR)))
@@ -425,15 +445,18 @@ class Recorder:
     two runs compare equal. description_md: Markdown shown in the description view.
     record_timing: also log wall-clock seconds (``timing/<stage>`` scalars, and in the log
     lines); off by default because it makes recordings differ between identical runs.
+    log_search: draw the Nelder-Mead simplex / best bones per iteration in every view (the cost
+    per iteration, the stage statistics and the final samples are logged either way).
     """
 
     def __init__(self, rig, *, save: str | os.PathLike | None = None, connect: str | None = None, spawn: bool = False,
                  raw_images: bool = False, recording_id: str = "mvpose", description_md: str = "",
-                 app_id: str = "mvpose", record_timing: bool = False):
+                 app_id: str = "mvpose", record_timing: bool = False, log_search: bool = True):
         self.rig = rig
         self.cameras = [c.name for c in rig]
         self.raw_images = raw_images
         self.record_timing = record_timing
+        self.log_search = log_search
         self.description_md = description_md
         self.target: Path | None = Path(save) if save is not None else None
         self._tmp: Path | None = None
@@ -443,7 +466,7 @@ class Recorder:
         self.enabled = bool(save is not None or connect is not None or spawn)
         self.rec = rr.RecordingStream(app_id, recording_id=recording_id, send_properties=False)
         self.rec.set_log_time_enabled(False)
-        self.blueprint = default_blueprint(self.cameras)
+        self.blueprint = default_blueprint(rig)
         sinks: list[Any] = []
         if self.target is not None:
             self.target.parent.mkdir(parents=True, exist_ok=True)
@@ -548,8 +571,8 @@ class Recorder:
         for i, (stage, _) in enumerate(STAGES):
             color = LIMB_COLORS.get(stage, LIMB_COLORS["torso"] if stage == "torso" else (200, 200, 200))
             rec.log(f"optimizer/{stage}/cost", rr.SeriesLines(colors=[color], names=[f"{stage} cost"]), static=True)
-            rec.log(f"optimizer/{stage}/final_cost", rr.SeriesPoints(colors=[color], names=[f"{stage} final"],
-                                                                     marker_sizes=[3.0]), static=True)
+            rec.log(f"optimizer/{stage}/final_cost", rr.SeriesLines(colors=[color], names=[f"{stage} final cost"],
+                                                                    widths=[2.0]), static=True)
         rec.log("description", rr.TextDocument(self._description(), media_type=rr.MediaType.MARKDOWN), static=True)
 
     def _description(self, summary_md: str = "") -> str:
@@ -601,7 +624,7 @@ class Recorder:
             if vf is not None:
                 self._log_features(f"world/cameras/{cam_name}", vf)
 
-        if fit is not None and skeleton is not None:
+        if fit is not None and skeleton is not None and self.log_search:
             self._log_search(fit, skeleton, it0)
 
         rec.set_time("frame", sequence=int(frame))
@@ -612,7 +635,8 @@ class Recorder:
             g = np.asarray(gt_joints, float)
             ok = _finite_rows(g)
             rec.log("world/skeleton/ground_truth",
-                    rr.Points3D(g[ok], class_ids=GROUND_TRUTH_CLASS, keypoint_ids=np.flatnonzero(ok), radii=0.02))
+                    rr.Points3D(g[ok], class_ids=GROUND_TRUTH_CLASS, keypoint_ids=np.flatnonzero(ok), radii=0.02,
+                                show_labels=False))
         mean = None
         if errors_mm is not None:
             e = np.asarray(errors_mm, float)
@@ -677,7 +701,7 @@ class Recorder:
             ends = [np.asarray(e.ends, float).reshape(2, 2) for e in ells]
             rec.log(
                 f"{path}/skin_ellipses",
-                rr.LineStrips2D(outlines, colors=[(255, 170, 0)], labels=[e.role for e in ells],
+                rr.LineStrips2D(outlines, colors=[(255, 170, 0)], labels=[e.role for e in ells], show_labels=False,
                                 radii=rr.Radius.ui_points(1.5), draw_order=20.0),
                 rr.Points2D(np.concatenate(ends) if ends else np.zeros((0, 2)), colors=[(255, 90, 0)],
                             radii=rr.Radius.ui_points(3.0), draw_order=21.0),
@@ -692,8 +716,9 @@ class Recorder:
                 }),
             )
         if contour is not None and contour.points is not None and len(contour.points):
+            labels = np.asarray(contour.labels, np.uint16)
             rec.log(f"{path}/contour", rr.Points2D(np.asarray(contour.points, np.float32),
-                                                   class_ids=np.asarray(contour.labels, np.uint16),
+                                                   class_ids=labels, colors=_LIMB_LUT[np.minimum(labels, len(_LIMB_LUT) - 1)],
                                                    radii=rr.Radius.ui_points(1.5), draw_order=10.0))
 
     def _log_search(self, fit, skeleton: Skeleton, it0: int) -> None:
@@ -757,7 +782,8 @@ class Recorder:
         rec = self.rec
         J = np.asarray(fit.joints, float)
         ok = _finite_rows(J)
-        rec.log("world/skeleton/estimate", rr.Points3D(J[ok], class_ids=ESTIMATE_CLASS, keypoint_ids=np.flatnonzero(ok), radii=0.025))
+        rec.log("world/skeleton/estimate", rr.Points3D(J[ok], class_ids=ESTIMATE_CLASS, keypoint_ids=np.flatnonzero(ok), radii=0.025,
+                                                          show_labels=False))
         # projected skeleton per view
         bone_colors = [LIMB_COLORS[BONE_DRAW_LIMB[b.name]] for b in BONES]
         pairs = np.array(BONE_JOINT_PAIRS, int)

@@ -302,6 +302,8 @@ def test_snapshot_pipeline_small_sequence(tmp_path):
     pipeline = _pipeline()
     if not hasattr(pipeline, "RunOptions") or not hasattr(pipeline, "run"):
         pytest.skip("mvpose.pipeline has no RunOptions / run yet")
+    if not snapshot_tools.updating() and not snapshot_tools.snapshot_path("pipeline_small").is_file():
+        pytest.skip("no pipeline snapshot yet: create it with MVPOSE_UPDATE_SNAPSHOTS=1 python -m pytest tests/test_record.py")
     opts = _small_options(pipeline, tmp_path / "pipe.rrd")
     try:
         pipeline.run(opts)
@@ -313,7 +315,7 @@ def test_snapshot_pipeline_small_sequence(tmp_path):
 def _small_options(pipeline, save):
     fields = {f.name for f in dataclasses.fields(pipeline.RunOptions)}
     kw = {"save": save}
-    for k, v in (("frames", 3), ("n_frames", 3), ("width", 480), ("height", 270), ("threads", 1)):
+    for k, v in (("frames", (0, 3, 1)), ("threads", 1)):
         if k in fields:
             kw[k] = v
     return pipeline.RunOptions(**kw)

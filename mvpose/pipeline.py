@@ -46,11 +46,13 @@ class RunOptions:
     seed: int = 0
     recording_id: str = "mvpose"
     log_search: bool = True
+    synth: object = None  # SynthOptions for the embedded source (tests, benchmarks); None = the default
+
 
     def describe(self) -> dict:
         """The options that shape the result (not where it goes: sinks and output paths are left
         out, so that the same run saved under two names gives equal recordings)."""
-        sinks = {"save", "connect", "spawn", "summary", "csv", "trc"}
+        sinks = {"save", "connect", "spawn", "summary", "csv", "trc", "synth", "threads"}
         d = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items() if k not in sinks}
         d["cameras"] = list(self.cameras) if self.cameras else None
         return d
@@ -74,11 +76,16 @@ class SyntheticSource:
 
     kind = "synthetic"
 
-    def __init__(self, cameras: Sequence[str] | None, frames: tuple[int, int, int] | None, seed: int = 0):
+    def __init__(self, cameras: Sequence[str] | None, frames: tuple[int, int, int] | None, seed: int = 0,
+                 synth=None):
+        import dataclasses
+
         from .synth.rig import DEFAULT_CAMERAS
         from .synth.sequence import SynthOptions, SyntheticSequence
 
-        opts = SynthOptions(cameras=8, select=tuple(cameras) if cameras else tuple(DEFAULT_CAMERAS), seed=seed)
+        opts = dataclasses.replace(synth) if synth is not None else SynthOptions(cameras=8, seed=seed)
+        if cameras or opts.select is None:
+            opts.select = tuple(cameras) if cameras else tuple(DEFAULT_CAMERAS)
         if frames is not None:
             opts.frames = frames
         self.options = opts
@@ -156,7 +163,7 @@ class DiskSource:
 
 def open_source(options: RunOptions):
     if options.data is None:
-        return SyntheticSource(options.cameras, options.frames, options.seed)
+        return SyntheticSource(options.cameras, options.frames, options.seed, options.synth)
     return DiskSource(options)
 
 
@@ -275,7 +282,8 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
             if fr.error:
                 failed.append({"frame": fr.frame, "error": fr.error})
                 recorder.log_frame(fr.frame, {}, failed=fr.error)
-                prev = prev  # keep tracking from the last good pose
+                warnings.append(f"frame {fr.frame}: {fr.error}")
+                n_done += 1  # tracking goes on from the last good pose
                 if progress:
                     progress(k + 1, len(source.frame_ids))
                 continue

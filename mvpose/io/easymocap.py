@@ -30,7 +30,7 @@ def _open(path: Path) -> cv2.FileStorage:
         raise CalibrationError(f"{path}: calibration file not found")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error:
+    except (cv2.error, SystemError):  # OpenCV raises SystemError on some malformed files
         fs = None
     if fs is None or not fs.isOpened():
         raise CalibrationError(f"{path}: not a readable OpenCV YAML file")

@@ -1,0 +1,269 @@
+"""Users' own footage: disk layouts, calibration formats, videos, selection, and bad input."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mvpose.errors import InputError, MvposeError
+from mvpose.pipeline import RunOptions, run
+from mvpose.synth.sequence import SynthOptions, SyntheticSequence, write_sequence
+
+SIZE = (480, 270)
+FRAMES = (30, 33, 1)
+CAMS = ("cam3", "cam5", "cam7")
+
+
+def _synth_options(**kw):
+    base = dict(frames=FRAMES, cameras=8, size=SIZE, select=CAMS, seed=4)
+    base.update(kw)
+    return SynthOptions(**base)
+
+
+@pytest.fixture(scope="module")
+def seq_dir(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("userdata") / "seq"
+    write_sequence(SyntheticSequence(_synth_options()), d)
+    return d
+
+
+def _run_disk(data: Path, tmp: Path, **kw) -> dict:
+    return run(RunOptions(data=data, save=tmp / "r.rrd", csv=tmp / "r.csv", **kw))
+
+
+def _joints(csv_path: Path) -> np.ndarray:
+    from mvpose.fit.export import read_csv
+
+    return read_csv(csv_path)[1]
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "mvpose", *map(str, args)], capture_output=True, text=True, cwd=cwd,
+                          timeout=300)
+
+
+def _one_line_error(p: subprocess.CompletedProcess) -> str:
+    assert p.returncode != 0, p.stdout + p.stderr
+    err = [l for l in p.stderr.splitlines() if l.strip()]
+    assert "Traceback" not in p.stderr
+    assert len(err) <= 2 and err[-1].startswith("error: "), p.stderr
+    return err[-1]
+
+
+# -- the same answer from memory, from image folders (TOML or EasyMocap), from videos --------------
+def test_disk_input_reads_ground_truth(seq_dir, tmp_path):
+    s = _run_disk(seq_dir, tmp_path)
+    assert s["frames"] == 3 and not s["failed_frames"]
+    assert s["error_mm"]["mean"] is not None and s["quality"]["silhouette_iou"] > 0.9  # small images: thin limbs cost IoU
+    assert _joints(tmp_path / "r.csv").shape == (3, 15, 3)
+
+
+def test_disk_joints_match_memory_within_1mm(seq_dir, tmp_path_factory):
+    a = tmp_path_factory.mktemp("a")
+    b = tmp_path_factory.mktemp("b")
+    run(RunOptions(synth=_synth_options(), save=a / "m.rrd", csv=a / "m.csv"))
+    _run_disk(seq_dir, b)
+    ja, jb = _joints(a / "m.csv"), _joints(b / "r.csv")
+    assert np.abs(ja - jb).max() * 1000 < 1.0
+
+
+def test_easymocap_calibration_gives_the_same_joints(seq_dir, tmp_path):
+    from mvpose.cameras import load_toml
+    from mvpose.io.easymocap import save_easymocap
+
+    em = tmp_path / "em"
+    shutil.copytree(seq_dir, em)
+    (em / "calibration.toml").unlink()
+    save_easymocap(load_toml(seq_dir / "calibration.toml"), em)
+    out1, out2 = tmp_path / "o1", tmp_path / "o2"
+    out1.mkdir(), out2.mkdir()
+    _run_disk(seq_dir, out1)
+    _run_disk(em, out2)
+    assert np.abs(_joints(out1 / "r.csv") - _joints(out2 / "r.csv")).max() * 1000 < 1.0
+
+
+def test_calib_convert_round_trip(seq_dir, tmp_path):
+    p = _cli("calib", "convert", seq_dir / "calibration.toml", tmp_path / "yml")
+    assert p.returncode == 0, p.stderr
+    p = _cli("calib", "convert", tmp_path / "yml", tmp_path / "back.toml")
+    assert p.returncode == 0, p.stderr
+    from mvpose.cameras import load_toml
+
+    a, b = load_toml(seq_dir / "calibration.toml"), load_toml(tmp_path / "back.toml")
+    assert a.names == b.names and all(np.allclose(x.P, y.P) for x, y in zip(a, b))
+
+
+def _to_videos(src: Path, dst: Path) -> None:
+    """Image folders -> one MP4 per camera (lossy), ground truth renumbered to video frames 0.."""
+    dst.mkdir()
+    shutil.copy(src / "calibration.toml", dst)
+    shutil.copytree(src / "background", dst / "background")
+    (dst / "videos").mkdir()
+    for cam_dir in sorted((src / "images").iterdir()):
+        files = sorted(cam_dir.glob("*.png"))
+        w = cv2.VideoWriter(str(dst / "videos" / f"{cam_dir.name}.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 25.0, SIZE)
+        for f in files:
+            w.write(cv2.imread(str(f)))
+        w.release()
+    lines = (src / "ground_truth" / "joints.csv").read_text().splitlines()
+    ids = sorted({int(l.split(",")[0]) for l in lines[1:]})
+    ren = {i: k for k, i in enumerate(ids)}
+    (dst / "ground_truth").mkdir()
+    (dst / "ground_truth" / "joints.csv").write_text(
+        "\n".join([lines[0]] + [f"{ren[int(l.split(',')[0])]},{l.split(',', 1)[1]}" for l in lines[1:]]) + "\n")
+
+
+def test_videos_within_5mm_of_images(seq_dir, tmp_path):
+    vid = tmp_path / "vid"
+    _to_videos(seq_dir, vid)
+    o1, o2 = tmp_path / "o1", tmp_path / "o2"
+    o1.mkdir(), o2.mkdir()
+    _run_disk(seq_dir, o1)
+    s = _run_disk(vid, o2)
+    assert s["frames"] == 3 and not s["failed_frames"]
+    d = np.linalg.norm(_joints(o1 / "r.csv") - _joints(o2 / "r.csv"), axis=-1).mean() * 1000
+    assert d < 5.0, d
+
+
+def test_camera_and_frame_selection(seq_dir, tmp_path):
+    s = _run_disk(seq_dir, tmp_path, cameras=["cam3", "cam7"], frames=(31, 33, 1))
+    assert s["cameras"] == ["cam3", "cam7"] and s["frames"] == 2
+    s = _run_disk(seq_dir, tmp_path, frames=(30, 33, 2))
+    assert s["frames"] == 2
+
+
+def test_distorted_rig_fits_as_well_as_undistorted(tmp_path):
+    plain = run(RunOptions(synth=_synth_options(), save=tmp_path / "a.rrd"))
+    dist = run(RunOptions(synth=_synth_options(distortion=(-0.12, 0.03, 0.0, 0.0, 0.0)), save=tmp_path / "b.rrd"))
+    assert plain["error_mm"]["mean"] is not None and dist["error_mm"]["mean"] is not None
+    assert dist["error_mm"]["mean"] <= plain["error_mm"]["mean"] * 1.25 + 10.0
+
+
+# -- robustness: bad input gives one line and a non-zero exit, or a per-frame warning ------------
+def test_missing_data_folder_cli(tmp_path):
+    line = _one_line_error(_cli("run", "--data", tmp_path / "nope", "--save", tmp_path / "x.rrd"))
+    assert "nope" in line
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_missing_camera_folder(seq_dir, tmp_path):
+    d = tmp_path / "d"
+    shutil.copytree(seq_dir, d)
+    shutil.rmtree(d / "images" / "cam5")
+    line = _one_line_error(_cli("run", "--data", d, "--save", tmp_path / "x.rrd"))
+    assert "cam5" in line
+    assert not (tmp_path / "x.rrd").exists()
+
+
+@pytest.mark.parametrize("edit,needle", [
+    (lambda s: s.replace("matrix = ", 'matrix = "oops" #', 1), "matrix"),
+    (lambda s: s.replace("rotation = ", "rot_gone = ", 1), "rotation"),
+    (lambda s: s.replace("translation = [", 'translation = ["x", ', 1), "translation"),
+])
+def test_bad_calibration_cli(seq_dir, tmp_path, edit, needle):
+    d = tmp_path / "d"
+    shutil.copytree(seq_dir, d)
+    p = d / "calibration.toml"
+    p.write_text(edit(p.read_text()))
+    line = _one_line_error(_cli("run", "--data", d, "--save", tmp_path / "x.rrd"))
+    assert needle in line and "calibration.toml" in line
+
+
+def test_image_size_differs_from_calibration(seq_dir, tmp_path):
+    d = tmp_path / "d"
+    shutil.copytree(seq_dir, d)
+    for f in (d / "images" / "cam3").glob("*.png"):
+        cv2.imwrite(str(f), cv2.resize(cv2.imread(str(f)), (320, 180)))
+    line = _one_line_error(_cli("run", "--data", d, "--save", tmp_path / "x.rrd"))
+    assert "320x180" in line and "cam3" in line
+
+
+def _broken_copy(seq_dir: Path, tmp: Path) -> Path:
+    d = tmp / "d"
+    shutil.copytree(seq_dir, d)
+    return d
+
+
+def test_frame_missing_from_one_camera_fails_only_that_frame(seq_dir, tmp_path):
+    d = _broken_copy(seq_dir, tmp_path)
+    (d / "images" / "cam5" / "000031.png").unlink()
+    s = _run_disk(d, tmp_path)
+    assert [f["frame"] for f in s["failed_frames"]] == [31]
+    assert "cam5" in s["failed_frames"][0]["error"]
+    assert s["frames"] == 3  # every frame is logged, the failed one as failed
+    assert _joints(tmp_path / "r.csv").shape[0] == 2
+
+
+def test_corrupt_image_fails_only_that_frame(seq_dir, tmp_path):
+    d = _broken_copy(seq_dir, tmp_path)
+    (d / "images" / "cam7" / "000032.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
+    s = _run_disk(d, tmp_path)
+    assert [f["frame"] for f in s["failed_frames"]] == [32]
+    assert "000032.png" in s["failed_frames"][0]["error"]
+
+
+def test_person_leaves_the_view(seq_dir, tmp_path):
+    d = _broken_copy(seq_dir, tmp_path)
+    for cam in CAMS:  # frame 31: the empty studio in every view
+        shutil.copy(d / "background" / f"{cam}.png", d / "images" / cam / "000031.png")
+    s = _run_disk(d, tmp_path)
+    assert [f["frame"] for f in s["failed_frames"]] == [31]
+    assert "silhouette" in s["failed_frames"][0]["error"]
+    assert _joints(tmp_path / "r.csv").shape[0] == 2  # the frames around it are fitted
+
+
+def test_no_skin_visible_is_a_warning_not_a_failure(tmp_path):
+    d = tmp_path / "green"
+    write_sequence(SyntheticSequence(_synth_options(skin_tone=(40, 150, 40), frames=(30, 32, 1))), d)
+    s = _run_disk(d, tmp_path)
+    assert s["frames"] == 2 and not s["failed_frames"]
+    assert any("skin" in w for w in s["warnings"])
+
+
+def test_recording_holds_the_failed_frame(seq_dir, tmp_path):
+    from mvpose.inspect import inspect as inspect_rrd
+
+    d = _broken_copy(seq_dir, tmp_path)
+    (d / "images" / "cam7" / "000032.png").write_bytes(b"junk")
+    _run_disk(d, tmp_path)
+    info = inspect_rrd(tmp_path / "r.rrd")
+    assert info["frames"] in (3, [30, 31, 32]) or len(info["frames"]) == 3
+
+
+# -- readers never raise anything but InputError on garbage ------------------------------------
+_garbage = st.one_of(st.binary(max_size=400), st.text(max_size=400).map(str.encode))
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=_garbage)
+def test_readers_survive_garbage(tmp_path, data):
+    from mvpose.batch import load_manifest
+    from mvpose.cameras import load_toml
+    from mvpose.io.easymocap import load_easymocap
+    from mvpose.io.footage import read_image, read_joints_csv
+    from mvpose.synth.bvh import load_bvh
+
+    for name, reader in [("c.toml", load_toml), ("j.csv", read_joints_csv), ("m.bvh", load_bvh),
+                         ("i.png", read_image), ("b.toml", load_manifest)]:
+        p = tmp_path / name
+        p.write_bytes(data)
+        try:
+            reader(p)
+        except MvposeError:
+            pass
+    y = tmp_path / "y"
+    y.mkdir(exist_ok=True)
+    (y / "intri.yml").write_bytes(data)
+    (y / "extri.yml").write_bytes(data)
+    try:
+        load_easymocap(y)
+    except MvposeError:
+        pass

@@ -655,13 +655,13 @@ class Recorder:
         if failed:
             rec.log("log", rr.TextLog(f"frame {frame}: FAILED: {failed}", level=rr.TextLogLevel.ERROR))
         else:
-            parts = [f"frame {frame}:"]
+            parts = []
             parts.append(f"mean error {mean:.1f} mm" if mean is not None else "no ground truth" if fit is not None else "not fitted")
             if fit is not None:
                 parts.append(f"{n_iter} iterations, {sum(st.search.n_evals for st in fit.stages)} evaluations")
             if self.record_timing and seconds:
                 parts.append(f"{sum(seconds.values()):.3f} s")
-            rec.log("log", rr.TextLog(", ".join(parts), level=rr.TextLogLevel.INFO))
+            rec.log("log", rr.TextLog(f"frame {frame}: " + ", ".join(parts), level=rr.TextLogLevel.INFO))
         for w in warnings:
             rec.log("log", rr.TextLog(f"frame {frame}: {w}", level=rr.TextLogLevel.WARN))
 

@@ -8,7 +8,10 @@ images is held in memory. A frame that fails is logged as failed and the run goe
 """
 from __future__ import annotations
 
+import collections
 import json
+import queue
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
@@ -69,6 +72,7 @@ class Frame:
     gt_maps: dict[str, dict[str, np.ndarray]] | None = None  # cam -> {silhouettes, parts, skin}
     seconds: dict[str, float] = field(default_factory=dict)
     error: str | None = None
+    views: list | None = None  # prior-free ViewFeatures, filled by the prefetch thread
 
 
 class SyntheticSource:
@@ -235,9 +239,75 @@ def _gt_joints_2d(gt_joints: np.ndarray, camera) -> dict[str, np.ndarray]:
     return {n: uv[i] for i, n in enumerate(JOINTS)}
 
 
+class _End:
+    """Marks the end of the prefetched frames (or carries the exception that ended them)."""
+
+    def __init__(self, exc: BaseException | None = None):
+        self.exc = exc
+
+
+def _prefetch(source, rig, pool, extract, stop: threading.Event, depth: int = 2):
+    """Yield the source's frames with their prior-free features computed one frame ahead.
+
+    A background thread reads (or renders) frame t+1 and runs silhouette and skin extraction on
+    it while the caller fits frame t; only the prior-dependent labelling is left for the caller
+    (``features.relabel``). OpenCV and numpy release the GIL, so on two cores the stages overlap.
+    At most ``depth`` frames wait in the queue, so memory stays flat however long the sequence.
+    """
+    q: queue.Queue = queue.Queue(maxsize=depth)
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def work():
+        try:
+            for fr in source.frames():
+                if stop.is_set():
+                    return
+                if not fr.error:
+                    t0 = time.perf_counter()
+                    try:
+                        fr.views = list(pool.map(lambda cam: extract(fr, cam), rig)) if pool else [extract(fr, c) for c in rig]
+                    except MvposeError as e:
+                        fr.error = str(e)
+                    except Exception as e:  # noqa: BLE001 - a frame that fails is logged and the run goes on
+                        fr.error = f"{type(e).__name__}: {e}"
+                    fr.seconds["features"] = time.perf_counter() - t0
+                if not put(fr):
+                    return
+            put(_End())
+        except BaseException as e:  # noqa: BLE001 - handed to the consumer
+            put(_End(e))
+
+    th = threading.Thread(target=work, name="mvpose-prefetch", daemon=True)
+    th.start()
+    try:
+        while True:
+            item = q.get()
+            if isinstance(item, _End):
+                if item.exc is not None:
+                    raise item.exc
+                return
+            yield item
+    finally:
+        stop.set()
+        th.join(timeout=30)
+
+
 def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
         on_frame: Callable[[int, dict], None] | None = None) -> dict:
-    """Run the whole pipeline; returns the summary (the ``--summary`` JSON, see README)."""
+    """Run the whole pipeline; returns the summary (the ``--summary`` JSON, see README).
+
+    Three things overlap on the machine's cores: reading and prior-free feature extraction of
+    the next frame (a prefetch thread, views in parallel), labelling and fitting of the current
+    frame (this thread), and logging of the previous frame (a recorder thread).
+    """
     from . import evaluate
     from .features import extract_view, relabel
     from .features.skin import load_default as load_skin_model
@@ -249,14 +319,24 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     source = open_source(options)
     rig = source.rig
     skin_model = load_skin_model()
-    fit_config = FitConfig.named(options.objective) if hasattr(FitConfig, "named") else FitConfig()
-    if options.objective != "paper" and not hasattr(FitConfig, "named"):
+    if hasattr(FitConfig, "named"):
+        fit_config = FitConfig.named(options.objective)
+    elif options.objective != "paper":
         raise InputError(f"unknown objective {options.objective!r}")
+    else:
+        fit_config = FitConfig()
     recorder = Recorder(rig, save=options.save, connect=options.connect, spawn=options.spawn,
                         raw_images=options.raw_images, recording_id=options.recording_id,
-                        description_md=_description(source, options))
-    recorder.log_setup(rig, source.backgrounds)
-    pool = ThreadPoolExecutor(max(1, min(options.threads, len(rig)))) if options.threads > 1 else None
+                        description_md=_description(source, options), log_search=options.log_search)
+    rec_pool = ThreadPoolExecutor(1, thread_name_prefix="mvpose-record")  # every recorder call, in order
+    rec_futures: collections.deque = collections.deque()
+    rec_pool.submit(recorder.log_setup, rig, source.backgrounds).result()
+    pool = ThreadPoolExecutor(max(1, min(options.threads, len(rig))), thread_name_prefix="mvpose-view") if options.threads > 1 else None
+    backgrounds = source.backgrounds or {}
+
+    def extract(fr, cam):
+        return extract_view(fr.images[cam.name], cam.name, background=backgrounds.get(cam.name),
+                            skin_model=skin_model, prior=None)
 
     stage_seconds: dict[str, list[float]] = {}
     quality = Quality()
@@ -264,93 +344,81 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     init_errors: list[np.ndarray] = []
     estimates: list[tuple[int, np.ndarray]] = []
     gts: list[np.ndarray] = []
-    init_joints_first = None  # the "initialisation only" baseline: the first frame's init, held
     failed: list[dict] = []
     warnings: list[str] = list(source.warnings)
-    prev = None  # (params, skeleton)
+    prev = None  # (params, skeleton) of the last good frame
     skeleton = None
     n_done = 0
     interrupted = False
+    stop = threading.Event()
 
     def add_time(name, dt):
         stage_seconds.setdefault(name, []).append(dt)
 
+    def log(*args, **kw):
+        rec_futures.append(rec_pool.submit(recorder.log_frame, *args, **kw))
+        while len(rec_futures) > 2:  # bounded: memory stays flat
+            rec_futures.popleft().result()
+
     try:
-        for k, fr in enumerate(source.frames()):
+        for k, fr in enumerate(_prefetch(source, rig, pool, extract, stop)):
             for name, dt in fr.seconds.items():
                 add_time(name, dt)
-            if fr.error:
-                failed.append({"frame": fr.frame, "error": fr.error})
-                recorder.log_frame(fr.frame, {}, failed=fr.error)
-                warnings.append(f"frame {fr.frame}: {fr.error}")
-                n_done += 1  # tracking goes on from the last good pose
-                if progress:
-                    progress(k + 1, len(source.frame_ids))
-                continue
             frame_warnings: list[str] = []
-            fit = None
-            feats = None
-            err_mm = None
-            try:
-                t0 = time.perf_counter()
-                priors = ({c.name: _project_joints(prev[0], prev[1], c) for c in rig} if prev is not None else {c.name: None for c in rig})
-
-                def one(cam):
-                    return extract_view(fr.images[cam.name], cam.name,
-                                        background=(source.backgrounds or {}).get(cam.name),
-                                        skin_model=skin_model, prior=priors[cam.name])
-
-                views = list(pool.map(one, rig)) if pool else [one(c) for c in rig]
-                feats = {v.camera: v for v in views}
-                add_time("features", time.perf_counter() - t0)
-                for v in views:
-                    frame_warnings.extend(f"{v.camera}: {w}" for w in v.warnings)
-                if all(v.silhouette.area == 0 for v in views):
-                    raise MvposeError("empty silhouette in every view (the person is not in the picture)")
-
-                if options.fit:
-                    if prev is None:
+            fit = feats = err_mm = None
+            error = fr.error
+            if error is None:
+                try:
+                    views = fr.views
+                    for v in views:
+                        frame_warnings.extend(f"{v.camera}: {w}" for w in v.warnings)
+                    if all(v.silhouette.area == 0 for v in views):
+                        raise MvposeError("empty silhouette in every view (the person is not in the picture)")
+                    if prev is not None:  # the left/right naming uses the previous pose, projected
                         t0 = time.perf_counter()
-                        init = initialise(views, rig, config=fit_config, relabel=relabel)
-                        skeleton = init.skeleton
-                        start = init.params
-                        priors = {c.name: _project_joints(start, skeleton, c) for c in rig}
-                        views = [relabel(v, priors[v.camera]) for v in views]
-                        feats = {v.camera: v for v in views}
-                        add_time("init", time.perf_counter() - t0)
-                    else:
-                        start = prev[0]
-                    t0 = time.perf_counter()
-                    fit = fit_frame(views, rig, skeleton, start, config=fit_config, frame=fr.frame)
-                    add_time("fit", time.perf_counter() - t0)
-                    for st in fit.stages:
-                        add_time(f"fit.{st.name}", st.seconds)
-                    frame_warnings.extend(fit.warnings)
-                    prev = (fit.params, skeleton)
-                    estimates.append((fr.frame, fit.joints))
-                    if fr.gt_joints is not None:
-                        err_mm = evaluate.joint_errors(fit.joints, fr.gt_joints)
-                        errors.append(err_mm)
-                        gts.append(fr.gt_joints)
-                        init_errors.append(evaluate.joint_errors(init_joints_first if init_joints_first is not None else fit.init_joints, fr.gt_joints))
-                if fr.gt_maps:
-                    for cam in rig:
-                        gm = fr.gt_maps.get(cam.name)
-                        if gm and cam.name in feats:
-                            quality.add(feats[cam.name], gm,
-                                        _gt_joints_2d(fr.gt_joints, cam) if fr.gt_joints is not None else None)
-            except MvposeError as e:
-                failed.append({"frame": fr.frame, "error": str(e)})
-                frame_warnings.append(str(e))
-            except Exception as e:  # a frame that fails is logged as failed and the run goes on
-                msg = f"{type(e).__name__}: {e}"
-                failed.append({"frame": fr.frame, "error": msg})
-                frame_warnings.append(msg)
+                        views = [relabel(v, _project_joints(prev[0], prev[1], rig[v.camera])) for v in views]
+                        add_time("features", time.perf_counter() - t0)
+                    feats = {v.camera: v for v in views}
+                    if options.fit:
+                        if prev is None:
+                            t0 = time.perf_counter()
+                            init = initialise(views, rig, config=fit_config, relabel=relabel)
+                            skeleton = init.skeleton
+                            start = init.params
+                            views = [relabel(v, _project_joints(start, skeleton, rig[v.camera])) for v in views]
+                            feats = {v.camera: v for v in views}
+                            add_time("init", time.perf_counter() - t0)
+                        else:
+                            start = prev[0]
+                        t0 = time.perf_counter()
+                        fit = fit_frame(views, rig, skeleton, start, config=fit_config, frame=fr.frame)
+                        add_time("fit", time.perf_counter() - t0)
+                        for st in fit.stages:
+                            add_time(f"fit.{st.name}", st.seconds)
+                        frame_warnings.extend(fit.warnings)
+                        prev = (fit.params, skeleton)
+                        estimates.append((fr.frame, fit.joints))
+                        if fr.gt_joints is not None:
+                            err_mm = evaluate.joint_errors(fit.joints, fr.gt_joints)
+                            errors.append(err_mm)
+                            gts.append(fr.gt_joints)
+                            init_errors.append(evaluate.joint_errors(fit.init_joints, fr.gt_joints))
+                    if fr.gt_maps:
+                        for cam in rig:
+                            gm = fr.gt_maps.get(cam.name)
+                            if gm and cam.name in feats:
+                                quality.add(feats[cam.name], gm,
+                                            _gt_joints_2d(fr.gt_joints, cam) if fr.gt_joints is not None else None)
+                except MvposeError as e:
+                    error = str(e)
+                except Exception as e:  # noqa: BLE001 - a frame that fails is logged as failed, the run goes on
+                    error = f"{type(e).__name__}: {e}"
+            if error is not None:
+                failed.append({"frame": fr.frame, "error": error})
+                frame_warnings.append(error)
             t0 = time.perf_counter()
-            recorder.log_frame(fr.frame, fr.images, features=feats, fit=fit, skeleton=skeleton,
-                               gt_joints=fr.gt_joints, errors_mm=err_mm,
-                               failed=(failed[-1]["error"] if failed and failed[-1]["frame"] == fr.frame else None),
-                               warnings=tuple(frame_warnings))
+            log(fr.frame, fr.images, features=feats, fit=fit, skeleton=skeleton, gt_joints=fr.gt_joints,
+                errors_mm=err_mm, failed=error, warnings=tuple(frame_warnings))
             add_time("record", time.perf_counter() - t0)
             warnings.extend(f"frame {fr.frame}: {w}" for w in frame_warnings)
             n_done += 1
@@ -361,27 +429,39 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        stop.set()
         if pool:
             pool.shutdown(wait=True)
         source.close()
+    try:
+        while rec_futures:
+            rec_futures.popleft().result()
+    except BaseException:
+        rec_pool.submit(recorder.abort).result()
+        rec_pool.shutdown()
+        raise
 
     total = time.perf_counter() - t_start
-    table2 = None
+    table2 = table2_text = None
     if gts:
         est = np.stack([e for _, e in estimates][-len(gts):])
-        table2 = {k: {kk: (round(vv, 1) if isinstance(vv, float) else vv) for kk, vv in v.items()}
-                  for k, v in evaluate.table2(est, np.stack(gts)).items()}
+        raw = evaluate.table2(est, np.stack(gts))
+        table2_text = evaluate.format_table(raw)
+        table2 = {k: {kk: (round(vv, 1) if isinstance(vv, float) else vv) for kk, vv in v.items()} for k, v in raw.items()}
     summary = build_summary(rig, source, n_done, stage_seconds, total, quality, errors, init_errors, failed,
                             warnings, interrupted, table2)
+
+    def finish():
+        recorder.log_summary(summary, table2_text or "")
+        recorder.abort() if interrupted else recorder.close()
+
     try:
-        recorder.log_summary(summary, evaluate.format_table(evaluate.table2(np.stack([e for _, e in estimates][-len(gts):]), np.stack(gts))) if gts else "")
-        if interrupted:
-            recorder.abort()
-        else:
-            recorder.close()
+        rec_pool.submit(finish).result()
     except BaseException:
-        recorder.abort()
+        rec_pool.submit(recorder.abort).result()
         raise
+    finally:
+        rec_pool.shutdown()
     if options.csv or options.trc:
         from .fit import export
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from ..cameras import Rig
@@ -81,6 +82,7 @@ def check_footage(data: Path, calibration: Path | None = None) -> CheckReport:
                 m = read_mask(fo.root / "ground_truth" / "silhouettes" / c.name / f"{fid:06d}.png")
                 if j is None or m is None:
                     continue
+                m = cv2.dilate((m > 0).astype(np.uint8), np.ones((5, 5), np.uint8))  # joints on the outline count
                 uv = np.round(c.project(j)).astype(int)
                 ok = (uv[:, 0] >= 0) & (uv[:, 0] < m.shape[1]) & (uv[:, 1] >= 0) & (uv[:, 1] < m.shape[0])
                 inside += int(np.sum(m[uv[ok, 1], uv[ok, 0]] > 0))

@@ -1,0 +1,109 @@
+"""The command line: every command listed, one-line errors and non-zero exits on bad input."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from mvpose.cli import app, parse_frames
+
+runner = CliRunner()
+
+
+def cli(*args, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "mvpose", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=300)
+
+
+def one_line_error(p: subprocess.CompletedProcess) -> str:
+    assert p.returncode != 0, p.stdout + p.stderr
+    assert "Traceback" not in p.stderr + p.stdout
+    lines = [l for l in p.stderr.splitlines() if l.strip()]
+    assert 1 <= len(lines) <= 3, p.stderr
+    return " ".join(lines)
+
+
+def test_help_lists_every_command():
+    r = runner.invoke(app, ["--help"])
+    assert r.exit_code == 0
+    for cmd in ("run", "synth", "inspect", "skin", "calib", "batch", "bench"):
+        assert cmd in r.output
+    assert "train" in runner.invoke(app, ["skin", "--help"]).output
+    assert "convert" in runner.invoke(app, ["calib", "--help"]).output
+
+
+def test_parse_frames():
+    assert parse_frames("3:9") == (3, 9, 1)
+    assert parse_frames("0:10:2") == (0, 10, 2)
+    assert parse_frames("5:") == (5, -1, 1)
+    for bad in ("a:b", "5:2", "1:2:0", "1:2:3:4"):
+        with pytest.raises(Exception):
+            parse_frames(bad)
+
+
+def test_synth_bad_inputs(tmp_path):
+    (tmp_path / "x.bvh").write_text("HIERARCHY\nROOT Hips\n{\n")
+    for args, needle in [
+        (["--motion", "/etc/hostname"], "not a BVH"),
+        (["--motion", tmp_path / "x.bvh"], "not a BVH"),
+        (["--motion", tmp_path / "missing.bvh"], "not found"),
+        (["--frames", "80:200"], "out of range"),
+        (["--size", "big"], "WIDTHxHEIGHT"),
+        (["--sleeves", "none"], "short or long"),
+        (["--skin-tone", "purple"], "light, medium, dark"),
+    ]:
+        p = cli("synth", tmp_path / "out", "--cameras", "3", "--size", "320x240", *args) if "--size" not in args \
+            else cli("synth", tmp_path / "out", "--cameras", "3", *args)
+        assert needle in one_line_error(p), (args, p.stderr)
+
+
+def test_run_bad_inputs(tmp_path):
+    assert "not found" in one_line_error(cli("run", "--data", tmp_path / "nope", "--save", tmp_path / "x.rrd"))
+    assert ".rrd" in one_line_error(cli("run", "--save", tmp_path / "x.txt"))
+    assert "at least 2" in one_line_error(cli("run", "--cameras", "cam3", "--save", tmp_path / "x.rrd"))
+    assert "unknown camera" in one_line_error(cli("run", "--cameras", "cam3,cam99", "--frames", "30:31",
+                                                 "--save", tmp_path / "x.rrd"))
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert "calibration" in one_line_error(cli("run", "--data", empty, "--save", tmp_path / "x.rrd"))
+    assert not (tmp_path / "x.rrd").exists()
+
+
+def test_inspect_rejects_garbage(tmp_path):
+    g = tmp_path / "g.rrd"
+    g.write_bytes(b"\x00garbage" * 100)
+    assert str(g) in one_line_error(cli("inspect", g))
+    assert "g2.rrd" in one_line_error(cli("inspect", tmp_path / "g2.rrd"))
+
+
+def test_skin_train_from_uci_text(tmp_path):
+    rows = ["r,g,b,skin"] + [f"{b},{g},{r},1" for r, g, b in [(200, 140, 110), (210, 150, 120)] * 50] \
+        + [f"{b},{g},{r},2" for r, g, b in [(20, 40, 200), (30, 200, 40)] * 50]
+    src = tmp_path / "skin.txt"
+    src.write_text("\r\n".join(rows))
+    out = tmp_path / "h.npz"
+    p = cli("skin", "train", src, "--out", out)
+    assert p.returncode == 0, p.stderr
+    from mvpose.features.skin import SkinModel, likelihood
+
+    m = SkinModel.load(out)
+    import numpy as np
+
+    img = np.array([[[205, 145, 115], [25, 45, 205]]], np.uint8)
+    L = likelihood(img, m)
+    assert L[0, 0] > L[0, 1]
+    bad = tmp_path / "bad.txt"
+    bad.write_text("hello\nworld\n")
+    assert "bad.txt" in one_line_error(cli("skin", "train", bad, "--out", tmp_path / "b.npz"))
+
+
+def test_calib_check_names_the_camera(tmp_path):
+    p = cli("synth", tmp_path / "s", "--cameras", "3", "--size", "320x180", "--frames", "30:31", "-q")
+    assert p.returncode == 0, p.stderr
+    p = cli("calib", "check", tmp_path / "s")
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "cam1" in p.stdout and "calibration check: ok" in p.stdout

@@ -1,23 +1,28 @@
 """Accuracy and speed of the skeleton fitting on the default synthetic walking sequence.
 
-synth (3 cameras cam3/cam5/cam7, 1920x1080, 50 frames) -> oracle or real features -> automatic
-initialisation -> six-stage fit with tracking -> per-joint error table (paper's Table 2 layout).
+synth (cam3/cam5/cam7, 1920x1080, the default 50 frames 18..67) -> oracle or real features ->
+:class:`mvpose.fit.track.Tracker` (automatic initialisation in the first frame, then tracking,
+exactly the pipeline's calls) -> per-joint error table (paper's Table 2 layout).
+
+The renders and the prior-free features are cached per frame under ``--cache`` (default
+``/tmp/mvpose_fit_cache``), so only the fitting (and, for real features, the prior-dependent
+relabelling, :func:`mvpose.features.relabel`) runs on later calls.
 
 Examples::
 
-    python benchmarks/fit_accuracy.py                         # paper's exact objective, oracle features
-    python benchmarks/fit_accuracy.py --objective pointwise=True,inside=1,context=True
-    python benchmarks/fit_accuracy.py --skeleton gt           # ground-truth bone lengths (model mismatch test)
-    python benchmarks/fit_accuracy.py --features real         # mvpose.features.extract_view
+    python benchmarks/fit_accuracy.py --preset paper --features real
+    python benchmarks/fit_accuracy.py --preset robust --features oracle
+    python benchmarks/fit_accuracy.py --preset robust --objective anchors=0.5 --fit passes=2
 """
 from __future__ import annotations
 
 import argparse
 import ast
-import hashlib
 import os
+import pickle
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,50 +30,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from mvpose.evaluate import PAPER_TABLE2, format_table, joint_errors, table2  # noqa: E402
-from mvpose.fit.init import initialise, params_from_joints, skeleton_from_joints  # noqa: E402
-from mvpose.fit.objective import ObjectiveConfig  # noqa: E402
 from mvpose.fit.oracle import oracle_features  # noqa: E402
-from mvpose.fit.stages import FitConfig, fit_frame  # noqa: E402
-from mvpose.skeleton import Skeleton, forward_kinematics  # noqa: E402
+from mvpose.fit.stages import FitConfig  # noqa: E402
+from mvpose.fit.track import Tracker  # noqa: E402
+from mvpose.skeleton import JOINTS  # noqa: E402
 
-CACHE = Path(os.environ.get("MVPOSE_BENCH_CACHE", "/tmp/mvpose_fit_bench"))
-
-
-def load_sequence(n_frames: int, cameras=("cam3", "cam5", "cam7")):
-    """(rig, joints (T,15,3), renders[t][cam] -> (parts, skin, image or None))."""
-    try:
-        from mvpose.synth import SyntheticSequence, SynthOptions  # type: ignore
-
-        seq = SyntheticSequence(SynthOptions(n_frames=n_frames))
-        rig, joints = seq.rig, np.asarray(seq.joints)[:n_frames]
-
-        def render(t):
-            r = seq.render(t)
-            return {c: (v.parts, v.skin, v.image) for c, v in r.items()}
-        return rig, joints, render, "SyntheticSequence"
-    except (ImportError, TypeError, AttributeError):
-        pass
-    from mvpose.synth import load_walk, render_view, studio_rig
-
-    rig = studio_rig().select(list(cameras))
-    joints = load_walk()[:n_frames]
-    zeros = {c.name: np.zeros((c.height, c.width, 3), np.uint8) for c in rig}
-    CACHE.mkdir(parents=True, exist_ok=True)
-
-    def render(t):
-        out = {}
-        for c in rig:
-            key = hashlib.md5(joints[t].tobytes() + c.K.tobytes() + c.R.tobytes()).hexdigest()[:12]
-            f = CACHE / f"{c.name}_{t:03d}_{key}.npz"
-            if f.exists():
-                d = np.load(f)
-                out[c.name] = (d["parts"], d["skin"], None)
-                continue
-            r = render_view(joints[t], c, background=zeros[c.name])
-            np.savez_compressed(f, parts=r.parts, skin=r.skin)
-            out[c.name] = (r.parts, r.skin, None)
-        return out
-    return rig, joints, render, "render_view (fallback)"
+CACHE = Path(os.environ.get("MVPOSE_FIT_CACHE", "/tmp/mvpose_fit_cache"))
+CAMERAS = ("cam3", "cam5", "cam7")
 
 
 def parse_kv(s: str) -> dict:
@@ -79,99 +47,122 @@ def parse_kv(s: str) -> dict:
     return out
 
 
+def build_cache(cache: Path, n_frames: int | None = None):
+    """Render the default sequence and cache per frame: ground truth, oracle features and the
+    real features extracted without a prior. Returns (rig, gt (T,15,3), frame ids)."""
+    from mvpose.features import extract_view
+    from mvpose.features.skin import load_default
+    from mvpose.synth.sequence import SynthOptions, SyntheticSequence
+
+    seq = SyntheticSequence(SynthOptions(select=CAMERAS))
+    rig = seq.rig
+    cache.mkdir(parents=True, exist_ok=True)
+    meta = cache / "meta.pkl"
+    ids = list(seq.frame_ids)[: n_frames or None]
+    if not meta.exists():
+        with open(meta, "wb") as f:
+            pickle.dump({"rig": rig, "gt": np.asarray(seq.joints), "ids": list(seq.frame_ids)}, f)
+    skin_model = load_default()
+    for i, fid in enumerate(ids):
+        out = cache / f"frame_{fid:04d}.pkl"
+        if out.exists():
+            continue
+        views = seq.render(i)
+        real, orac = [], []
+        for c in rig:
+            v = views[c.name]
+            real.append(extract_view(v.image, c.name, background=seq.backgrounds.get(c.name), skin_model=skin_model))
+            orac.append(oracle_features(v.parts, v.skin, c.name, c.project(seq.joints[i])))
+        tmp = out.with_suffix(".tmp")
+        with open(tmp, "wb") as f:
+            pickle.dump({"real": real, "oracle": orac}, f)
+        tmp.rename(out)
+        print(f"cached frame {fid}", flush=True)
+    return rig, np.asarray(seq.joints)[: len(ids)], ids
+
+
+def load_cache(cache: Path, n_frames: int):
+    with open(cache / "meta.pkl", "rb") as f:
+        meta = pickle.load(f)
+    ids = meta["ids"][:n_frames]
+    if not all((cache / f"frame_{fid:04d}.pkl").exists() for fid in ids):
+        return build_cache(cache, n_frames)
+    return meta["rig"], meta["gt"][: len(ids)], ids
+
+
+def frame_features(cache: Path, fid: int, kind: str):
+    with open(cache / f"frame_{fid:04d}.pkl", "rb") as f:
+        return pickle.load(f)[kind]
+
+
+def run(preset: str = "robust", features: str = "real", n_frames: int = 50, objective: str = "", fit: str = "",
+        cache: Path = CACHE, quiet: bool = False):
+    if not (cache / "meta.pkl").exists():
+        build_cache(cache, n_frames)
+    rig, gt, ids = load_cache(cache, n_frames)
+    cfg = FitConfig.named(preset)
+    if objective:
+        cfg = replace(cfg, objective=replace(cfg.objective, **parse_kv(objective)))
+    if fit:
+        cfg = replace(cfg, **parse_kv(fit))
+    relabel = None
+    if features == "real":
+        from mvpose.features import relabel
+    tracker = Tracker(rig, config=cfg, relabel=relabel)
+    est, starts, times, stage_t = [], [], [], {}
+    t_init = 0.0
+    for k, fid in enumerate(ids):
+        views = frame_features(cache, fid, features)
+        if features == "real" and k > 0:
+            pri = tracker.priors()
+            views = [relabel(v, pri[v.camera]) for v in views]
+        t0 = time.perf_counter()
+        ff = tracker.step(views, frame=fid)
+        dt = time.perf_counter() - t0
+        if k == 0:
+            t_init = dt
+        else:
+            times.append(ff.seconds.get("total", dt))
+        for s in ff.stages:
+            stage_t[s.name] = stage_t.get(s.name, 0.0) + s.seconds
+        est.append(ff.joints)
+        starts.append(ff.init_joints)
+        if not quiet:
+            e = joint_errors(ff.joints, gt[k])
+            print(f"frame {fid:3d}  err {e.mean():6.1f} mm (worst {JOINTS[int(np.argmax(e))]} {e.max():5.0f})"
+                  f"  start {joint_errors(ff.init_joints, gt[k]).mean():6.1f}  {dt:.3f} s", flush=True)
+    est = np.asarray(est)
+    err = joint_errors(est, gt)
+    e_start = joint_errors(np.asarray(starts), gt)
+    if not quiet:
+        print()
+        print(format_table(table2(est, gt)))
+    pj = err.mean(0)
+    print(f"\n[{preset} / {features}] mean {err.mean():.1f} mm; worst joint {JOINTS[int(np.argmax(pj))]} {pj.max():.1f} mm;"
+          f" start-of-frame mean (pipeline's init_mean) {e_start.mean():.1f} mm")
+    print("per joint: " + ", ".join(f"{j} {v:.0f}" for j, v in zip(JOINTS, pj)))
+    if times:
+        print(f"fit s/frame (frames 1..): mean {np.mean(times):.3f}, max {np.max(times):.3f}; first frame (init) {t_init:.2f} s;"
+              " per stage " + ", ".join(f"{k} {v / len(ids):.3f}" for k, v in stage_t.items()))
+    print(f"paper: Table 2 average {PAPER_TABLE2['average']:.1f} mm, sequence ~{PAPER_TABLE2['sequence_mean']:.0f} mm")
+    return err, times
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=50)
-    ap.add_argument("--features", choices=("oracle", "real"), default="oracle")
-    ap.add_argument("--objective", default="", help="ObjectiveConfig fields, e.g. pointwise=True,inside=1.0")
-    ap.add_argument("--fit", default="", help="FitConfig fields, e.g. max_iter=300,xtol=0.003")
-    ap.add_argument("--skeleton", choices=("auto", "gt"), default="auto", help="auto: height-scaled default; gt: lengths measured from the ground truth")
-    ap.add_argument("--init", choices=("auto", "gt"), default="auto", help="auto: initialise(); gt: start frame 0 at the ground truth pose (IK)")
+    ap.add_argument("--features", choices=("oracle", "real"), default="real")
+    ap.add_argument("--preset", default="robust", help="FitConfig.named preset")
+    ap.add_argument("--objective", default="", help="ObjectiveConfig overrides, e.g. pointwise=True,inside=1.0")
+    ap.add_argument("--fit", default="", help="FitConfig overrides, e.g. max_evals=300,xtol=0.003")
+    ap.add_argument("--cache", type=Path, default=CACHE)
+    ap.add_argument("--build-cache", action="store_true", help="only render and extract into the cache")
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
-
-    rig, gt, render, src = load_sequence(a.frames)
-    oc = ObjectiveConfig(**parse_kv(a.objective))
-    fc = FitConfig(objective=oc, **parse_kv(a.fit))
-    print(f"source: {src}; cameras {rig.names}; {gt.shape[0]} frames; features={a.features}; skeleton={a.skeleton}; init={a.init}")
-    print(f"objective: {oc}")
-    print(f"fit: step_t={fc.step_translation} step_a={fc.step_angle} xtol={fc.xtol} max_iter={fc.max_iter} max_evals={fc.max_evals} passes={fc.passes}")
-
-    extract = None
-    if a.features == "real":
-        from mvpose.features import extract_view, relabel  # noqa: F401
-
-        extract = extract_view
-
-    def features_at(t, prior_params=None, sk=None):
-        r = render(t)
-        feats = []
-        for c in rig:
-            parts, skin, image = r[c.name]
-            if extract is None:
-                feats.append(oracle_features(parts, skin, c.name, c.project(gt[t])))
-            else:
-                prior = None
-                if prior_params is not None:
-                    from mvpose.fit.stages import predicted_joints_2d
-
-                    prior = predicted_joints_2d(prior_params, sk, c)
-                feats.append(extract(image, c.name, prior=prior))
-        return feats
-
-    sk_gt = skeleton_from_joints(gt)
-    est, init_joints, times, costs = [], [], [], []
-    t_feat = 0.0
-    t0 = time.perf_counter()
-    f0 = features_at(0)
-    t_feat += time.perf_counter() - t0
-    if a.init == "gt":
-        sk = sk_gt if a.skeleton == "gt" else Skeleton.default(1.40 / 0.994)
-        p = params_from_joints(gt[0], sk)
-        ti = time.perf_counter()
-        ff = fit_frame(f0, rig, sk, p, config=fc, frame=0, want_samples=False)
-        t_init = time.perf_counter() - ti
-        init_p = p
-    else:
-        ti = time.perf_counter()
-        ini = initialise(f0, rig, config=fc, skeleton=sk_gt if a.skeleton == "gt" else None)
-        t_init = time.perf_counter() - ti
-        sk = ini.skeleton
-        ff = ini.info["fit"]
-        init_p = ini.info["start_params"]
-        print(f"init: height {ini.info['height']:.3f} m -> skeleton height {sk.height:.3f}; yaw {np.rad2deg(ini.info['yaw']):.0f} deg;"
-              f" hypotheses {[(round(y), round(c)) for y, c in ini.info['hypotheses']]}; {t_init:.2f} s")
-    init_joints.append(forward_kinematics(init_p, sk))
-    est.append(ff.joints)
-    costs.append(ff.cost)
-    p = ff.params
-    for t in range(1, gt.shape[0]):
-        tf = time.perf_counter()
-        feats = features_at(t, p, sk)
-        t_feat += time.perf_counter() - tf
-        ff = fit_frame(feats, rig, sk, p, config=fc, frame=t, want_samples=False)
-        times.append(ff.seconds["total"])
-        est.append(ff.joints)
-        costs.append(ff.cost)
-        p = ff.params
-        if not a.quiet:
-            e = joint_errors(ff.joints, gt[t]).mean()
-            print(f"frame {t:3d}  err {e:6.1f} mm  cost {ff.cost:9.1f}  {ff.seconds['total']:.3f} s", flush=True)
-    est = np.asarray(est)
-    err = joint_errors(est, gt)
-    print()
-    print(format_table(table2(est, gt)))
-    # initialisation only: the frame-0 start pose held for the whole sequence
-    e_init0 = joint_errors(init_joints[0], gt[0]).mean()
-    e_hold = joint_errors(np.repeat(init_joints[0][None], gt.shape[0], 0), gt).mean()
-    print(f"\nsequence mean error {err.mean():.1f} mm (frame 0 {err[0].mean():.1f}); worst joint mean {err.mean(0).max():.1f} mm"
-          f" ({int(np.argmax(err.mean(0))) + 1}); frames 1.. mean {err[1:].mean():.1f} mm")
-    print(f"initialisation only: frame-0 start pose {e_init0:.1f} mm; held over the sequence {e_hold:.1f} mm")
-    print(f"paper: Table 2 average {PAPER_TABLE2['average']:.1f} mm, sequence ~{PAPER_TABLE2['sequence_mean']:.0f} mm")
-    if times:
-        print(f"fit time per frame (frames 1..): mean {np.mean(times):.3f} s, max {np.max(times):.3f} s; init {t_init:.2f} s;"
-              f" features {t_feat / gt.shape[0]:.3f} s/frame")
-    return err
+    if a.build_cache:
+        build_cache(a.cache, a.frames)
+        return
+    run(a.preset, a.features, a.frames, a.objective, a.fit, a.cache, a.quiet)
 
 
 if __name__ == "__main__":

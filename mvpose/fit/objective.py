@@ -39,6 +39,27 @@ objective:
 ``min_side_ratio``
     ignore a limb in a view whose shorter boundary side is much shorter than the other (one
     side hidden, e.g. overlapping legs), instead of fitting it against a fragment.
+``temporal``
+    weight of a weak prior on the change from the predicted pose (the previous frame's, or its
+    constant-velocity extrapolation): ``temporal * N * sum_k ((x_k - x_ref_k) / s_k)^2`` with
+    ``s = temporal_scale`` (metres for the translation, radians for the angles).
+``pointwise_cap``
+    with ``pointwise``: each sample's ``|d1 - d2|`` is capped at this many pixels (0 = no cap),
+    so a few samples next to a missing stretch of boundary cannot dominate.
+``resplit``
+    for a limb the features mark invisible in a view (e.g. legs merged in the silhouette) but
+    whose contour pixels are labelled, split those pixels into two sides (cut at the pixel
+    farthest from the limb's proximal joint as predicted by the start pose) and use them.
+``anchor_weights``
+    relative weights per anchored joint (overrides :data:`ANCHOR_WEIGHT`; a joint with weight 0
+    or missing from the dict is not anchored).
+``outline``
+    weight of a silhouette-outline term: the model's bones as capsules (radii
+    :data:`OUTLINE_RADII`, fractions of the body height, projected at each bone's depth) should
+    explain every point of the silhouette's outer contour (``outline_points`` of them per view):
+    ``outline * N * 14 * sum_c mean_q min(|dist(q, capsules) - r|, outline_cap)``. It makes the
+    torso's width in every view -- hence its yaw -- observable. With ``inside`` it is a two-way
+    silhouette consistency.
 ``context``
     evaluate in the torso stage also the limbs below it (legs, arms, head) at their current local
     angles, so the torso's yaw and its position along its own axis become observable.
@@ -79,6 +100,14 @@ class ObjectiveConfig:
     anchor_cap: float = 60.0
     context: bool = False
     min_side_ratio: float = 0.0
+    temporal: float = 0.0
+    temporal_scale: tuple[float, float] = (0.05, 0.25)
+    pointwise_cap: float = 0.0
+    resplit: bool = False
+    anchor_weights: dict | None = None
+    outline: float = 0.0
+    outline_points: int = 200
+    outline_cap: float = 30.0
 
 
 #: Keypoint roles for the anchors: joint -> groups of keypoint names that may mark it. The first
@@ -86,6 +115,7 @@ class ObjectiveConfig:
 #: points (so unassigned pairs such as ``foot_a`` / ``foot_b`` are handled as candidates).
 ANCHOR_KEYPOINTS: dict[str, tuple[tuple[str, ...], ...]] = {
     "pelvis": (("root",),),
+    "neck": (("neck",),),
     "head": (("head_top",), ("head",)),
     "left_ankle": (("left_foot",), ("foot_a", "foot_b")),
     "right_ankle": (("right_foot",), ("foot_a", "foot_b")),
@@ -93,8 +123,16 @@ ANCHOR_KEYPOINTS: dict[str, tuple[tuple[str, ...], ...]] = {
     "right_hand": (("right_hand",), ("hand_a", "hand_b")),
 }
 #: Relative weight of each anchor (the silhouette centroid is a crude root estimate).
-ANCHOR_WEIGHT: dict[str, float] = {"pelvis": 0.3, "head": 1.0, "left_ankle": 1.0, "right_ankle": 1.0,
+ANCHOR_WEIGHT: dict[str, float] = {"pelvis": 0.3, "neck": 0.0, "head": 1.0, "left_ankle": 1.0, "right_ankle": 1.0,
                                    "left_hand": 1.0, "right_hand": 1.0}
+
+
+#: Capsule radii of the outline term (fractions of the body height; generic anthropometry).
+OUTLINE_RADII: dict[str, float] = {
+    "torso": 0.085, "left_hip": 0.07, "right_hip": 0.07, "left_thigh": 0.038, "right_thigh": 0.038,
+    "left_shin": 0.027, "right_shin": 0.027, "head": 0.05, "left_clavicle": 0.035, "right_clavicle": 0.035,
+    "left_upper_arm": 0.025, "right_upper_arm": 0.025, "left_forearm": 0.02, "right_forearm": 0.02,
+}
 
 
 @dataclass
@@ -106,6 +144,7 @@ class ViewData:
     visible: dict  # limb -> bool (limb visible and, for arms, the hand visible)
     outside: np.ndarray | None  # (H, W) float32 distance to the silhouette, px (0 inside)
     anchors: dict  # joint -> (M, 2) candidate pixels
+    outline: np.ndarray | None = None  # (Q, 2) silhouette contour points (the outline term)
 
 
 @dataclass
@@ -138,7 +177,30 @@ def limb_visible(vf: ViewFeatures, limb: str, min_points: int = 3, min_ratio: fl
     return True
 
 
-def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveConfig = ObjectiveConfig()) -> PreparedFrame:
+_LIMB_LABELS = {"left_arm": ("left_arm", "left_hand"), "right_arm": ("right_arm", "right_hand")}
+_LIMB_PROXIMAL = {"left_arm": "left_shoulder", "right_arm": "right_shoulder", "left_leg": "left_hip",
+                  "right_leg": "right_hip"}
+
+
+def resplit_sides(vf: ViewFeatures, limb: str, proximal_xy, min_points: int = 8):
+    """Two sides of a limb from its labelled contour pixels (see the ``resplit`` option), or None."""
+    from ..parts import LIMB_ID
+    from .oracle import split_sides
+
+    pts = np.asarray(vf.contour.points).reshape(-1, 2)
+    lab = np.asarray(vf.contour.labels)
+    if len(pts) != len(lab) or len(pts) < 2 * min_points:
+        return None
+    ids = [LIMB_ID[n] for n in _LIMB_LABELS.get(limb, (limb,))]
+    lab = np.where(np.isin(lab, ids), 255, 0).astype(np.uint8)
+    s1, s2 = split_sides(pts, lab, 255, proximal_xy)
+    if len(s1) < min_points or len(s2) < min_points:
+        return None
+    return s1, s2
+
+
+def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveConfig = ObjectiveConfig(),
+                  pose_2d: dict | None = None) -> PreparedFrame:
     """Build the KD-trees (one per view, limb and side), distance transforms and anchors.
 
     Parameters
@@ -147,6 +209,7 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
         One per view; ``vf.camera`` names the camera of ``rig``.
     rig : Rig
     config : ObjectiveConfig
+    pose_2d : camera name -> {joint: (2,)} predicted joints (needed by the ``resplit`` option).
     """
     views = []
     limbs = sorted(set(BONE_LIMB.values()))
@@ -157,9 +220,20 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
             s = vf.contour.sides.get(limb)
             ok = limb_visible(vf, limb, min_ratio=config.min_side_ratio)
             vis[limb] = ok
+            s1 = s2 = None
             if ok:
                 s1 = np.asarray(s.side1, float).reshape(-1, 2)
                 s2 = np.asarray(s.side2, float).reshape(-1, 2)
+            elif config.resplit and limb in _LIMB_PROXIMAL and pose_2d and pose_2d.get(vf.camera):
+                hand = _ARM_HAND.get(limb)
+                if hand is None or vf.skin.hand_visible.get(hand, True):
+                    r = resplit_sides(vf, limb, pose_2d[vf.camera].get(_LIMB_PROXIMAL[limb]))
+                    if r is not None:
+                        n1, n2 = len(r[0]), len(r[1])
+                        if min(n1, n2) >= config.min_side_ratio * max(n1, n2):
+                            s1, s2 = r
+                            ok = vis[limb] = True
+            if ok:
                 trees[limb] = (cKDTree(s1), cKDTree(s2), s1, s2)
         outside = None
         if config.inside > 0:
@@ -179,7 +253,13 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
                     c = []
                 if c:
                     anchors[joint] = np.unique(np.asarray(c).reshape(-1, 2), axis=0)
-        views.append(ViewData(cam, trees, vis, outside, anchors))
+        outline = None
+        if config.outline > 0:
+            c = np.asarray(vf.silhouette.contour, float).reshape(-1, 2)
+            if len(c) >= 8:
+                k = np.linspace(0, len(c), min(len(c), config.outline_points), endpoint=False).astype(int)
+                outline = c[k]
+        views.append(ViewData(cam, trees, vis, outside, anchors, outline))
     return PreparedFrame(views, [vf.camera for vf in features])
 
 
@@ -229,8 +309,10 @@ class StageObjective:
     """
 
     def __init__(self, prepared: PreparedFrame, skeleton: Skeleton, base_params, stage: str, param_index,
-                 config: ObjectiveConfig = ObjectiveConfig()):
+                 config: ObjectiveConfig = ObjectiveConfig(), reference=None):
         self.prepared = prepared
+        self.reference = None if reference is None else np.asarray(reference, float)[np.asarray(param_index, int)]
+        self.ref_scale = np.array([config.temporal_scale[0] if i < 3 else config.temporal_scale[1] for i in param_index])
         self.skeleton = skeleton
         self.base = np.asarray(base_params, float).copy()
         self.stage = stage
@@ -262,10 +344,35 @@ class StageObjective:
         moved_joints = {b.child for b in BONES if b.name in self.moving}
         if stage == "torso":
             moved_joints.add("pelvis")
-        self.anchor_joints = [j for j in ANCHOR_KEYPOINTS if j in moved_joints] if config.anchors > 0 else []
+        aw = ANCHOR_WEIGHT if config.anchor_weights is None else config.anchor_weights
+        self.anchor_w = {j: float(aw.get(j, 0.0)) for j in ANCHOR_KEYPOINTS}
+        self.anchor_joints = ([j for j in ANCHOR_KEYPOINTS if j in moved_joints and self.anchor_w[j] > 0]
+                              if config.anchors > 0 else [])
         w = config.weighted or {}
         self.weights = {l: tuple(w.get(l, (1.0, 1.0))) for l in self.limbs}
         self.n_evals = 0
+        self._seg_a = np.array([JOINT_INDEX[b.parent] for b in BONES])
+        self._seg_b = np.array([JOINT_INDEX[b.child] for b in BONES])
+        h = skeleton.height if np.isfinite(skeleton.height) else 1.75
+        self._radii = np.array([OUTLINE_RADII[b.name] * h for b in BONES])
+        self._proj = [_projector(v.camera) for v in prepared.views]
+        # outline: bones that move in this stage; the fixed ones' distances are computed once
+        mv = [k for k, b in enumerate(BONES) if b.name in self.moving]
+        if self.stage == "torso":
+            mv = list(range(len(BONES))) if config.context else mv
+        self._ol_move = np.array(mv, int)
+        self._ol_fixed = []
+        if config.outline > 0:
+            fx = np.array([k for k in range(len(BONES)) if k not in set(mv)], int)
+            for v, pr in zip(prepared.views, self._proj):
+                if v.outline is None or not len(fx):
+                    self._ol_fixed.append(None)
+                    continue
+                A, B = self.base_joints[self._seg_a[fx]], self.base_joints[self._seg_b[fx]]
+                uv, _ = pr(np.concatenate([A, B]))
+                _, z = pr(0.5 * (A + B))
+                r = v.camera.K[0, 0] * self._radii[fx] / np.maximum(z, 0.1)
+                self._ol_fixed.append(np.min(_seg_dist(v.outline, uv[: len(fx)], uv[len(fx):]) - r[None], axis=1))
 
     # -- kinematics -------------------------------------------------------------------------
     def params(self, x) -> np.ndarray:
@@ -315,8 +422,8 @@ class StageObjective:
             P3 = self.sample_points(J)  # (B, N, 3)
             nb = P3.shape[0]
             flat = P3.reshape(-1, 3)
-            for v in self.prepared.views:
-                uv = v.camera.project(flat).reshape(nb, n, 2)
+            for v, pr in zip(self.prepared.views, self._proj):
+                uv = pr(flat)[0].reshape(nb, n, 2)
                 for limb in self.limbs:
                     if not v.visible.get(limb, False):
                         continue
@@ -333,7 +440,10 @@ class StageObjective:
                     d1b = d1.reshape(len(ks), n)
                     d2b = d2.reshape(len(ks), n)
                     if cfg.pointwise:
-                        total += float(np.abs(w1 * d1b - w2 * d2b).sum())
+                        dd = np.abs(w1 * d1b - w2 * d2b)
+                        if cfg.pointwise_cap > 0:
+                            dd = np.minimum(dd, cfg.pointwise_cap)
+                        total += float(dd.sum())
                     else:
                         total += float(np.abs(w1 * d1b.sum(axis=1) - w2 * d2b.sum(axis=1)).sum())
                     if want_samples:
@@ -351,16 +461,40 @@ class StageObjective:
             total += cfg.limits * n * math.degrees(viol)
         if cfg.anchors > 0 and self.anchor_joints:
             total += cfg.anchors * n * self._anchor_cost(J)
+        if cfg.outline > 0:
+            total += cfg.outline * n * len(BONES) * self._outline_cost(J)
+        if cfg.temporal > 0 and self.reference is not None:
+            total += cfg.temporal * n * float(np.sum(((np.asarray(x, float) - self.reference) / self.ref_scale) ** 2))
         return (total, samples) if want_samples else (total, None)
+
+    def _outline_cost(self, J: np.ndarray) -> float:
+        mv = self._ol_move
+        A = J[self._seg_a[mv]]
+        B = J[self._seg_b[mv]]
+        cost = 0.0
+        cap = self.config.outline_cap
+        m = len(mv)
+        for k, (v, pr) in enumerate(zip(self.prepared.views, self._proj)):
+            Q = v.outline
+            if Q is None:
+                continue
+            uv, z = pr(np.concatenate([A, B, 0.5 * (A + B)]))
+            r = v.camera.K[0, 0] * self._radii[mv] / np.maximum(z[2 * m:], 0.1)
+            dmin = np.min(_seg_dist(Q, uv[:m], uv[m:2 * m]) - r[None], axis=1)
+            fixed = self._ol_fixed[k] if k < len(self._ol_fixed) else None
+            if fixed is not None:
+                dmin = np.minimum(dmin, fixed)
+            cost += float(np.mean(np.minimum(np.abs(dmin), cap)))
+        return cost
 
     def _anchor_cost(self, J: np.ndarray) -> float:
         cost = 0.0
         cap = self.config.anchor_cap
         idx = [JOINT_INDEX[j] for j in self.anchor_joints]
-        for v in self.prepared.views:
+        for v, pr in zip(self.prepared.views, self._proj):
             if not v.anchors:
                 continue
-            uv = v.camera.project(J[idx])
+            uv = pr(J[idx])[0]
             for r, j in enumerate(self.anchor_joints):
                 c = v.anchors.get(j)
                 if c is None or not np.all(np.isfinite(uv[r])):
@@ -368,7 +502,7 @@ class StageObjective:
                 e = float(np.min(np.hypot(c[:, 0] - uv[r, 0], c[:, 1] - uv[r, 1])))
                 # robust: quadratic near zero (Huber-like), saturating at the cap
                 e = min(e, cap)
-                cost += ANCHOR_WEIGHT[j] * e
+                cost += self.anchor_w[j] * e
         return cost
 
     def samples(self, x) -> tuple[BoneSamples, ...]:
@@ -382,6 +516,35 @@ class StageObjective:
             if any(v.visible.get(l, False) for l in self.limbs):
                 names.append(name)
         return tuple(names)
+
+
+def _projector(cam):
+    """``f(X (M, 3)) -> (uv (M, 2), z (M,))``: a plain pinhole product when the camera has no
+    distortion (the common case, several times faster than Camera.project), else Camera.project."""
+    if cam.has_distortion:
+        return lambda X: (cam.project(X), cam.depth(X))
+    P = cam.P
+    A, b = P[:, :3].T.copy(), P[:, 3].copy()
+    KR, Rt = cam.R[2], cam.t[2]
+
+    def f(X):
+        H = X @ A + b
+        z = H[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = H[:, :2] / z[:, None]
+        uv[z <= 1e-9] = np.nan
+        return uv, X @ KR + Rt
+    return f
+
+
+def _seg_dist(Q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(Q, S) distances of points Q (Q, 2) to segments a -> b (S, 2)."""
+    ab = b - a
+    den = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-9)
+    aqx = Q[:, 0:1] - a[None, :, 0]
+    aqy = Q[:, 1:2] - a[None, :, 1]
+    t = np.clip((aqx * ab[None, :, 0] + aqy * ab[None, :, 1]) / den[None], 0.0, 1.0)
+    return np.hypot(aqx - t * ab[None, :, 0], aqy - t * ab[None, :, 1])
 
 
 def _lookup(img: np.ndarray, uv: np.ndarray) -> float:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
-from typing import Callable, Iterable, Sequence
+from typing import Callable, ClassVar, Iterable, Sequence
 
 import numpy as np
 
@@ -41,6 +41,18 @@ class FitConfig:
     max_evals: int | None = 800
     stages: tuple[str, ...] = tuple(name for name, _ in STAGES)
     passes: int = 1
+    velocity: float = 0.0
+
+    #: Named presets (filled below the class): ``FitConfig.named(name)``.
+    NAMED: ClassVar[dict[str, "FitConfig"]] = {}
+
+    @classmethod
+    def named(cls, name: str) -> "FitConfig":
+        """The preset called ``name`` (:data:`FitConfig.NAMED`); KeyError lists the choices."""
+        try:
+            return cls.NAMED[name]
+        except KeyError:
+            raise KeyError(f"unknown fit preset {name!r}; choose one of {', '.join(cls.NAMED)}") from None
 
 
 def _steps(idx: Sequence[int], cfg: FitConfig) -> np.ndarray:
@@ -48,11 +60,12 @@ def _steps(idx: Sequence[int], cfg: FitConfig) -> np.ndarray:
 
 
 def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, stage: str,
-              config: FitConfig = FitConfig(), want_samples: bool = True) -> tuple[np.ndarray, StageFit]:
+              config: FitConfig = FitConfig(), want_samples: bool = True,
+              reference: np.ndarray | None = None) -> tuple[np.ndarray, StageFit]:
     """Run one stage from ``params`` (29,); returns the updated 29-vector and its :class:`StageFit`."""
     t0 = time.perf_counter()
     idx = stage_params(stage)
-    obj = StageObjective(prepared, skeleton, params, stage, idx, config.objective)
+    obj = StageObjective(prepared, skeleton, params, stage, idx, config.objective, reference=reference)
     res = minimize(obj, np.asarray(params, float)[list(idx)], step=_steps(idx, config), xtol=config.xtol,
                    ftol=config.ftol, max_iter=config.max_iter, max_evals=config.max_evals)
     out = np.asarray(params, float).copy()
@@ -65,7 +78,7 @@ def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, s
 
 def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, start_params, *,
               config: FitConfig = FitConfig(), frame: int = 0, prepared: PreparedFrame | None = None,
-              want_samples: bool = True) -> FrameFit:
+              want_samples: bool = True, reference=None) -> FrameFit:
     """Fit one frame: the six stages in order, each from the result of the ones before.
 
     Parameters
@@ -97,7 +110,10 @@ def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, st
     seconds: dict[str, float] = {}
     if prepared is None:
         tp = time.perf_counter()
-        prepared = prepare_frame(features, rig, config.objective)
+        pose_2d = None
+        if config.objective.resplit:
+            pose_2d = {vf.camera: predicted_joints_2d(start, skeleton, rig[vf.camera]) for vf in features}
+        prepared = prepare_frame(features, rig, config.objective, pose_2d=pose_2d)
         seconds["prepare"] = time.perf_counter() - tp
     p = start.copy()
     stages = []
@@ -105,7 +121,8 @@ def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, st
     for pass_ in range(max(1, config.passes)):
         last = pass_ == max(1, config.passes) - 1
         for name in config.stages:
-            p, sf = fit_stage(prepared, skeleton, p, name, config, want_samples=want_samples and last)
+            p, sf = fit_stage(prepared, skeleton, p, name, config, want_samples=want_samples and last,
+                              reference=reference)
             key = name if pass_ == 0 else f"{name}#{pass_ + 1}"
             seconds[key] = sf.seconds
             stages.append(sf)
@@ -143,3 +160,22 @@ def predicted_joints_2d(params, skeleton: Skeleton, camera: Camera) -> dict[str,
     J = forward_kinematics(np.asarray(params, float), skeleton)
     uv = camera.project(J)
     return {n: uv[i].copy() for i, n in enumerate(JOINTS)}
+
+
+#: Anchor weights of the robust preset: the crown (silhouette top, ~3 px) and the lower neck
+#: (face ellipse end, ~10 px) pin the torso; the feet weakly the ankles; the silhouette
+#: centroid (not the pelvis) and the skin hands (ellipse ends, biased ~40 px) only faintly.
+ROBUST_ANCHORS = {"pelvis": 0.2, "neck": 0.5, "head": 1.0, "left_ankle": 0.5, "right_ankle": 0.5,
+                  "left_hand": 0.2, "right_hand": 0.2}
+
+FitConfig.NAMED.update({
+    # the paper's eqs. 3-4 exactly: |sum d1 - sum d2| per bone and view, six stages, one pass
+    "paper": FitConfig(),
+    # eq. 4 per bone (pointwise, capped), plus keypoint anchors, silhouette consistency, joint
+    # limits, a temporal prior, limbs below the torso as context, degenerate sides skipped
+    "robust": FitConfig(
+        objective=ObjectiveConfig(n_samples=30, pointwise=True, pointwise_cap=50.0, inside=1.0, limits=1.0,
+                                  anchors=1.0, anchor_weights=ROBUST_ANCHORS, context=True, min_side_ratio=0.3,
+                                  temporal=0.5, resplit=True, outline=1.0, outline_points=120),
+        xtol=5e-3, max_evals=200, velocity=0.5),
+})

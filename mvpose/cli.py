@@ -175,7 +175,7 @@ def run(
 def synth(
     out_dir: Path = typer.Argument(..., help="Folder to write the sequence into (created)."),
     motion: Optional[Path] = typer.Option(None, "--motion", help="BVH motion file (default: the shipped CMU walk 07_06)."),
-    frames: str = typer.Option("18:68", "--frames", help="Frames A:B[:STEP] of the motion at --fps (default: the middle 50 of the shipped walk)."),
+    frames: str = typer.Option("0:50", "--frames", help="Frames A:B[:STEP] of the motion at --fps (the default sequence is 0:50)."),
     fps: float = typer.Option(25.0, "--fps", min=1.0, max=120.0, help="Frame rate the motion is resampled to."),
     proportions: str = typer.Option("standard", "--proportions", help="standard (retarget onto the default skeleton's proportions) or clip (the BVH's own)."),
     cameras: int = typer.Option(8, "--cameras", min=2, max=64, help="Number of cameras on the circle."),

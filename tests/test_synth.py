@@ -29,6 +29,14 @@ def walk(motion):
     return joints_from_bvh(motion)
 
 
+@pytest.fixture(scope="module")
+def studio_walk():
+    """The default sequence's ground truth: retargeted, centred on frames 0..49 (the capture volume)."""
+    from mvpose.synth.sequence import SynthOptions, SyntheticSequence
+
+    return SyntheticSequence(SynthOptions(frames=(0, 50, 1), size=(320, 180))).joints
+
+
 # -- BVH ------------------------------------------------------------------------------------
 def test_shipped_clip_parses(motion):
     assert motion.n_frames == 418
@@ -131,7 +139,7 @@ def test_plausible_body(walk):
 
 
 # -- rig --------------------------------------------------------------------------------------
-def test_rig_layout(walk):
+def test_rig_layout(studio_walk):
     rig = studio_rig(size=SMALL)
     assert rig.names == [f"cam{k}" for k in range(1, 9)]
     c = np.array([cam.center for cam in rig])
@@ -141,9 +149,9 @@ def test_rig_layout(walk):
     assert abs(d[0] @ d[1]) < 1e-9 and abs(d[1] @ d[2]) < 1e-9
     # walking direction (Y) is not along any optical axis
     assert max(abs(cam.R[2, 1]) / np.linalg.norm(cam.R[2, :2]) for cam in rig) < 0.97
-    # the default window of the walk (the middle 50 frames) projects inside every image with a margin
+    # the default sequence (frames 0..49) projects inside every image with a margin
     for cam in rig:
-        uv = cam.project(walk[18:68].reshape(-1, 3))
+        uv = cam.project(studio_walk.reshape(-1, 3))
         assert cam.in_image(uv, margin=0.04 * SMALL[1]).all()
     assert studio_rig(3).names == ["cam1", "cam2", "cam3"]
 
@@ -196,10 +204,11 @@ def test_ellipsoid_and_depth_order():
     assert abs(np.nonzero(col)[0].min() - top) < 3
 
 
-def test_joints_inside_silhouette(walk):
+def test_joints_inside_silhouette(studio_walk):
     rig = studio_rig(size=(480, 270))
     ap = Appearance()
-    for f in (18, 30, 43, 55, 67):  # the default window
+    walk = studio_walk
+    for f in (0, 12, 25, 37, 49):  # the default sequence
         for cam in rig:
             r = render_view(walk[f], cam, ap, None, background_plate(cam, ap, None) if f == 0 else _plate(cam, ap))
             uv = np.round(cam.project(walk[f])).astype(int)

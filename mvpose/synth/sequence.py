@@ -35,6 +35,8 @@ from .rig import DEFAULT_CAMERAS, studio_rig
 
 #: Output frame rate of the synthetic sequences (the i3DPost rate).
 FPS = 25.0
+#: the studio's capture volume is centred on this many first frames of the clip (at 25 fps: 2 s)
+CENTRE_FRAMES = 50
 
 
 @dataclass
@@ -54,7 +56,7 @@ class SynthOptions:
     """
 
     motion: Path | None = None
-    frames: tuple[int, int, int] = (18, 68, 1)
+    frames: tuple[int, int, int] = (0, 50, 1)
     cameras: int = 8
     size: tuple[int, int] = (1920, 1080)
     radius: float = 4.0
@@ -102,6 +104,11 @@ class SyntheticSequence:
         clip = joints_from_bvh(load_bvh(self.motion_path), fps=float(o.fps))
         if o.proportions == "standard":
             clip = retarget(clip)
+        # the capture volume is centred on the first CENTRE_FRAMES frames of the walk (the default
+        # sequence), whatever frames are selected, so ground truth coordinates agree across runs
+        c = clip[:CENTRE_FRAMES, 0, :2].mean(axis=0)
+        clip[..., 0] -= c[0]
+        clip[..., 1] -= c[1]
         T = clip.shape[0]
         try:
             start, stop, step = (int(v) for v in o.frames)

@@ -50,12 +50,13 @@ class RunOptions:
     recording_id: str = "mvpose"
     log_search: bool = True
     synth: object = None  # SynthOptions for the embedded source (tests, benchmarks); None = the default
+    parallel: bool = True  # False: the unoptimised sequential path (same results, slower)
 
 
     def describe(self) -> dict:
         """The options that shape the result (not where it goes: sinks and output paths are left
         out, so that the same run saved under two names gives equal recordings)."""
-        sinks = {"save", "connect", "spawn", "summary", "csv", "trc", "synth", "threads"}
+        sinks = {"save", "connect", "spawn", "summary", "csv", "trc", "synth", "threads", "parallel"}
         d = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items() if k not in sinks}
         d["cameras"] = list(self.cameras) if self.cameras else None
         return d
@@ -246,6 +247,21 @@ class _End:
         self.exc = exc
 
 
+def _sequential(source, rig, extract):
+    """The unoptimised path: read, extract and hand over one frame at a time on this thread."""
+    for fr in source.frames():
+        if not fr.error:
+            t0 = time.perf_counter()
+            try:
+                fr.views = [extract(fr, c) for c in rig]
+            except MvposeError as e:
+                fr.error = str(e)
+            except Exception as e:  # noqa: BLE001
+                fr.error = f"{type(e).__name__}: {e}"
+            fr.seconds["features"] = time.perf_counter() - t0
+        yield fr
+
+
 def _prefetch(source, rig, pool, extract, stop: threading.Event, depth: int = 2):
     """Yield the source's frames with their prior-free features computed one frame ahead.
 
@@ -331,7 +347,8 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     rec_pool = ThreadPoolExecutor(1, thread_name_prefix="mvpose-record")  # every recorder call, in order
     rec_futures: collections.deque = collections.deque()
     rec_pool.submit(recorder.log_setup, rig, source.backgrounds).result()
-    pool = ThreadPoolExecutor(max(1, min(options.threads, len(rig))), thread_name_prefix="mvpose-view") if options.threads > 1 else None
+    pool = (ThreadPoolExecutor(max(1, min(options.threads, len(rig))), thread_name_prefix="mvpose-view")
+            if options.threads > 1 and options.parallel else None)
     backgrounds = source.backgrounds or {}
 
     def extract(fr, cam):
@@ -361,7 +378,8 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
             rec_futures.popleft().result()
 
     try:
-        for k, fr in enumerate(_prefetch(source, rig, pool, extract, stop)):
+        frames = _prefetch(source, rig, pool, extract, stop) if options.parallel else _sequential(source, rig, extract)
+        for k, fr in enumerate(frames):
             for name, dt in fr.seconds.items():
                 add_time(name, dt)
             frame_warnings: list[str] = []

@@ -1,0 +1,17 @@
+"""The optimised pipeline (prefetch thread, parallel views, background recording) gives exactly
+the joints of the unoptimised sequential path."""
+import numpy as np
+
+from mvpose.fit.export import read_csv
+from mvpose.pipeline import RunOptions, run
+from mvpose.synth.sequence import SynthOptions
+
+
+def test_parallel_equals_sequential(tmp_path):
+    synth = SynthOptions(frames=(20, 24, 1), cameras=8, size=(480, 270), select=("cam3", "cam5", "cam7"), seed=7)
+    fast = run(RunOptions(synth=synth, save=tmp_path / "a.rrd", csv=tmp_path / "a.csv", threads=2, parallel=True))
+    slow = run(RunOptions(synth=synth, save=tmp_path / "b.rrd", csv=tmp_path / "b.csv", threads=1, parallel=False))
+    a, b = read_csv(tmp_path / "a.csv")[1], read_csv(tmp_path / "b.csv")[1]
+    assert a.shape == (4, 15, 3)
+    assert np.abs(a - b).max() < 1e-9  # within 1 mm is asked; they are identical
+    assert fast["error_mm"] == slow["error_mm"] and fast["quality"] == slow["quality"]

@@ -699,12 +699,7 @@ class Recorder:
             ells = list(skin.ellipses or ())
             outlines = [ellipse_outline(e.center, e.axes, e.angle_deg) for e in ells]
             ends = [np.asarray(e.ends, float).reshape(2, 2) for e in ells]
-            rec.log(
-                f"{path}/skin_ellipses",
-                rr.LineStrips2D(outlines, colors=[(255, 170, 0)], labels=[e.role for e in ells], show_labels=False,
-                                radii=rr.Radius.ui_points(1.5), draw_order=20.0),
-                rr.Points2D(np.concatenate(ends) if ends else np.zeros((0, 2)), colors=[(255, 90, 0)],
-                            radii=rr.Radius.ui_points(3.0), draw_order=21.0),
+            params = [] if not ells else [
                 rr.DynamicArchetype("mvpose.EllipseParams", components={
                     "center_x": np.array([e.center[0] for e in ells], np.float64),
                     "center_y": np.array([e.center[1] for e in ells], np.float64),
@@ -713,7 +708,14 @@ class Recorder:
                     "angle_deg": np.array([e.angle_deg for e in ells], np.float64),
                     "area": np.array([e.area for e in ells], np.int64),
                     "role": [str(e.role) for e in ells],
-                }),
+                })]  # no ellipses: nothing to log (an empty DynamicArchetype is an error in rerun)
+            rec.log(
+                f"{path}/skin_ellipses",
+                rr.LineStrips2D(outlines, colors=[(255, 170, 0)], labels=[e.role for e in ells], show_labels=False,
+                                radii=rr.Radius.ui_points(1.5), draw_order=20.0),
+                rr.Points2D(np.concatenate(ends) if ends else np.zeros((0, 2)), colors=[(255, 90, 0)],
+                            radii=rr.Radius.ui_points(3.0), draw_order=21.0),
+                *params,
             )
         if contour is not None and contour.points is not None and len(contour.points):
             labels = np.asarray(contour.labels, np.uint16)

@@ -273,11 +273,12 @@ def _ellipse_from_points(pts: np.ndarray, area: int) -> Ellipse | None:
     return Ellipse(center=c, axes=np.array([major, minor], float), angle_deg=a, ends=np.stack([c - d, c + d]), area=int(area))
 
 
-def fit_ellipses(mask: np.ndarray, min_area: int = 1, scale: float = 1.0) -> tuple[Ellipse, ...]:
+def fit_ellipses(mask: np.ndarray, min_area: int = 1, scale: float = 1.0, offset=(0, 0)) -> tuple[Ellipse, ...]:
     """A direct least-squares ellipse on the outer boundary of each region of a boolean mask.
 
     ``scale``: the mask's resolution relative to full resolution (coordinates are returned at
-    full resolution). Regions smaller than ``min_area`` (mask pixels) are skipped.
+    full resolution). ``offset``: (x, y) of the mask's top-left pixel in the working-resolution
+    image, when the mask is a crop. Regions smaller than ``min_area`` (mask pixels) are skipped.
     Ellipses are sorted by area, largest first.
     """
     m = np.ascontiguousarray(mask, dtype=np.uint8)
@@ -289,7 +290,7 @@ def fit_ellipses(mask: np.ndarray, min_area: int = 1, scale: float = 1.0) -> tup
         area = int(cv2.contourArea(c)) + len(c) // 2  # pixel count approx (area + half the boundary)
         if area < min_area:
             continue
-        e = _ellipse_from_points(c.reshape(-1, 2), area)
+        e = _ellipse_from_points(c.reshape(-1, 2) + np.asarray(offset, np.int32), area)
         if e is None:
             continue
         if scale != 1.0:
@@ -353,12 +354,12 @@ def detect(image: np.ndarray, silhouette: Silhouette | None = None, model: SkinM
     Lc = likelihood(crop, model)
     L = np.full((hs, ws), model.lut.min(), np.float32)
     L[y0:y1, x0:x1] = Lc
-    m = np.zeros((hs, ws), bool)
     mc = Lc > threshold
     if sm is not None:
         mc &= sm
-    m[y0:y1, x0:x1] = mc
-    mu = m.astype(np.uint8)
+    # morphology, regions and ellipses on the crop only (nothing outside it can be skin); the
+    # crop's margin exceeds every kernel, so the result equals the whole-image computation
+    mu = np.pad(mc.astype(np.uint8), 4)
     k3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
     mu = cv2.morphologyEx(mu, cv2.MORPH_OPEN, k3)
     mu = cv2.morphologyEx(mu, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
@@ -371,8 +372,10 @@ def detect(image: np.ndarray, silhouette: Silhouette | None = None, model: SkinM
     if mu.any():
         cs, _ = cv2.findContours(mu, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         cv2.drawContours(mu, cs, -1, 1, thickness=cv2.FILLED)
-    ellipses = fit_ellipses(mu, min_area=min_small, scale=s)
-    mask_full = _resize_mask(mu, (Hf, Wf))
+    ellipses = fit_ellipses(mu, min_area=min_small, scale=s, offset=(x0 - 4, y0 - 4))
+    m = np.zeros((hs, ws), np.uint8)
+    m[y0:y1, x0:x1] = mu[4:-4, 4:-4]
+    mask_full = _resize_mask(m, (Hf, Wf))
     skin = Skin(likelihood=L, scale=s, mask=mask_full, ellipses=ellipses, joints={}, hand_visible={})
     return interpret(skin, silhouette, hand_inset=hand_inset, face_max_drop=face_max_drop)
 

@@ -151,10 +151,17 @@ class DiskSource:
 
     def frames(self) -> Iterator[Frame]:
         gt = self.footage.gt_joints
+        readers = ThreadPoolExecutor(min(2, len(self.rig)), thread_name_prefix="mvpose-read")
+        try:
+            yield from self._frames(gt, readers)
+        finally:
+            readers.shutdown(wait=True)
+
+    def _frames(self, gt, readers) -> Iterator[Frame]:
         for fid in self.frame_ids:
             t0 = time.perf_counter()
             try:
-                images = self.footage.read(fid)
+                images = self.footage.read(fid, readers)
             except InputError as e:
                 yield Frame(fid, {}, None, None, {"read": time.perf_counter() - t0}, error=str(e))
                 continue

@@ -190,9 +190,13 @@ class Footage:
     calibration_path: Path
     warnings: list[str] = field(default_factory=list)
 
-    def read(self, frame: int) -> dict[str, np.ndarray]:
-        """RGB images of one frame, camera name -> (H, W, 3)."""
-        return {c.name: self.streams[c.name].read(frame, c.size) for c in self.rig}
+    def read(self, frame: int, pool=None) -> dict[str, np.ndarray]:
+        """RGB images of one frame, camera name -> (H, W, 3); decoded in parallel on ``pool``
+        (a thread pool: image and video decoding release the GIL) when given."""
+        if pool is None:
+            return {c.name: self.streams[c.name].read(frame, c.size) for c in self.rig}
+        futs = [(c.name, pool.submit(self.streams[c.name].read, frame, c.size)) for c in self.rig]
+        return {n: f.result() for n, f in futs}
 
     def ground_truth_maps(self, frame: int) -> dict[str, dict[str, np.ndarray]] | None:
         gt_root = self.root / "ground_truth"

@@ -223,13 +223,25 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
         raise ValueError("cannot initialise: neither the silhouette centroid nor its top triangulates in two views")
     yaws = list(np.deg2rad(np.arange(0, 360, 45))) if yaws is None else list(yaws)
     hyps = []
+    pre = config.init_stages
+    scored = []
     for yaw in yaws:
         p0 = standing_params(sk, floor_z=floor_z, xy=root[:2], yaw=float(yaw))
         feats = features
         if relabel is not None:
             feats = [relabel(vf, predicted_joints_2d(p0, sk, rig[vf.camera])) for vf in features]
-        ff = fit_frame(feats, rig, sk, p0, config=config, frame=0, want_samples=False)
-        hyps.append((ff.cost, float(yaw), p0, ff))
+        if pre:
+            ff = fit_frame(feats, rig, sk, p0, config=replace(config, stages=tuple(pre), swap_legs=False), frame=0,
+                           want_samples=False)
+            scored.append((ff.cost, float(yaw), p0, feats))
+        else:
+            ff = fit_frame(feats, rig, sk, p0, config=config, frame=0, want_samples=False)
+            hyps.append((ff.cost, float(yaw), p0, ff))
+    if pre:
+        info["prescores"] = [(float(np.rad2deg(y)), c) for c, y, _, _ in scored]
+        for c, yaw, p0, feats in sorted(scored, key=lambda h: h[0])[: max(1, config.init_keep)]:
+            ff = fit_frame(feats, rig, sk, p0, config=config, frame=0, want_samples=False)
+            hyps.append((ff.cost, yaw, p0, ff))
     info["hypotheses"] = [(float(np.rad2deg(y)), c) for c, y, _, _ in hyps]
     cost, yaw, p0, ff = min(hyps, key=lambda h: h[0])
     info["yaw"] = yaw

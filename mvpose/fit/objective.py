@@ -238,7 +238,7 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
         outside = None
         if config.inside > 0:
             m = np.asarray(vf.silhouette.mask, bool)
-            outside = cv2.distanceTransform((~m).astype(np.uint8), cv2.DIST_L2, 5).astype(np.float32)
+            outside = _outside_distance(m)
         anchors = {}
         if config.anchors > 0:
             kp = dict(vf.silhouette.keypoints)
@@ -497,12 +497,12 @@ class StageObjective:
             uv = pr(J[idx])[0]
             for r, j in enumerate(self.anchor_joints):
                 c = v.anchors.get(j)
-                if c is None or not np.all(np.isfinite(uv[r])):
+                if c is None:
                     continue
-                e = float(np.min(np.hypot(c[:, 0] - uv[r, 0], c[:, 1] - uv[r, 1])))
-                # robust: quadratic near zero (Huber-like), saturating at the cap
-                e = min(e, cap)
-                cost += self.anchor_w[j] * e
+                d = c - uv[r]
+                e = float(np.sqrt(np.min(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])))
+                if e == e:  # skip NaN (behind the camera)
+                    cost += self.anchor_w[j] * min(e, cap)
         return cost
 
     def samples(self, x) -> tuple[BoneSamples, ...]:
@@ -516,6 +516,28 @@ class StageObjective:
             if any(v.visible.get(l, False) for l in self.limbs):
                 names.append(name)
         return tuple(names)
+
+
+def _outside_distance(m: np.ndarray) -> np.ndarray:
+    """Distance (px) of every pixel to the silhouette ``m`` (0 inside), float32 (H, W).
+
+    Computed on the silhouette's bounding box plus a margin; farther pixels get the distance to
+    that box plus the box's border value (a lower bound, enough for a penalty)."""
+    H, W = m.shape
+    ys, xs = np.nonzero(m)
+    if not len(xs):
+        return np.full((H, W), 1e3, np.float32)
+    pad = 64
+    y0, y1 = max(0, ys.min() - pad), min(H, ys.max() + pad + 1)
+    x0, x1 = max(0, xs.min() - pad), min(W, xs.max() + pad + 1)
+    sub = cv2.distanceTransform((~m[y0:y1, x0:x1]).astype(np.uint8), cv2.DIST_L2, 5).astype(np.float32)
+    yy = np.arange(H, dtype=np.float32)
+    xx = np.arange(W, dtype=np.float32)
+    dy = np.maximum(np.maximum(y0 - yy, yy - (y1 - 1)), 0)
+    dx = np.maximum(np.maximum(x0 - xx, xx - (x1 - 1)), 0)
+    out = np.hypot(dy[:, None], dx[None, :]).astype(np.float32) + float(pad)
+    out[y0:y1, x0:x1] = sub
+    return out
 
 
 def _projector(cam):

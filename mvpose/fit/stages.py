@@ -29,7 +29,13 @@ class FitConfig:
     initial simplex edges. xtol: simplex-diameter tolerance (mixed units: m and rad).
     ftol: optional cost-spread tolerance (pixels). max_iter / max_evals: per stage.
     stages: which stages to run, in order (default: the paper's six). passes: how many times
-    to run the whole stage sequence (1 = the paper).
+    to run the whole stage sequence (1 = the paper). velocity: damping of the constant-velocity
+    prediction used by :class:`mvpose.fit.track.Tracker` (0 = start from the previous pose, the
+    paper). swap_legs: also fit the two leg stages from the start with the legs' parameters
+    exchanged and keep whichever pair of legs has the lower cost (a left / right leg swap is the
+    typical tracking failure when the legs cross). init_stages / init_keep: the initial yaw
+    hypotheses are first scored with these stages only and the ``init_keep`` best are fitted in
+    full (None: every hypothesis is fitted in full, the previous behaviour).
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -42,6 +48,9 @@ class FitConfig:
     stages: tuple[str, ...] = tuple(name for name, _ in STAGES)
     passes: int = 1
     velocity: float = 0.0
+    swap_legs: bool = False
+    init_stages: tuple[str, ...] | None = None
+    init_keep: int = 2
 
     #: Named presets (filled below the class): ``FitConfig.named(name)``.
     NAMED: ClassVar[dict[str, "FitConfig"]] = {}
@@ -74,6 +83,29 @@ def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, s
     sf = StageFit(stage, tuple(dict(STAGES)[stage]), tuple(idx), res, samples, obj.views_used,
                   time.perf_counter() - t0)
     return out, sf
+
+
+_LEG_SWAP = ((6, 10), (7, 11), (8, 12), (9, 13))
+
+
+def _try_leg_swap(prepared, skeleton, p, stages, config, want_samples, reference):
+    """Refit both legs from the exchanged leg parameters; keep the pair with the lower cost."""
+    cur = [s for s in stages if s.name in ("left_leg", "right_leg")][-2:]
+    cost_cur = sum(s.search.cost for s in cur)
+    q = p.copy()
+    for a, b in _LEG_SWAP:
+        q[a], q[b] = p[b], p[a]
+    # a leg's y/z rotations mirror when moved to the other side
+    for i in (7, 8, 11, 12):
+        q[i] = -q[i]
+    alt = []
+    for name in ("left_leg", "right_leg"):
+        q, sf = fit_stage(prepared, skeleton, q, name, config, want_samples=want_samples, reference=reference)
+        alt.append(sf)
+    if sum(s.search.cost for s in alt) < cost_cur:
+        keep = [s for s in stages if s not in cur]
+        return q, keep + alt
+    return p, stages
 
 
 def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, start_params, *,
@@ -128,6 +160,8 @@ def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, st
             stages.append(sf)
             if not sf.views_used:
                 warnings.append(f"stage {name}: no view shows its limb; kept the start values")
+        if config.swap_legs and {"left_leg", "right_leg"} <= set(config.stages):
+            p, stages = _try_leg_swap(prepared, skeleton, p, stages, config, want_samples and last, reference)
     cost = float(sum(s.search.cost for s in stages[-len(config.stages):]))
     seconds["total"] = time.perf_counter() - t0
     return FrameFit(frame, p, forward_kinematics(p, skeleton), start, forward_kinematics(start, skeleton),
@@ -177,5 +211,5 @@ FitConfig.NAMED.update({
         objective=ObjectiveConfig(n_samples=30, pointwise=True, pointwise_cap=50.0, inside=1.0, limits=1.0,
                                   anchors=1.0, anchor_weights=ROBUST_ANCHORS, context=True, min_side_ratio=0.3,
                                   temporal=0.5, resplit=True, outline=1.0, outline_points=120),
-        xtol=5e-3, max_evals=200, velocity=0.5),
+        xtol=5e-3, max_evals=200, velocity=0.5, swap_legs=True),
 })

@@ -101,7 +101,7 @@ def run_config(cfg: BenchConfig, workdir: Path) -> dict:
 def markdown(rows: list[dict]) -> str:
     stages = ["read", "features", "init", "fit", "record", "total"]
     head = "| config | frames | " + " | ".join(f"{s} ms" for s in stages) + " | features ms/view | peak MB | mean error mm | x paper speed |"
-    lines = [head, "|" + "---|" * (len(stages) + 7)]
+    lines = [head, "|" + "---|" * (len(stages) + 6)]
     for r in rows:
         if "error" in r:
             lines.append(f"| {r['config']} | failed: {r['error']} |")

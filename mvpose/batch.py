@@ -96,7 +96,7 @@ def run_options(session: Session, out_dir: Path):
         background_frames=int(o.get("background_frames", 0)),
         save=d / "recording.rrd", summary=d / "summary.json", csv=d / "joints.csv", trc=d / "joints.trc",
         raw_images=bool(o.get("raw_images", False)), fit=bool(o.get("fit", True)),
-        objective=str(o.get("objective", "paper")), threads=int(o.get("threads", 1)), seed=int(o.get("seed", 0)),
+        objective=str(o.get("objective", "robust")), threads=int(o.get("threads", 1)), seed=int(o.get("seed", 0)),
     )
 
 

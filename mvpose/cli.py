@@ -128,7 +128,7 @@ def run(
     trc: Optional[Path] = typer.Option(None, "--trc", help="Write the estimated joints as a TRC marker file (OpenSim, Pose2Sim)."),
     raw_images: bool = typer.Option(False, "--raw-images", help="Log images uncompressed (default: JPEG quality 85)."),
     no_fit: bool = typer.Option(False, "--no-fit", help="Stop after feature extraction."),
-    objective: str = typer.Option("paper", "--objective", help="Objective variant: 'paper' (eqs. 3-4 exactly) or a named improvement (see README)."),
+    objective: str = typer.Option("robust", "--objective", help="Fitting preset: 'robust' (eq. 4 per bone plus keypoint anchors, silhouette terms, tracking prior; the default) or 'paper' (eqs. 3-4 exactly). See README."),
     threads: int = typer.Option(2, "--threads", min=1, max=64, help="Threads for per-view feature extraction."),
     seed: int = typer.Option(0, "--seed", help="Seed of the synthetic default sequence."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),

@@ -44,7 +44,7 @@ class RunOptions:
     trc: Path | None = None
     raw_images: bool = False
     fit: bool = True
-    objective: str = "paper"
+    objective: str = "robust"
     threads: int = 2
     seed: int = 0
     recording_id: str = "mvpose"
@@ -242,6 +242,19 @@ def _project_joints(params, skeleton, camera) -> dict[str, np.ndarray]:
     return predicted_joints_2d(params, skeleton, camera)
 
 
+def _init_only_joints(views, rig, skeleton, yaw: float) -> np.ndarray | None:
+    """The "initialisation only" baseline of a frame (no fitting): the height-scaled default
+    skeleton standing at the frame's triangulated silhouette centroid, facing the first frame's
+    initial direction."""
+    from .fit.init import triangulate_keypoints
+    from .skeleton import forward_kinematics, standing_params
+
+    kp = triangulate_keypoints(views, rig, ("root",), max_error=25.0)
+    if "root" not in kp:
+        return None
+    return forward_kinematics(standing_params(skeleton, xy=kp["root"][:2], yaw=yaw), skeleton)
+
+
 def _gt_joints_2d(gt_joints: np.ndarray, camera) -> dict[str, np.ndarray]:
     uv = camera.project(gt_joints)
     return {n: uv[i] for i, n in enumerate(JOINTS)}
@@ -334,20 +347,17 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     from . import evaluate
     from .features import extract_view, relabel
     from .features.skin import load_default as load_skin_model
-    from .fit.init import initialise
-    from .fit.stages import FitConfig, fit_frame
+    from .fit.stages import FitConfig
+    from .fit.track import Tracker
     from .record import Recorder
 
     t_start = time.perf_counter()
     source = open_source(options)
     rig = source.rig
     skin_model = load_skin_model()
-    if hasattr(FitConfig, "named"):
-        fit_config = FitConfig.named(options.objective)
-    elif options.objective != "paper":
-        raise InputError(f"unknown objective {options.objective!r}")
-    else:
-        fit_config = FitConfig()
+    if options.objective not in FitConfig.NAMED:
+        raise InputError(f"unknown objective {options.objective!r}; choose one of {', '.join(FitConfig.NAMED)}")
+    fit_config = FitConfig.named(options.objective)
     recorder = Recorder(rig, save=options.save, connect=options.connect, spawn=options.spawn,
                         raw_images=options.raw_images, recording_id=options.recording_id,
                         description_md=_description(source, options), log_search=options.log_search)
@@ -370,8 +380,9 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     gts: list[np.ndarray] = []
     failed: list[dict] = []
     warnings: list[str] = list(source.warnings)
-    prev = None  # (params, skeleton) of the last good frame
+    tracker = Tracker(rig, config=fit_config, relabel=relabel)  # initialises on its first frame, then tracks
     skeleton = None
+    init_yaw = 0.0
     n_done = 0
     interrupted = False
     stop = threading.Event()
@@ -399,35 +410,36 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
                         frame_warnings.extend(f"{v.camera}: {w}" for w in v.warnings)
                     if all(v.silhouette.area == 0 for v in views):
                         raise MvposeError("empty silhouette in every view (the person is not in the picture)")
-                    if prev is not None:  # the left/right naming uses the previous pose, projected
+                    priors = tracker.priors() if options.fit else {c.name: None for c in rig}
+                    if any(p is not None for p in priors.values()):  # left/right naming from the predicted pose
                         t0 = time.perf_counter()
-                        views = [relabel(v, _project_joints(prev[0], prev[1], rig[v.camera])) for v in views]
+                        views = [relabel(v, priors[v.camera]) for v in views]
                         add_time("features", time.perf_counter() - t0)
                     feats = {v.camera: v for v in views}
                     if options.fit:
-                        if prev is None:
-                            t0 = time.perf_counter()
-                            init = initialise(views, rig, config=fit_config, relabel=relabel)
-                            skeleton = init.skeleton
-                            start = init.params
-                            views = [relabel(v, _project_joints(start, skeleton, rig[v.camera])) for v in views]
-                            feats = {v.camera: v for v in views}
-                            add_time("init", time.perf_counter() - t0)
-                        else:
-                            start = prev[0]
+                        first = not tracker.history
                         t0 = time.perf_counter()
-                        fit = fit_frame(views, rig, skeleton, start, config=fit_config, frame=fr.frame)
-                        add_time("fit", time.perf_counter() - t0)
+                        fit = tracker.step(views, frame=fr.frame)
+                        dt = time.perf_counter() - t0
+                        stages_dt = sum(st.seconds for st in fit.stages)
+                        skeleton = tracker.skeleton
+                        if first:  # the initialisation's own search, and the views relabelled with its pose
+                            add_time("init", dt - stages_dt)
+                            feats = {v.camera: relabel(v, _project_joints(tracker.init.params, skeleton, rig[v.camera]))
+                                     for v in views}
+                            init_yaw = float(tracker.init.info.get("yaw", 0.0))
+                        add_time("fit", stages_dt if first else dt)
                         for st in fit.stages:
                             add_time(f"fit.{st.name}", st.seconds)
                         frame_warnings.extend(fit.warnings)
-                        prev = (fit.params, skeleton)
                         estimates.append((fr.frame, fit.joints))
                         if fr.gt_joints is not None:
                             err_mm = evaluate.joint_errors(fit.joints, fr.gt_joints)
                             errors.append(err_mm)
                             gts.append(fr.gt_joints)
-                            init_errors.append(evaluate.joint_errors(fit.init_joints, fr.gt_joints))
+                            base = _init_only_joints(views, rig, skeleton, init_yaw)
+                            if base is not None:
+                                init_errors.append(evaluate.joint_errors(base, fr.gt_joints))
                     if fr.gt_maps:
                         for cam in rig:
                             gm = fr.gt_maps.get(cam.name)

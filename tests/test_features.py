@@ -163,3 +163,49 @@ def test_synthetic_quality_reduced_size():
     assert np.mean(ious) > 0.95
     assert p > 0.9 and rc > 0.85
     assert np.mean(accs) > 0.6  # people are 100-200 px tall at this size
+
+
+def _capsule_region(p0, p1, thick=20, shape=(420, 300)):
+    m = np.zeros(shape, np.uint8)
+    cv2.line(m, p0, p1, 1, thick)
+    (e,) = K.fit_ellipses(m)
+    return e
+
+
+def test_arm_region_hand_and_elbow_from_region_ends():
+    # forearm + hand (short sleeves): elbow at the top end, fingertips at the bottom (y ~ 310)
+    e = _capsule_region((150, 100), (150, 300))
+    assert e.boundary is not None and e.boundary.shape[1] == 2
+    opts = K.arm_options(e, 400.0)
+    hands = sorted(opts, key=lambda o: -o[0][1])
+    hand, elbow = hands[0]
+    assert abs(hand[1] - (310 - 0.051 * 400)) < 3 and abs(hand[0] - 150) < 1.5
+    assert elbow is not None and abs(elbow[1] - (90 - 0.013 * 400)) < 3
+    # the ellipse's end overshoots the region; the hand is inside it
+    assert max(e.ends[:, 1]) > hand[1] + 20
+    # a hand-only region (long sleeves): no elbow, the hand is the region's centre
+    e2 = _capsule_region((150, 200), (150, 220))
+    for hand, elbow in K.arm_options(e2, 400.0):
+        assert elbow is None and np.allclose(hand, [150, 210], atol=2)
+
+
+def test_interpret_head_neck_hands_on_figure():
+    img = _figure()
+    vf = extract_view(img, "c", config=FeatureConfig(working_scale=0.5))
+    j, kp = vf.skin.joints, vf.silhouette.keypoints
+    H = kp["bottom"][1] - kp["head_top"][1]
+    # crown: the silhouette top (y 64) less crown_depth; neck: the bottom of the neck skin (y 155)
+    assert abs(j["head"][1] - (64 + 0.0174 * H)) < 3 and abs(j["head"][0] - 480) < 3
+    assert abs(j["neck"][1] - (155 + 0.0124 * H)) < 4 and abs(j["neck"][0] - 480) < 3
+    # arms drawn from the shoulders (480 -+ 50, 160) to the hands (480 -+ 110, 280), 22 px thick
+    for tag, sx in (("a", -1), ("b", 1)):
+        tip = np.array([480 + sx * 110, 280.0]) + 11 * np.array([sx * 60, 120]) / np.hypot(60, 120)
+        d = (tip - np.array([480 + sx * 50, 160.0])) / np.linalg.norm(tip - np.array([480 + sx * 50, 160.0]))
+        assert np.linalg.norm(j[f"hand_{tag}"] - (tip - 0.051 * H * d)) < 4
+        assert np.linalg.norm(j[f"elbow_{tag}"] - np.array([480 + sx * 50, 160.0])) < 20
+    # a prior with the hands up at the shoulders flips the interpretation of the regions
+    prior = {"left_hand": np.array([540.0, 160]), "right_hand": np.array([420.0, 160]),
+             "left_elbow": np.array([590.0, 280]), "right_elbow": np.array([370.0, 280])}
+    sk = K.assign_hands(vf.skin, prior)
+    assert sk.joints["left_hand"][1] < 200 and sk.joints["left_elbow"][1] > 250
+    assert K.assign_hands(sk, None).joints["hand_a"][1] > 250  # candidates kept

@@ -43,7 +43,11 @@ class FeatureConfig:
             the Bayes decision for equal priors; 1.0 asks for e times more skin evidence); skin_min_area 150 full-resolution pixels; skin_scale 1.0: resolution of the skin test (inside the
             silhouette's bounding box only);
         skin_dilate_px 6 (full resolution): the silhouette is dilated by this before restricting
-            skin to it; hand_inset 0.2 (of the ellipse's major axis); face_max_drop 0.25 (height).
+            skin to it; hand_inset 0.2 (unused); face_max_drop 0.25 (height);
+            hand_back 0.051 (height: fingertips to hand centre), elbow_out 0.013 (height: forearm
+            skin end to elbow), arm_min_length 0.145 (height: a longer region is forearm + hand),
+            crown_depth 0.0174 (height: skull top to crown), neck_drop 0.0124 (height: bottom of
+            the neck skin to the lower neck); calibrated on the synthetic sequence.
     Contour
         hand_radius 0.055, min_armpit_depth 0.03, hip_offset 0.05, neck_range (0.07, 0.22)
         (height).
@@ -71,6 +75,11 @@ class FeatureConfig:
     skin_dilate_px: int = 6
     hand_inset: float = 0.2
     face_max_drop: float = 0.25
+    hand_back: float = 0.051
+    elbow_out: float = 0.013
+    arm_min_length: float = 0.145
+    crown_depth: float = 0.0174
+    neck_drop: float = 0.0124
     hand_radius: float = 0.055
     min_armpit_depth: float = 0.03
     hip_offset: float = 0.05
@@ -84,7 +93,9 @@ class FeatureConfig:
 
     def skin_kwargs(self) -> dict:
         return dict(threshold=self.skin_threshold, min_area=self.skin_min_area, working_scale=self.skin_scale,
-                    dilate_px=self.skin_dilate_px, hand_inset=self.hand_inset, face_max_drop=self.face_max_drop)
+                    dilate_px=self.skin_dilate_px, hand_inset=self.hand_inset, face_max_drop=self.face_max_drop,
+                    hand_back=self.hand_back, elbow_out=self.elbow_out, arm_min_length=self.arm_min_length,
+                    crown_depth=self.crown_depth, neck_drop=self.neck_drop)
 
     def contour_kwargs(self) -> dict:
         return dict(hand_radius=self.hand_radius, min_armpit_depth=self.min_armpit_depth, hip_offset=self.hip_offset,

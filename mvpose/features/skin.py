@@ -290,12 +290,14 @@ def fit_ellipses(mask: np.ndarray, min_area: int = 1, scale: float = 1.0, offset
         area = int(cv2.contourArea(c)) + len(c) // 2  # pixel count approx (area + half the boundary)
         if area < min_area:
             continue
-        e = _ellipse_from_points(c.reshape(-1, 2) + np.asarray(offset, np.int32), area)
+        pts = c.reshape(-1, 2) + np.asarray(offset, np.int32)
+        e = _ellipse_from_points(pts, area)
         if e is None:
             continue
         if scale != 1.0:
             e = Ellipse(_to_full(e.center, scale), e.axes / scale, e.angle_deg, _to_full(e.ends, scale),
                         int(round(e.area / scale**2)), e.role)
+        e = replace(e, boundary=_to_full(pts, scale) if scale != 1.0 else pts.astype(float))
         out.append(e)
     out.sort(key=lambda e: -e.area)
     return tuple(out)
@@ -309,7 +311,8 @@ def _resize_mask(m: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
 
 def detect(image: np.ndarray, silhouette: Silhouette | None = None, model: SkinModel | None = None, *,
            threshold: float = 1.0, min_area: int = 150, working_scale: float = 1.0, dilate_px: int = 6,
-           hand_inset: float = 0.2, face_max_drop: float = 0.25) -> Skin:
+           hand_inset: float = 0.2, face_max_drop: float = 0.25, hand_back: float = 0.051, elbow_out: float = 0.013,
+           arm_min_length: float = 0.145, crown_depth: float = 0.0174, neck_drop: float = 0.0124) -> Skin:
     """Skin regions, their ellipses and the interpreted joint candidates in one view.
 
     threshold: on L (eq. 1); min_area: smallest kept region, full-resolution pixels;
@@ -319,7 +322,7 @@ def detect(image: np.ndarray, silhouette: Silhouette | None = None, model: SkinM
     hand_inset: the hand estimate is placed this fraction of the major axis inside the hand
     end of a forearm ellipse (the hand centre rather than the fingertips); face_max_drop: the
     face is the highest region whose top lies within this fraction of the silhouette height
-    below head_top.
+    below head_top; hand_back ... neck_drop: see :func:`interpret`.
     """
     model = model or load_default()
     img = np.asarray(image)
@@ -377,22 +380,105 @@ def detect(image: np.ndarray, silhouette: Silhouette | None = None, model: SkinM
     m[y0:y1, x0:x1] = mu[4:-4, 4:-4]
     mask_full = _resize_mask(m, (Hf, Wf))
     skin = Skin(likelihood=L, scale=s, mask=mask_full, ellipses=ellipses, joints={}, hand_visible={})
-    return interpret(skin, silhouette, hand_inset=hand_inset, face_max_drop=face_max_drop)
+    return interpret(skin, silhouette, hand_inset=hand_inset, face_max_drop=face_max_drop, hand_back=hand_back,
+                     elbow_out=elbow_out, arm_min_length=arm_min_length, crown_depth=crown_depth, neck_drop=neck_drop)
 
 
-def interpret(skin: Skin, silhouette: Silhouette | None, *, hand_inset: float = 0.2, face_max_drop: float = 0.25) -> Skin:
-    """Give the ellipses roles and turn their major-axis end points into joint candidates.
+def _axis(e: Ellipse) -> np.ndarray:
+    a = np.deg2rad(e.angle_deg)
+    return np.array([np.cos(a), np.sin(a)])
+
+
+def _boundary(e: Ellipse) -> np.ndarray:
+    """The region's boundary points, or 64 points of the ellipse when it has none."""
+    if e.boundary is not None and len(e.boundary) >= 5:
+        return np.asarray(e.boundary, float)
+    th = np.linspace(0, 2 * np.pi, 64, endpoint=False)
+    u = _axis(e)
+    v = np.array([-u[1], u[0]])
+    return e.center + np.outer(np.cos(th) * e.axes[0] / 2, u) + np.outer(np.sin(th) * e.axes[1] / 2, v)
+
+
+def _extremity(B: np.ndarray, c: np.ndarray, u: np.ndarray, band: float) -> tuple[np.ndarray, float]:
+    """The region's extremity in direction ``u`` from ``c``: the farthest boundary position along
+    ``u``, centred across the axis on the boundary points within ``band`` of it. Returns (point,
+    its position along u)."""
+    t = (B - c) @ u
+    tm = float(t.max())
+    v = np.array([-u[1], u[0]])
+    sel = t >= tm - max(band, 1.0)
+    return c + tm * u + float(((B[sel] - c) @ v).mean()) * v, tm
+
+
+def _cross_centre(B: np.ndarray, c: np.ndarray, u: np.ndarray, t0: float, band: float) -> np.ndarray:
+    """The point at position ``t0`` along ``u`` (from ``c``), centred between the region's
+    boundary points near that position (on the axis when there are none)."""
+    t = (B - c) @ u
+    v = np.array([-u[1], u[0]])
+    sel = np.abs(t - t0) <= max(band, 1.0)
+    off = float(((B[sel] - c) @ v).mean()) if sel.any() else 0.0
+    return c + t0 * u + off * v
+
+
+#: a hand-only region: the hand is at most this fraction of its length back from its tip
+_HAND_MAX_BACK = 0.65
+
+
+def arm_options(e: Ellipse, height: float, *, hand_back: float = 0.051, elbow_out: float = 0.013,
+                arm_min_length: float = 0.145) -> list[tuple[np.ndarray, np.ndarray | None]]:
+    """Both interpretations (hand, elbow or None) of a non-face skin region, one per choice of
+    its hand end.
+
+    The region's own extremities along its major axis are used, not the ellipse's ends (they
+    overshoot a capsule-like region). Hand: the hand-end extremity (the fingertips) moved back
+    ``hand_back`` of the silhouette height along the axis (half a hand: the hand joint is the
+    centre of the hand), never past the middle of a forearm region nor past 0.65 of a hand-only
+    region (long sleeves: the sleeve may hide the wrist end). Elbow: only when the region is at
+    least ``arm_min_length`` of the height long (short sleeves: forearm + hand), the other
+    extremity moved out by ``elbow_out`` (the sleeve hides the skin just below the elbow).
+    Without a height the region's width sets the scale (hand_back 1.3 widths, elbow_out 0.33,
+    arm length 4.5 widths).
+    """
+    B = _boundary(e)
+    u = _axis(e)
+    w = max(float(e.axes[1]), 1.0)
+    if height > 0:
+        hb, eo, amin = hand_back * height, elbow_out * height, arm_min_length * height
+    else:
+        hb, eo, amin = 1.3 * w, 0.33 * w, 4.5 * w
+    band = 0.25 * w
+    p_plus, t_plus = _extremity(B, e.center, u, band)
+    p_minus, t_minus = _extremity(B, e.center, -u, band)
+    ext = t_plus + t_minus
+    is_arm = ext >= amin
+    out = []
+    for tip_h, d, th, tip_e in ((p_plus, u, t_plus, p_minus), (p_minus, -u, t_minus, p_plus)):
+        back = min(hb, (0.5 if is_arm else _HAND_MAX_BACK) * ext)
+        hand = _cross_centre(B, e.center, d, th - back, band)
+        elbow = tip_e - eo * d if is_arm else None
+        out.append((hand, elbow))
+    return out
+
+
+def interpret(skin: Skin, silhouette: Silhouette | None, *, hand_inset: float = 0.2, face_max_drop: float = 0.25,
+              hand_back: float = 0.051, elbow_out: float = 0.013, arm_min_length: float = 0.145,
+              crown_depth: float = 0.0174, neck_drop: float = 0.0124) -> Skin:
+    """Give the ellipses roles and turn the skin regions into joint candidates.
 
     Face: the highest region near ``head_top`` (its top within ``face_max_drop`` of the
-    silhouette height); its upper end is the head (P9), its lower end the lower neck (P8).
-    Other regions (up to two, largest first) are hands. An elongated one (major/minor >= 1.8,
-    short sleeves: forearm + hand) gives the hand at the end farther from the torso (the
-    silhouette centroid), moved ``hand_inset`` of the major axis inwards, and the elbow at the
-    other end; a round one gives the hand at its centre.
+    silhouette height). Head (P9, the crown): from the face region's centre along the direction
+    to ``head_top`` to where the silhouette ends (the top of the skull), moved back
+    ``crown_depth`` of the height (the crown is ~3 cm inside the skull's top). Neck (P8, the
+    lower neck): the lower extremity of the face + neck region (centred across the neck), moved
+    down ``neck_drop`` of the height (the shirt collar hides the base of the neck). Without a
+    silhouette the ellipse's upper / lower major-axis ends are used.
+    Other regions (up to two, largest first) are hands, see :func:`arm_options`; the hand end is
+    the one farther from the shoulders (a point ~0.17 of the height below head_top, or the neck)
+    unless :func:`assign_hands` gets a prior. ``hand_inset`` is unused (kept for compatibility).
     """
     ells = list(skin.ellipses)
     if not ells:
-        return replace(skin, joints={}, hand_visible={})
+        return replace(skin, joints={}, hand_visible={}, candidates=())
     kp = silhouette.keypoints if silhouette is not None else {}
     height = _sil_height(silhouette)
     face_i = None
@@ -413,32 +499,58 @@ def interpret(skin: Skin, silhouette: Silhouette | None, *, hand_inset: float = 
         e = ells[face_i]
         roles[face_i] = "face"
         up, down = (e.ends[0], e.ends[1]) if e.ends[0][1] < e.ends[1][1] else (e.ends[1], e.ends[0])
-        joints["head"] = up.copy()
-        joints["neck"] = down.copy()
+        if height > 0 and silhouette is not None and silhouette.mask is not None:
+            u = np.asarray(kp["head_top"], float) - e.center
+            nu = float(np.linalg.norm(u))
+            u = u / nu if nu > 1e-6 else np.array([0.0, -1.0])
+            if u[1] > -np.cos(np.deg2rad(35)):  # head_top is not above the face (a raised hand): vertical
+                u = np.array([0.0, -1.0])
+            joints["head"] = _crown(silhouette.mask, e.center, u, height) - crown_depth * height * u
+            B = _boundary(e)
+            lo, tl = _extremity(B, e.center, -u, 0.25 * max(float(e.axes[1]), 1.0))
+            joints["neck"] = lo - neck_drop * height * u
+        else:
+            joints["head"] = up.copy()
+            joints["neck"] = down.copy()
     root = kp.get("root")
+    if "neck" in joints:
+        ref = joints["neck"]
+    elif "head_top" in kp and height > 0:
+        ref = np.asarray(kp["head_top"], float) + np.array([0.0, 0.17 * height])
+    else:
+        ref = root
     others = [i for i in range(len(ells)) if i != face_i][:2]
     hands = []
     for i in others:
         e = ells[i]
-        elongated = e.axes[0] >= 1.8 * max(e.axes[1], 1e-6)
-        if elongated:
-            ref = root if root is not None else (joints.get("neck") if "neck" in joints else e.center)
-            d0 = np.linalg.norm(e.ends[0] - ref)
-            d1 = np.linalg.norm(e.ends[1] - ref)
-            far, near = (e.ends[0], e.ends[1]) if d0 >= d1 else (e.ends[1], e.ends[0])
-            hand = far + hand_inset * (near - far)
-            roles[i] = "arm"
-            hands.append((hand, near.copy(), i))
-        else:
-            roles[i] = "hand"
-            hands.append((e.center.copy(), None, i))
+        opts = arm_options(e, height, hand_back=hand_back, elbow_out=elbow_out, arm_min_length=arm_min_length)
+        r = ref if ref is not None else e.center
+        if np.linalg.norm(opts[1][0] - r) > np.linalg.norm(opts[0][0] - r):
+            opts = opts[::-1]
+        roles[i] = "arm" if opts[0][1] is not None else "hand"
+        hands.append((opts[0][0], opts[0][1], i, tuple(opts)))
     hands.sort(key=lambda t: t[0][0])  # image-left first
-    for tag, (hand, elbow, _) in zip("ab", hands):
+    for tag, (hand, elbow, _, _) in zip("ab", hands):
         joints[f"hand_{tag}"] = hand
         if elbow is not None:
             joints[f"elbow_{tag}"] = elbow
     ells = [replace(e, role=r) for e, r in zip(ells, roles)]
-    return replace(skin, ellipses=tuple(ells), joints=joints, hand_visible={})
+    return replace(skin, ellipses=tuple(ells), joints=joints, hand_visible={}, candidates=tuple(h[3] for h in hands))
+
+
+def _crown(mask: np.ndarray, c: np.ndarray, u: np.ndarray, height: float) -> np.ndarray:
+    """The last silhouette pixel from ``c`` along ``u`` (the top of the skull)."""
+    H, W = mask.shape
+    t = np.arange(0.0, max(4.0, 0.5 * height))
+    P = c[None] + t[:, None] * u[None]
+    x = np.rint(P[:, 0]).astype(int)
+    y = np.rint(P[:, 1]).astype(int)
+    ok = (x >= 0) & (x < W) & (y >= 0) & (y < H)
+    inside = np.zeros(len(t), bool)
+    inside[ok] = mask[y[ok], x[ok]]
+    out = np.flatnonzero(~inside)
+    k = int(out[0]) - 1 if out.size else len(t) - 1
+    return c + max(k, 0) * u
 
 
 def _sil_height(sil: Silhouette | None) -> float:
@@ -466,26 +578,30 @@ def assign_hands(skin: Skin, prior: dict | None) -> Skin:
     names and both hands count as visible when two candidates exist.
     """
     j = {k: v for k, v in skin.joints.items() if not k.startswith(("left_", "right_"))}
-    cands = []
+    cands = []  # each: list of interpretations (hand, elbow or None), the preferred first
     for tag in "ab":
         if f"hand_{tag}" in j:
-            cands.append((j.pop(f"hand_{tag}"), j.pop(f"elbow_{tag}", None)))
-    # candidates that were already assigned earlier
-    for side in ("left", "right"):
-        if f"{side}_hand" in skin.joints:
-            cands.append((skin.joints[f"{side}_hand"], skin.joints.get(f"{side}_elbow")))
+            cands.append([(j.pop(f"hand_{tag}"), j.pop(f"elbow_{tag}", None))])
+    if skin.candidates:
+        cands = [list(c) for c in skin.candidates]
+    else:
+        # candidates that were already assigned earlier
+        for side in ("left", "right"):
+            if f"{side}_hand" in skin.joints:
+                cands.append([(skin.joints[f"{side}_hand"], skin.joints.get(f"{side}_elbow"))])
     P = {k: np.asarray(v, float) for k, v in (prior or {}).items() if v is not None and np.all(np.isfinite(v))}
     if "left_hand" not in P and "right_hand" not in P:
         out = dict(j)
-        for tag, (hnd, elb) in zip("ab", sorted(cands, key=lambda c: c[0][0])):
+        for tag, opts in zip("ab", sorted(cands, key=lambda c: c[0][0][0])):
+            hnd, elb = opts[0]
             out[f"hand_{tag}"] = hnd
             if elb is not None:
                 out[f"elbow_{tag}"] = elb
         vis = {"left_hand": len(cands) >= 2, "right_hand": len(cands) >= 2} if cands else {"left_hand": False, "right_hand": False}
         return replace(skin, joints=out, hand_visible=vis)
 
-    def cost(c, side):
-        hnd, elb = c
+    def cost1(opt, side):
+        hnd, elb = opt
         p = P.get(f"{side}_hand")
         if p is None:
             return 1e9
@@ -494,6 +610,12 @@ def assign_hands(skin: Skin, prior: dict | None) -> Skin:
         if elb is not None and e is not None:
             d += 0.5 * float(np.linalg.norm(elb - e))
         return d
+
+    def cost(c, side):
+        return min(cost1(o, side) for o in c)
+
+    def pick(c, side):
+        return min(c, key=lambda o: cost1(o, side))
 
     best, best_cost = {}, np.inf
     sides = ("left", "right")
@@ -514,7 +636,7 @@ def assign_hands(skin: Skin, prior: dict | None) -> Skin:
     out = dict(j)
     vis = {"left_hand": False, "right_hand": False}
     for i, s in best.items():
-        hnd, elb = cands[i]
+        hnd, elb = pick(cands[i], s)
         out[f"{s}_hand"] = hnd
         if elb is not None:
             out[f"{s}_elbow"] = elb

@@ -34,6 +34,8 @@ class Ellipse:
 
     center (2,), axes (2,) full lengths (major, minor) in pixels, angle_deg of the major axis
     (image x towards y), ends (2, 2): the two end points of the major axis. area: region pixels.
+    boundary: (N, 2) float full-resolution pixels of the region's outer boundary (None when the
+    ellipse was not fitted to a region), used to find the region's own extremities.
     """
 
     center: np.ndarray
@@ -42,6 +44,7 @@ class Ellipse:
     ends: np.ndarray
     area: int
     role: str = "unknown"  # "face", "hand", "arm" (forearm + hand, short sleeves), "unknown"
+    boundary: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -53,6 +56,9 @@ class Skin:
     ellipses: fitted ellipses. joints: interpreted joint candidates, name -> (2,) pixel, e.g.
     ``head``, ``neck``, ``hand_a``/``hand_b`` (or ``left_hand``/``right_hand`` once assigned),
     ``elbow_a``... hand_visible: ``left_hand`` / ``right_hand`` -> bool once assigned.
+    candidates: the hand candidates in ``hand_a``, ``hand_b`` order, each a tuple of its
+    interpretations ``(hand (2,), elbow (2,) or None)``, the preferred one first (the other puts
+    the hand at the region's other end); the prior-based assignment may pick either.
     """
 
     likelihood: np.ndarray
@@ -61,6 +67,7 @@ class Skin:
     ellipses: tuple[Ellipse, ...]
     joints: dict[str, np.ndarray]
     hand_visible: dict[str, bool]
+    candidates: tuple = ()
 
 
 @dataclass(frozen=True, eq=False)

@@ -51,6 +51,7 @@ class RunOptions:
     log_search: bool = True
     synth: object = None  # SynthOptions for the embedded source (tests, benchmarks); None = the default
     parallel: bool = True  # False: the unoptimised sequential path (same results, slower)
+    height: float | None = None  # the subject's standing height (m); None: estimated from the first frames
 
 
     def describe(self) -> dict:
@@ -242,6 +243,40 @@ def _project_joints(params, skeleton, camera) -> dict[str, np.ndarray]:
     return predicted_joints_2d(params, skeleton, camera)
 
 
+class StandingHeight:
+    """The person's standing height (m), refined online from the silhouette tops.
+
+    The paper scales the default skeleton to the height of a person standing in the first
+    frame. A walking person's crown is lowest mid-stride and highest at mid-stance, within
+    about 1 % of the standing height; so the estimate is the highest triangulated silhouette
+    top seen so far (robust to one bad view), divided by the default skeleton's crown height
+    per metre of body height, and the skeleton grows when a frame shows the person taller.
+    """
+
+    def __init__(self):
+        from .skeleton import JOINT_INDEX, Skeleton, forward_kinematics, standing_params
+
+        unit = Skeleton.default(1.0)
+        self.crown_per_metre = float(forward_kinematics(standing_params(unit), unit)[JOINT_INDEX["head"], 2])
+        self.height: float | None = None
+
+    def update(self, views, rig) -> float | None:
+        from .fit.init import robust_triangulate
+
+        sub = rig.select([v.camera for v in views])
+        uv = np.full((len(views), 2), np.nan)
+        for c, v in enumerate(views):
+            p = v.silhouette.keypoints.get("head_top")
+            if p is not None:
+                uv[c] = p
+        X, _ = robust_triangulate(sub, uv, 25.0)
+        if np.all(np.isfinite(X)):
+            h = float(X[2]) / self.crown_per_metre
+            if 0.9 < h < 2.5 and (self.height is None or h > self.height):
+                self.height = h
+        return self.height
+
+
 def _init_only_joints(views, rig, skeleton, yaw: float) -> np.ndarray | None:
     """The "initialisation only" baseline of a frame (no fitting): the height-scaled default
     skeleton standing at the frame's triangulated silhouette centroid, facing the first frame's
@@ -373,22 +408,29 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
                             skin_model=skin_model, prior=None)
 
     stage_seconds: dict[str, list[float]] = {}
+
+    def add_time(name, dt):
+        stage_seconds.setdefault(name, []).append(dt)
+
     quality = Quality()
     errors: list[np.ndarray] = []
     init_errors: list[np.ndarray] = []
     estimates: list[tuple[int, np.ndarray]] = []
     gts: list[np.ndarray] = []
+    init_pairs: list[tuple[np.ndarray, np.ndarray]] = []  # (initialisation-only joints, ground truth)
     failed: list[dict] = []
     warnings: list[str] = list(source.warnings)
-    tracker = Tracker(rig, config=fit_config, relabel=relabel)  # initialises on its first frame, then tracks
+    from .skeleton import Skeleton
+
+    heights = StandingHeight()
+    # initialises on its first frame (the default skeleton scaled to the standing height), then tracks
+    tracker = Tracker(rig, config=fit_config, relabel=relabel,
+                      skeleton=Skeleton.default(options.height) if options.height else None)
     skeleton = None
     init_yaw = 0.0
     n_done = 0
     interrupted = False
     stop = threading.Event()
-
-    def add_time(name, dt):
-        stage_seconds.setdefault(name, []).append(dt)
 
     def log(*args, **kw):
         rec_futures.append(rec_pool.submit(recorder.log_frame, *args, **kw))
@@ -416,6 +458,10 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
                         views = [relabel(v, priors[v.camera]) for v in views]
                         add_time("features", time.perf_counter() - t0)
                     feats = {v.camera: v for v in views}
+                    if options.fit and not options.height:
+                        h = heights.update(views, rig)
+                        if h is not None and (tracker.skeleton is None or h > tracker.skeleton.height * 1.005):
+                            tracker.skeleton = Skeleton.default(h)  # the person stood taller: scale up
                     if options.fit:
                         first = not tracker.history
                         t0 = time.perf_counter()
@@ -440,6 +486,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
                             base = _init_only_joints(views, rig, skeleton, init_yaw)
                             if base is not None:
                                 init_errors.append(evaluate.joint_errors(base, fr.gt_joints))
+                                init_pairs.append((base, fr.gt_joints))
                     if fr.gt_maps:
                         for cam in rig:
                             gm = fr.gt_maps.get(cam.name)
@@ -485,8 +532,12 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
         raw = evaluate.table2(est, np.stack(gts))
         table2_text = evaluate.format_table(raw)
         table2 = {k: {kk: (round(vv, 1) if isinstance(vv, float) else vv) for kk, vv in v.items()} for k, v in raw.items()}
+    init_table2 = None
+    if init_pairs:
+        raw = evaluate.table2(np.stack([b for b, _ in init_pairs]), np.stack([g for _, g in init_pairs]))
+        init_table2 = {k: {kk: (round(vv, 1) if isinstance(vv, float) else vv) for kk, vv in v.items()} for k, v in raw.items()}
     summary = build_summary(rig, source, n_done, stage_seconds, total, quality, errors, init_errors, failed,
-                            warnings, interrupted, table2)
+                            warnings, interrupted, table2, init_table2)
 
     def finish():
         recorder.log_summary(summary, table2_text or "")
@@ -516,7 +567,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
 
 
 def build_summary(rig, source, n_done, stage_seconds, total, quality, errors, init_errors, failed, warnings,
-                  interrupted, table2=None) -> dict:
+                  interrupted, table2=None, init_table2=None) -> dict:
 
     n = max(n_done, 1)
     per_stage = {k: round(float(np.sum(v)) / n, 4) for k, v in stage_seconds.items()}
@@ -532,6 +583,9 @@ def build_summary(rig, source, n_done, stage_seconds, total, quality, errors, in
             "init_mean": round(float(np.stack(init_errors).mean()), 2) if init_errors else None,
             "per_frame": [round(float(x), 2) for x in E.mean(axis=1)],
             "table2": table2,
+            "init_per_joint": ({j: round(float(np.stack(init_errors)[:, i].mean()), 2) for i, j in enumerate(JOINTS)}
+                               if init_errors else None),
+            "init_table2": init_table2,
         }
     return {
         "schema": SUMMARY_SCHEMA_VERSION,

@@ -132,8 +132,9 @@ def retarget(joints: np.ndarray, height: float | None = None) -> np.ndarray:
 
     The cgspeed conversion of the CMU clips has a trunk and neck about 60 % of anthropometric
     length (pelvis to lower neck 0.25 m for a 1.65 m subject) and a very short hand. Retargeting
-    keeps the captured motion (root trajectory and every bone's direction per frame) and gives
-    each bone the length of :meth:`mvpose.skeleton.Skeleton.default` at the subject's height
+    keeps the captured motion (root trajectory and every bone's direction per frame; the hips
+    are placed rigidly in the torso frame, as the body model has them) and gives each bone the
+    length of :meth:`mvpose.skeleton.Skeleton.default` at the subject's height
     (from the clip's leg length), so the rendered person has standard human proportions.
 
     joints: (T, 15, 3) metres. height: standing height (default: :func:`clip_height`).
@@ -143,8 +144,19 @@ def retarget(joints: np.ndarray, height: float | None = None) -> np.ndarray:
 
     sk = Skeleton.default(clip_height(joints) if height is None else height)
     out = np.array(joints, float, copy=True)
+    # the torso frame per frame: up = pelvis -> neck, lateral = the hips' axis made orthogonal
+    up = joints[:, J["neck"]] - joints[:, J["pelvis"]]
+    up /= np.linalg.norm(up, axis=-1, keepdims=True)
+    right = joints[:, J["right_hip"]] - joints[:, J["left_hip"]]
+    right -= np.sum(right * up, axis=-1, keepdims=True) * up
+    right /= np.linalg.norm(right, axis=-1, keepdims=True)
+    fwd = np.cross(up, right)
+    R_torso = np.stack([right, fwd, up], axis=-1)  # columns: body x (right), y (forward), z (up)
     for b in BONES:
         p, c = J[b.parent], J[b.child]
+        if b.name in ("left_hip", "right_hip"):  # rigid with the torso, as in the model
+            out[:, c] = out[:, p] + R_torso @ sk.offset(b)
+            continue
         d = joints[:, c] - joints[:, p]
         d /= np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
         out[:, c] = out[:, p] + d * float(np.linalg.norm(sk.offset(b)))

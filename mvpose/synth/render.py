@@ -12,7 +12,7 @@ forearms 0.035 -> 0.03, hands capsules of radius 0.027 centred on the hand joint
 forearm, torso a tapered elliptic capsule 0.14 (hips) -> 0.16 (chest) half width and ~0.11
 half depth, a shoulder capsule between the shoulder joints, a pelvis ellipsoid joining the
 thighs, a neck capsule (radius 0.05) from the neck joint up to the chin, an ellipsoid head
-(half axes 0.085 lateral, 0.10 deep, 0.12 tall) whose top lies 3 cm above the **head joint, which is
+(half axes 0.085 lateral, 0.10 deep, 0.12 tall) whose top lies 1 cm above the **head joint, which is
 the crown** (top of the head), feet capsules from behind the ankle forwards. Hair is a dark cap on
 the top and back of the head (part ``hair``); the face, the sides and the nape stay skin, so from
 the front the face's skin reaches up to the hairline, ~3 cm below the crown.
@@ -198,7 +198,7 @@ def body_primitives(joints: np.ndarray, appearance: Appearance | None = None) ->
     hf = _unit(hf) if np.linalg.norm(hf) > 1e-6 else _unit(np.cross(lat, hup))
     hl = np.cross(hup, hf)
     ax = (0.085, 0.10, 0.12)
-    hc = head - (ax[2] - 0.03) * hup + 0.012 * hf  # crown 3 cm inside the skull's top
+    hc = head - (ax[2] - 0.01) * hup + 0.012 * hf  # crown 1 cm inside the skull's top
     Ah = np.stack([hl / ax[0], hf / ax[1], hup / ax[2]])
     prims.append(Primitive("ellipsoid", PART_ID["head"], M_HEAD, np.zeros(3), np.zeros(3), 1.0, 1.0, Ah, hc))
     # neck: from the neck joint to under the chin

@@ -33,7 +33,7 @@ except ModuleNotFoundError:  # pragma: no cover
 
 OUTPUTS = ("recording.rrd", "summary.json", "joints.csv", "joints.trc")
 _RUN_KEYS = {"calibration", "frames", "cameras", "background_frames", "objective", "seed", "raw_images", "fit",
-             "threads"}
+             "threads", "height"}
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -97,6 +97,7 @@ def run_options(session: Session, out_dir: Path):
         save=d / "recording.rrd", summary=d / "summary.json", csv=d / "joints.csv", trc=d / "joints.trc",
         raw_images=bool(o.get("raw_images", False)), fit=bool(o.get("fit", True)),
         objective=str(o.get("objective", "robust")), threads=int(o.get("threads", 1)), seed=int(o.get("seed", 0)),
+        height=float(o["height"]) if o.get("height") is not None else None,
     )
 
 

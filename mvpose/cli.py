@@ -130,6 +130,7 @@ def run(
     no_fit: bool = typer.Option(False, "--no-fit", help="Stop after feature extraction."),
     objective: str = typer.Option("robust", "--objective", help="Fitting preset: 'robust' (eq. 4 per bone plus keypoint anchors, silhouette terms, tracking prior; the default) or 'paper' (eqs. 3-4 exactly). See README."),
     threads: int = typer.Option(2, "--threads", min=1, max=64, help="Threads for per-view feature extraction."),
+    height: Optional[float] = typer.Option(None, "--height", min=0.9, max=2.5, help="The subject's standing height in metres (default: estimated from the silhouettes)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the synthetic default sequence."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ):
@@ -155,7 +156,7 @@ def run(
     opts = RunOptions(data=data, calibration=calibration, cameras=cams, frames=frames_t,
                       background_frames=background_frames, save=save, connect=connect, spawn=spawn, summary=summary,
                       csv=csv, trc=trc, raw_images=raw_images, fit=not no_fit, objective=objective, threads=threads,
-                      seed=seed)
+                      seed=seed, height=height)
     if quiet:
         result = run_pipeline(opts)
     else:

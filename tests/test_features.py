@@ -209,3 +209,28 @@ def test_interpret_head_neck_hands_on_figure():
     sk = K.assign_hands(vf.skin, prior)
     assert sk.joints["left_hand"][1] < 200 and sk.joints["left_elbow"][1] > 250
     assert K.assign_hands(sk, None).joints["hand_a"][1] > 250  # candidates kept
+
+
+def _legs_mask(lift=0, close_feet=False):
+    m = np.zeros((400, 300), np.uint8)
+    cv2.rectangle(m, (110, 40), (190, 200), 1, -1)  # head + torso
+    cv2.line(m, (130, 200), (120, 370), 1, 24)  # stance leg, sole ~ y 382
+    cv2.line(m, (170, 200), (200, 370 - lift), 1, 24)  # other leg, maybe lifted
+    if close_feet:
+        cv2.line(m, (120, 378), (200, 378), 1, 10)
+    return m
+
+
+def test_feet_and_crotch_from_the_gap_between_the_legs():
+    # both feet on the floor
+    kp = S.from_mask(_legs_mask()).keypoints
+    assert {"foot_a", "foot_b", "crotch"} <= set(kp)
+    assert abs(kp["foot_a"][0] - 120) < 6 and abs(kp["foot_b"][0] - 200) < 6
+    assert 195 <= kp["crotch"][1] <= 225 and 140 < kp["crotch"][0] < 165
+    # one foot lifted by 60 px (above the bottom rectangle): still two feet, each its own centroid
+    kp = S.from_mask(_legs_mask(lift=60)).keypoints
+    assert "foot_b" in kp and abs(kp["foot_b"][0] - 198) < 8 and abs(kp["foot_b"][1] - (310 - 12)) < 20
+    assert abs(kp["foot_a"][1] - 360) < 15
+    # feet joined at the floor: the gap is a hole, not on the outer contour: no crotch from it
+    kp = S.from_mask(_legs_mask(close_feet=True)).keypoints
+    assert "crotch" not in kp or kp["crotch"][1] > 330

@@ -264,21 +264,42 @@ def keypoints_small(m: np.ndarray, sx: float, sy: float, *, foot_band: float = 0
     kp["head_top"] = _full(float(np.median(top_x)), float(y0), sx, sy)
     hgt = y1 - y0 + 1
     kp["bottom"] = _full(cx, float(y1), sx, sy)
-    # feet: components of the bottom rectangle
+    # feet: split the legs at the background gap between them (open downwards, near the
+    # floor), else the components of the bottom rectangle
+    gap = leg_gap(m, cy, y1, hgt)
+    feet_px = []  # (xs, ys) of each foot's pixels, image-left first
+    if gap is not None:
+        la, lb = _split_legs(m, gap)
+        for leg in (la, lb):
+            ys, xs = leg
+            if ys.size == 0:
+                feet_px = []
+                break
+            yl = ys.max()
+            sel = ys >= yl - foot_band * hgt
+            feet_px.append((xs[sel], ys[sel]))
+        if feet_px and min(len(f[0]) for f in feet_px) < 0.08 * max(len(f[0]) for f in feet_px):
+            feet_px = []  # a sliver, not a foot
+        if feet_px:
+            gy, gx = gap
+            yt = gy.min()
+            kp["crotch"] = _full(float(np.median(gx[gy == yt])), float(yt), sx, sy)
     b0 = max(y0, int(round(y1 - foot_band * hgt)))
     band = np.ascontiguousarray(m[b0:y1 + 1])
     n, lab, st, cen = cv2.connectedComponentsWithStats(band, connectivity=8)
-    feet = []
-    if n > 1:
+    if not feet_px and n > 1:
         tot = st[1:, cv2.CC_STAT_AREA].sum()
         order = sorted(range(1, n), key=lambda i: -st[i, cv2.CC_STAT_AREA])
-        feet = [i for i in order[:2] if st[i, cv2.CC_STAT_AREA] >= 0.12 * tot]
-        feet.sort(key=lambda i: cen[i][0])
-    for tag, i in zip("ab", feet):
-        kp[f"foot_{tag}"] = _full(cen[i][0], cen[i][1] + b0, sx, sy)
-        ys, xs = np.nonzero(lab == i)
+        for i in sorted([i for i in order[:2] if st[i, cv2.CC_STAT_AREA] >= 0.12 * tot], key=lambda i: cen[i][0]):
+            ys, xs = np.nonzero(lab == i)
+            feet_px.append((xs, ys + b0))
+    fx = []
+    for tag, (xs, ys) in zip("ab", feet_px):
+        kp[f"foot_{tag}"] = _full(float(xs.mean()), float(ys.mean()), sx, sy)
         yb = ys.max()
-        kp[f"sole_{tag}"] = _full(float(np.median(xs[ys == yb])), float(yb + b0), sx, sy)
+        kp[f"sole_{tag}"] = _full(float(np.median(xs[ys == yb])), float(yb), sx, sy)
+        fx.append(float(xs.mean()))
+    feet = fx
     # knees: components of a band at knee height, matched to the feet by x
     kc = y1 - knee_height * hgt
     k0, k1 = max(y0, int(round(kc - knee_band * hgt))), min(y1, int(round(kc + knee_band * hgt)))
@@ -286,7 +307,6 @@ def keypoints_small(m: np.ndarray, sx: float, sy: float, *, foot_band: float = 0
         kb = np.ascontiguousarray(m[k0:k1 + 1])
         n2, lab2, st2, cen2 = cv2.connectedComponentsWithStats(kb, connectivity=8)
         comps = [i for i in range(1, n2) if st2[i, cv2.CC_STAT_AREA] >= 0.12 * st2[1:, cv2.CC_STAT_AREA].sum()]
-        fx = [cen[i][0] for i in feet]
         if len(comps) >= 2 and len(feet) == 2:
             comps = sorted(sorted(comps, key=lambda i: -st2[i, cv2.CC_STAT_AREA])[:2], key=lambda i: cen2[i][0])
             for tag, i in zip("ab", comps):
@@ -294,24 +314,83 @@ def keypoints_small(m: np.ndarray, sx: float, sy: float, *, foot_band: float = 0
         elif comps:
             i = max(comps, key=lambda i: st2[i, cv2.CC_STAT_AREA])
             if len(feet) == 2:  # one blob at knee height: shift towards each foot
-                for tag, f in zip("ab", fx):
+                for tag, f in zip("ab", feet):
                     kp[f"knee_{tag}"] = _full(0.5 * (cen2[i][0] + f), cen2[i][1] + k0, sx, sy)
             else:
                 kp["knee_a"] = _full(cen2[i][0], cen2[i][1] + k0, sx, sy)
-    # crotch: top of the background between the legs that is open to the floor
-    if len(feet) == 2:
-        xa, xb = int(round(cen[feet[0]][0])), int(round(cen[feet[1]][0]))
-        r0 = int(round(cy))
-        if xb - xa >= 2 and y1 > r0:
-            sub = 1 - np.ascontiguousarray(m[r0:y1 + 1, xa:xb + 1])
-            sub = np.vstack([sub, np.ones((1, sub.shape[1]), np.uint8)])  # the floor row joins the gaps
-            n3, lab3 = cv2.connectedComponents(sub, connectivity=4)
-            floor = lab3[-1, 0]
-            ys, xs = np.nonzero(lab3[:-1] == floor)
-            if ys.size:
-                yt = ys.min()
-                kp["crotch"] = _full(float(np.median(xs[ys == yt])) + xa, float(yt + r0), sx, sy)
     return kp
+
+
+def leg_gap(m: np.ndarray, cy: float, y1: int, hgt: float, near_floor: float = 0.3,
+            min_height: float = 0.01) -> tuple[np.ndarray, np.ndarray] | None:
+    """The background gap between the legs: (ys, xs) of its pixels, or None.
+
+    Below the centroid row ``cy``, background pixels with silhouette both to their left and to
+    their right in the same row are "between" body parts; the 4-connected region of them whose
+    lowest row is within ``near_floor`` of the height above the bottom ``y1``, that is open to
+    the outside (to the floor, or to the air under a lifted foot; not a hole) and that reaches
+    highest is the gap between the legs. Its
+    top is the crotch (or the highest point where the legs part, when they touch above it).
+    """
+    r0 = int(np.ceil(cy))
+    if y1 - r0 < 3:
+        return None
+    sub = np.ascontiguousarray(m[r0:y1 + 1]).astype(bool)
+    left = np.maximum.accumulate(sub, axis=1)
+    right = np.maximum.accumulate(sub[:, ::-1], axis=1)[:, ::-1]
+    inner = ~sub & left & right
+    if not inner.any():
+        return None
+    # only background open to the outside (a hole enclosed by the silhouette is not on its
+    # outer contour): 4-connected background components touching the left, right or bottom
+    bgp = np.pad((~sub).astype(np.uint8), ((0, 1), (1, 1)), constant_values=1)
+    nb, lb = cv2.connectedComponents(bgp, connectivity=4)
+    outside = np.zeros(nb, bool)
+    outside[np.unique(np.concatenate([lb[-1], lb[:, 0], lb[:, -1]]))] = True
+    outside[0] = False
+    inner = (inner & outside[lb[:-1, 1:-1]]).astype(np.uint8)
+    if not inner.any():
+        return None
+    n, lab, st, _ = cv2.connectedComponentsWithStats(inner, connectivity=4)
+    best, best_top = None, None
+    for i in range(1, n):
+        top, h = st[i, cv2.CC_STAT_TOP], st[i, cv2.CC_STAT_HEIGHT]
+        bottom = top + h - 1
+        if (y1 - r0) - bottom > near_floor * hgt or h < max(2, min_height * hgt):
+            continue
+        if best is None or top < best_top:
+            best, best_top = i, top
+    if best is None:
+        return None
+    ys, xs = np.nonzero(lab == best)
+    return ys + r0, xs
+
+
+def _split_legs(m: np.ndarray, gap: tuple[np.ndarray, np.ndarray]):
+    """Pixels (ys, xs) of the silhouette below the gap's top, left and right of the gap: in rows
+    the gap crosses, left / right of its pixels; in rows below it, of the split column of the
+    lowest gap row."""
+    gy, gx = gap
+    yt = int(gy.min())
+    H = m.shape[0]
+    rows = np.arange(yt, H)
+    lo = np.full(rows.size, np.inf)
+    hi = np.full(rows.size, -np.inf)
+    np.minimum.at(lo, gy - yt, gx.astype(float))
+    np.maximum.at(hi, gy - yt, gx.astype(float))
+    have = np.isfinite(lo)
+    if not have.any():
+        return (np.zeros(0, int), np.zeros(0, int)), (np.zeros(0, int), np.zeros(0, int))
+    # rows without gap pixels (below the gap, or above a lifted foot): the split of the nearest gap row
+    idx = np.flatnonzero(have)
+    near = idx[np.clip(np.searchsorted(idx, np.arange(rows.size)), 0, idx.size - 1)]
+    mid = np.where(have, 0.5 * (np.where(have, lo, 0) + np.where(have, hi, 0)), 0.0)
+    lo = np.where(have, lo, mid[near])
+    hi = np.where(have, hi, mid[near])
+    ys, xs = np.nonzero(m[yt:])
+    a = xs < lo[ys]
+    b = xs > hi[ys]
+    return (ys[a] + yt, xs[a]), (ys[b] + yt, xs[b])
 
 
 # -- keypoints on the contour ----------------------------------------------------------------

@@ -1,11 +1,11 @@
 """Accuracy and speed of the skeleton fitting on the default synthetic walking sequence.
 
-synth (cam3/cam5/cam7, 1920x1080, the default 50 frames 18..67) -> oracle or real features ->
+synth (cam3/cam5/cam7, 1920x1080, the default 50 frames 0..49) -> oracle or real features ->
 :class:`mvpose.fit.track.Tracker` (automatic initialisation in the first frame, then tracking,
 exactly the pipeline's calls) -> per-joint error table (paper's Table 2 layout).
 
 The renders and the prior-free features are cached per frame under ``--cache`` (default
-``/tmp/mvpose_fit_cache``), so only the fitting (and, for real features, the prior-dependent
+``/tmp/mvpose_fit_cache/<hash of the feature/synth sources>``), so only the fitting (and, for real features, the prior-dependent
 relabelling, :func:`mvpose.features.relabel`) runs on later calls.
 
 Examples::
@@ -36,6 +36,28 @@ from mvpose.fit.track import Tracker  # noqa: E402
 from mvpose.skeleton import JOINTS  # noqa: E402
 
 CACHE = Path(os.environ.get("MVPOSE_FIT_CACHE", "/tmp/mvpose_fit_cache"))
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def code_key() -> str:
+    """The committed versions (git tree hashes at HEAD) of the sources the cached features depend
+    on -- mvpose/features, mvpose/synth, mvpose/fit/oracle.py: the cache lives in
+    ``<cache>/<key>``, so a new commit of the feature extraction re-caches automatically
+    (uncommitted edits do not; delete the cache for those). Without git: a hash of the files."""
+    import hashlib
+    import subprocess
+
+    paths = ("mvpose/features", "mvpose/synth", "mvpose/fit/oracle.py")
+    try:
+        out = subprocess.run(["git", "rev-parse"] + [f"HEAD:{p}" for p in paths], cwd=ROOT, capture_output=True,
+                             text=True, check=True).stdout
+        return hashlib.sha1(out.encode()).hexdigest()[:12]
+    except (OSError, subprocess.CalledProcessError):
+        h = hashlib.sha1()
+        for p in paths:
+            for f in sorted((ROOT / p).rglob("*.py")) if (ROOT / p).is_dir() else [ROOT / p]:
+                h.update(f.read_bytes())
+        return h.hexdigest()[:12]
 CAMERAS = ("cam3", "cam5", "cam7")
 
 
@@ -97,6 +119,7 @@ def frame_features(cache: Path, fid: int, kind: str):
 
 def run(preset: str = "robust", features: str = "real", n_frames: int = 50, objective: str = "", fit: str = "",
         cache: Path = CACHE, quiet: bool = False):
+    cache = Path(cache) / code_key()
     if not (cache / "meta.pkl").exists():
         build_cache(cache, n_frames)
     rig, gt, ids = load_cache(cache, n_frames)
@@ -160,7 +183,7 @@ def main(argv=None):
     ap.add_argument("--quiet", action="store_true")
     a = ap.parse_args(argv)
     if a.build_cache:
-        build_cache(a.cache, a.frames)
+        build_cache(Path(a.cache) / code_key(), a.frames)
         return
     run(a.preset, a.features, a.frames, a.objective, a.fit, a.cache, a.quiet)
 

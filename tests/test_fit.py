@@ -1,6 +1,8 @@
 """Tests of mvpose.fit: Nelder-Mead, the objective, the six-stage fit, initialisation, export."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.optimize as so
@@ -142,6 +144,32 @@ def test_objective_paper_definition(world):
     q = p.copy()
     q[10] += 0.4
     assert obj(q[list(idx)]) > cost
+
+
+@pytest.mark.parametrize("stage", ["torso", "head", "left_arm", "right_leg"])
+def test_distance_transform_lookup_matches_the_trees(world, stage):
+    """lookup="dt" (bilinear distance-transform lookups, batched over views) gives the tree
+    objective's values within 0.5 % at full resolution, for every term of the robust preset, near
+    and far from the optimum; the recorded samples are the exact tree ones. (At the preset's
+    dt_scale=0.5 the side rasterisation moves each side by up to 1 px: ~10 % of the small optimum
+    cost in these 480x270 views, ~1 % at 1080p.)"""
+    rig, sk, p, J, feats = world
+    base = replace(FitConfig.named("robust").objective, anchors=0.3, dt_scale=1.0)
+    tree, dt = replace(base, lookup="tree"), replace(base, lookup="dt")
+    pose = {c.name: predicted_joints_2d(p, sk, c) for c in rig}
+    pt, pd = prepare_frame(feats, rig, tree, pose_2d=pose), prepare_frame(feats, rig, dt, pose_2d=pose)
+    assert pt.maps is None and pd.maps is not None
+    idx = stage_params(stage)
+    ot = StageObjective(pt, sk, p, stage, idx, tree, reference=p)
+    od = StageObjective(pd, sk, p, stage, idx, dt, reference=p)
+    rng = np.random.default_rng(1)
+    x0 = p[list(idx)]
+    for k in range(6):
+        x = x0 + rng.normal(0, 0.04 * k, len(idx))
+        a, b = ot(x), od(x)
+        assert b == pytest.approx(a, rel=0.005, abs=5.0), (k, a, b)
+    sd, st = od.samples(x0), ot.samples(x0)
+    assert len(sd) == len(st) and all(np.array_equal(u.d1, v.d1) for u, v in zip(sd, st))
 
 
 def test_fit_recovers_pose_from_perturbed_start(world):

@@ -60,6 +60,12 @@ objective:
     ``outline * N * 14 * sum_c mean_q min(|dist(q, capsules) - r|, outline_cap)``. It makes the
     torso's width in every view -- hence its yaw -- observable. With ``inside`` it is a two-way
     silhouette consistency.
+``lookup``
+    ``"tree"`` (default, exact): nearest boundary distances by KD-tree queries. ``"dt"``: by
+    bilinear lookups in distance transforms of each side, computed once per frame on the
+    silhouette's crop at ``dt_scale`` of the resolution (about 1 px error at 0.5), with every
+    view and term of an evaluation batched into a few array operations -- several times faster.
+    The recorded samples (:meth:`StageObjective.samples`) always come from the exact trees.
 ``context``
     evaluate in the torso stage also the limbs below it (legs, arms, head) at their current local
     angles, so the torso's yaw and its position along its own axis become observable.
@@ -108,6 +114,8 @@ class ObjectiveConfig:
     outline: float = 0.0
     outline_points: int = 200
     outline_cap: float = 30.0
+    lookup: str = "tree"
+    dt_scale: float = 0.5
 
 
 #: Keypoint roles for the anchors: joint -> groups of keypoint names that may mark it. The first
@@ -153,6 +161,146 @@ class PreparedFrame:
 
     views: list[ViewData]
     names: list[str]
+    maps: "DistanceMaps | None" = None  # the ``lookup="dt"`` tables
+
+
+_LIMBS = sorted(set(BONE_LIMB.values()))
+#: channel of each limb side in :class:`DistanceMaps` (channel 0: distance to the silhouette)
+_CHANNEL = {limb: (1 + 2 * k, 2 + 2 * k) for k, limb in enumerate(_LIMBS)}
+_BIG = 1e4
+
+
+@dataclass
+class DistanceMaps:
+    """Per-frame tables of the ``lookup="dt"`` objective, stacked over the views.
+
+    maps: (V, C, Hm, Wm) float32 full-resolution pixel distances on each view's crop at
+    ``scale`` (channel 0: to the silhouette, 0 inside; then side 1 and side 2 of each limb in
+    :data:`_LIMBS` order); origin (V, 2) the crop's top-left pixel; size (V, 2) its (w, h) in map
+    cells; the stacked pinhole projection (A (V, 3, 3), b (V, 3)) and depth (Rz (V, 3), tz (V,))
+    when no camera has lens distortion; focal (V,); anchors (V, J, K, 2) candidate pixels per
+    :data:`ANCHOR_KEYPOINTS` joint (NaN padded); outline (V, Q, 2) and outline_w (V, Q) (1/count,
+    0 for padding).
+    """
+
+    maps: np.ndarray
+    scale: float
+    origin: np.ndarray
+    size: np.ndarray
+    cams: list
+    A: np.ndarray | None
+    b: np.ndarray | None
+    Rz: np.ndarray
+    tz: np.ndarray
+    focal: np.ndarray
+    anchors: np.ndarray
+    outline: np.ndarray
+    outline_w: np.ndarray
+
+    def project(self, X: np.ndarray):
+        """(M, 3) -> uv (V, M, 2) (NaN behind a camera), z (V, M)."""
+        z = X @ self.Rz.T + self.tz  # (M, V)
+        z = z.T
+        if self.A is None:
+            uv = np.stack([c.project(X) for c in self.cams])
+            return uv, z
+        H = X[None] @ self.A + self.b[:, None, :]
+        w = H[..., 2:3]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = H[..., :2] / w
+        uv[w[..., 0] <= 1e-9] = np.nan
+        return uv, z
+
+    def lookup(self, view: np.ndarray, uv: np.ndarray, channels) -> list[np.ndarray]:
+        """Bilinear values of ``maps`` at full-res pixels ``uv`` (P, 2) of views ``view`` (P,),
+        one (P,) array per entry of ``channels`` (each an int or (P,) ints). Outside a crop the
+        value at its border plus the distance to it."""
+        s = self.scale
+        V, C, Hm, Wm = self.maps.shape
+        gx = (uv[:, 0] - self.origin[view, 0]) * s
+        gy = (uv[:, 1] - self.origin[view, 1]) * s
+        cx = np.clip(gx, 0.0, self.size[view, 0] - 1.001)
+        cy = np.clip(gy, 0.0, self.size[view, 1] - 1.001)
+        extra = (np.abs(gx - cx) + np.abs(gy - cy)) / s
+        ix = cx.astype(np.int64)
+        iy = cy.astype(np.int64)
+        fx = cx - ix
+        fy = cy - iy
+        base = view * (C * Hm * Wm) + iy * Wm + ix
+        flat = self.maps.reshape(-1)
+        out = []
+        for c in channels:
+            i = base + np.asarray(c) * (Hm * Wm)
+            a = flat[i] * (1 - fx) + flat[i + 1] * fx
+            b = flat[i + Wm] * (1 - fx) + flat[i + Wm + 1] * fx
+            out.append(a * (1 - fy) + b * fy + extra)
+        return out
+
+
+def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: ObjectiveConfig) -> DistanceMaps:
+    """The :class:`DistanceMaps` of one frame (``lookup="dt"``)."""
+    s = float(config.dt_scale)
+    pad = max(24.0, float(config.pointwise_cap))
+    V = len(views)
+    boxes = []
+    for vf, v in zip(features, views):
+        pts = [np.asarray(vf.silhouette.contour, float).reshape(-1, 2)]
+        pts += [t[2] for t in v.trees.values()] + [t[3] for t in v.trees.values()]
+        P = np.concatenate(pts) if sum(len(q) for q in pts) else np.zeros((1, 2))
+        lo = np.floor(P.min(0) - pad)
+        hi = np.ceil(P.max(0) + pad)
+        boxes.append((lo, np.maximum(np.ceil((hi - lo) * s).astype(int) + 2, 4)))
+    Wm = max(b[1][0] for b in boxes)
+    Hm = max(b[1][1] for b in boxes)
+    C = 1 + 2 * len(_LIMBS)
+    maps = np.full((V, C, Hm, Wm), _BIG, np.float32)
+    for k, (vf, v) in enumerate(zip(features, views)):
+        (x0, y0), (w, h) = boxes[k]
+        # channel 0: distance to the silhouette
+        m = np.asarray(vf.silhouette.mask, bool)
+        H, W = m.shape
+        xa, ya = int(max(0, x0)), int(max(0, y0))
+        xb, yb = int(min(W, x0 + w / s)), int(min(H, y0 + h / s))
+        out = np.full((h, w), 255, np.uint8)
+        if xb > xa and yb > ya:
+            sub = cv2.resize(m[ya:yb, xa:xb].astype(np.uint8) * 255, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
+            oy, ox = int(round((ya - y0) * s)), int(round((xa - x0) * s))
+            hh, ww = min(sub.shape[0], h - oy), min(sub.shape[1], w - ox)
+            out[oy:oy + hh, ox:ox + ww] = np.where(sub[:hh, :ww] >= 128, 0, 255).astype(np.uint8)
+        maps[k, 0, :h, :w] = cv2.distanceTransform(out, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / s
+        for limb, (_, _, s1, s2) in v.trees.items():
+            for c, side in zip(_CHANNEL[limb], (s1, s2)):
+                img = np.full((h, w), 255, np.uint8)
+                g = np.rint((side - (x0, y0)) * s).astype(int)
+                g[:, 0] = np.clip(g[:, 0], 0, w - 1)
+                g[:, 1] = np.clip(g[:, 1], 0, h - 1)
+                img[g[:, 1], g[:, 0]] = 0
+                maps[k, c, :h, :w] = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / s
+    cams = [v.camera for v in views]
+    A = b = None
+    if not any(c.has_distortion for c in cams):
+        A = np.stack([c.P[:, :3].T for c in cams])
+        b = np.stack([c.P[:, 3] for c in cams])
+    Rz = np.stack([c.R[2] for c in cams])
+    tz = np.array([c.t[2] for c in cams])
+    focal = np.array([c.K[0, 0] for c in cams])
+    J = list(ANCHOR_KEYPOINTS)
+    K = max([1] + [len(a) for v in views for a in v.anchors.values()])
+    anchors = np.full((V, len(J), K, 2), np.nan)
+    for k, v in enumerate(views):
+        for j, name in enumerate(J):
+            a = v.anchors.get(name)
+            if a is not None:
+                anchors[k, j, : len(a)] = a
+    Q = max([1] + [len(v.outline) for v in views if v.outline is not None])
+    outline = np.zeros((V, Q, 2))
+    ow = np.zeros((V, Q))
+    for k, v in enumerate(views):
+        if v.outline is not None and len(v.outline):
+            outline[k, : len(v.outline)] = v.outline
+            ow[k, : len(v.outline)] = 1.0 / len(v.outline)
+    return DistanceMaps(maps, s, np.array([bx[0] for bx in boxes]), np.array([bx[1] for bx in boxes]), cams, A, b,
+                        Rz, tz, focal, anchors, outline, ow)
 
 
 _ARM_HAND = {"left_arm": "left_hand", "right_arm": "right_hand"}
@@ -236,7 +384,7 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
             if ok:
                 trees[limb] = (cKDTree(s1), cKDTree(s2), s1, s2)
         outside = None
-        if config.inside > 0:
+        if config.inside > 0 and config.lookup != "dt":
             m = np.asarray(vf.silhouette.mask, bool)
             outside = _outside_distance(m)
         anchors = {}
@@ -260,7 +408,8 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
                 k = np.linspace(0, len(c), min(len(c), config.outline_points), endpoint=False).astype(int)
                 outline = c[k]
         views.append(ViewData(cam, trees, vis, outside, anchors, outline))
-    return PreparedFrame(views, [vf.camera for vf in features])
+    maps = build_maps(features, views, config) if config.lookup == "dt" else None
+    return PreparedFrame(views, [vf.camera for vf in features], maps)
 
 
 # --------------------------------------------------------------------------------------------
@@ -362,7 +511,7 @@ class StageObjective:
             mv = list(range(len(BONES))) if config.context else mv
         self._ol_move = np.array(mv, int)
         self._ol_fixed = []
-        if config.outline > 0:
+        if config.outline > 0 and prepared.maps is None:
             fx = np.array([k for k in range(len(BONES)) if k not in set(mv)], int)
             for v, pr in zip(prepared.views, self._proj):
                 if v.outline is None or not len(fx):
@@ -373,6 +522,137 @@ class StageObjective:
                 _, z = pr(0.5 * (A + B))
                 r = v.camera.K[0, 0] * self._radii[fx] / np.maximum(z, 0.1)
                 self._ol_fixed.append(np.min(_seg_dist(v.outline, uv[: len(fx)], uv[len(fx):]) - r[None], axis=1))
+        self._fast = prepared.maps is not None
+        if self._fast:
+            self._setup_fast()
+
+    def _setup_fast(self):
+        """Index tables of the batched ``lookup="dt"`` evaluation."""
+        M = self.prepared.maps
+        cfg = self.config
+        V = len(self.prepared.views)
+        n = self.n
+        nb = len(self.fitted)
+        self._fa = np.array([JOINT_INDEX[BONES[BONE_INDEX[b]].parent] for b in self.fitted], int)
+        self._fb = np.array([JOINT_INDEX[BONES[BONE_INDEX[b]].child] for b in self.fitted], int)
+        sv, si, c1, c2, w1, w2 = [], [], [], [], [], []
+        for k, v in enumerate(self.prepared.views):
+            for r, b in enumerate(self.fitted):
+                limb = BONE_LIMB[b]
+                if not v.visible.get(limb, False):
+                    continue
+                sv.append(np.full(n, k))
+                si.append(r * n + np.arange(n))
+                a, bb = _CHANNEL[limb]
+                c1.append(np.full(n, a))
+                c2.append(np.full(n, bb))
+                ww = self.weights[limb]
+                w1.append(np.full(n, ww[0]))
+                w2.append(np.full(n, ww[1]))
+        cat = lambda L, dt=int: np.concatenate(L).astype(dt) if L else np.zeros(0, dt)  # noqa: E731
+        self._sv, self._si, self._c1, self._c2 = cat(sv), cat(si), cat(c1), cat(c2)
+        self._w1, self._w2 = cat(w1, float), cat(w2, float)
+        self._unit_w = bool(np.all(self._w1 == 1) and np.all(self._w2 == 1))
+        self._n_groups = len(self._sv) // n if n else 0
+        self._in_v = np.repeat(np.arange(V), nb * n)
+        self._in_i = np.tile(np.arange(nb * n), V)
+        self._lim_k = np.array([k for k, _ in self.limit_idx], int)
+        self._lim_lo = np.array([lh[0] for _, lh in self.limit_idx], float)
+        self._lim_hi = np.array([lh[1] for _, lh in self.limit_idx], float)
+        names = list(ANCHOR_KEYPOINTS)
+        aj = [names.index(j) for j in self.anchor_joints]
+        self._an_idx = np.array([JOINT_INDEX[j] for j in self.anchor_joints], int)
+        self._an_c = M.anchors[:, aj] if aj else None  # (V, A, K, 2)
+        self._an_w = np.array([self.anchor_w[j] for j in self.anchor_joints], float)
+        # outline: the fixed bones' signed distances, once
+        self._ol_fixed_v = None
+        if cfg.outline > 0:
+            fx = np.array([k for k in range(len(BONES)) if k not in set(self._ol_move.tolist())], int)
+            if len(fx):
+                A, B = self.base_joints[self._seg_a[fx]], self.base_joints[self._seg_b[fx]]
+                uv, z = M.project(np.concatenate([A, B, 0.5 * (A + B)]))
+                f = len(fx)
+                r = M.focal[:, None] * self._radii[fx][None] / np.maximum(z[:, 2 * f:], 0.1)
+                self._ol_fixed_v = np.min(_seg_dist_v(M.outline, uv[:, :f], uv[:, f:2 * f]) - r[:, None, :], axis=2)
+
+    def _evaluate_fast(self, x) -> float:
+        M = self.prepared.maps
+        cfg = self.config
+        n = self.n
+        J = self.joints(x)
+        parts = []
+        nb = len(self.fitted)
+        if nb:
+            A = J[self._fa]
+            B = J[self._fb]
+            parts.append((A[:, None, :] + self.t[None, :, None] * (B - A)[:, None, :]).reshape(-1, 3))
+        na = len(self._an_idx) if (cfg.anchors > 0 and self._an_c is not None) else 0
+        if na:
+            parts.append(J[self._an_idx])
+        mv = self._ol_move
+        no = len(mv) if cfg.outline > 0 else 0
+        if no:
+            A = J[self._seg_a[mv]]
+            B = J[self._seg_b[mv]]
+            parts += [A, B, 0.5 * (A + B)]
+        total = 0.0
+        if parts:
+            uv, z = M.project(np.concatenate(parts) if len(parts) > 1 else parts[0])
+        if nb:
+            ns = nb * n
+            if len(self._sv):
+                pts = uv[self._sv, self._si]
+                if not np.all(np.isfinite(pts)):
+                    bad = ~np.all(np.isfinite(pts), axis=1)
+                    total += 1e6 * n * float(np.any(bad.reshape(-1, n), axis=1).sum())
+                    pts = np.where(bad[:, None], 0.0, pts)
+                d1, d2 = M.lookup(self._sv, pts, (self._c1, self._c2))
+                if not self._unit_w:
+                    d1 = self._w1 * d1
+                    d2 = self._w2 * d2
+                if cfg.pointwise:
+                    dd = np.abs(d1 - d2)
+                    if cfg.pointwise_cap > 0:
+                        dd = np.minimum(dd, cfg.pointwise_cap)
+                    total += float(dd.sum())
+                else:
+                    total += float(np.abs((d1 - d2).reshape(-1, n).sum(axis=1)).sum())
+            if cfg.inside > 0:
+                pin = uv[:, :ns].reshape(-1, 2)
+                ok = np.all(np.isfinite(pin), axis=1)
+                if not ok.all():
+                    pin = pin[ok]
+                    iv = self._in_v[ok]
+                else:
+                    iv = self._in_v
+                total += cfg.inside * float(M.lookup(iv, pin, (0,))[0].sum())
+            off = ns
+        else:
+            off = 0
+        if na:
+            u = uv[:, off:off + na]  # (V, A, 2)
+            d = self._an_c - u[:, :, None, :]
+            e = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
+            e = np.where(np.isnan(e), np.inf, e).min(axis=2)  # (V, A)
+            ok = np.isfinite(e)
+            total += cfg.anchors * n * float((np.minimum(np.where(ok, e, 0.0), cfg.anchor_cap) * self._an_w).sum())
+            off += na
+        if no:
+            a = uv[:, off:off + no]
+            b = uv[:, off + no:off + 2 * no]
+            r = M.focal[:, None] * self._radii[mv][None] / np.maximum(z[:, off + 2 * no:off + 3 * no], 0.1)
+            dmin = np.min(_seg_dist_v(M.outline, a, b) - r[:, None, :], axis=2)  # (V, Q)
+            if self._ol_fixed_v is not None:
+                dmin = np.minimum(dmin, self._ol_fixed_v)
+            dmin = np.where(np.isnan(dmin), cfg.outline_cap, dmin)
+            total += cfg.outline * n * len(BONES) * float((np.minimum(np.abs(dmin), cfg.outline_cap) * M.outline_w).sum())
+        if cfg.limits > 0 and len(self._lim_k):
+            xv = np.asarray(x, float)[self._lim_k]
+            viol = float(np.maximum(self._lim_lo - xv, 0).sum() + np.maximum(xv - self._lim_hi, 0).sum())
+            total += cfg.limits * n * math.degrees(viol)
+        if cfg.temporal > 0 and self.reference is not None:
+            total += cfg.temporal * n * float(np.sum(((np.asarray(x, float) - self.reference) / self.ref_scale) ** 2))
+        return total
 
     # -- kinematics -------------------------------------------------------------------------
     def params(self, x) -> np.ndarray:
@@ -413,6 +693,8 @@ class StageObjective:
     def evaluate(self, x, want_samples: bool = False):
         """Cost of ``x`` and, if asked, the :class:`BoneSamples` of every (view, fitted bone)."""
         self.n_evals += 1
+        if self._fast and not want_samples:
+            return self._evaluate_fast(x), None
         J = self.joints(x)
         cfg = self.config
         n = self.n
@@ -567,6 +849,18 @@ def _seg_dist(Q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     aqy = Q[:, 1:2] - a[None, :, 1]
     t = np.clip((aqx * ab[None, :, 0] + aqy * ab[None, :, 1]) / den[None], 0.0, 1.0)
     return np.hypot(aqx - t * ab[None, :, 0], aqy - t * ab[None, :, 1])
+
+
+def _seg_dist_v(Q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(V, Q, S) distances of points Q (V, Q, 2) to segments a -> b (V, S, 2), per view."""
+    ab = b - a
+    den = np.maximum(ab[..., 0] ** 2 + ab[..., 1] ** 2, 1e-9)[:, None, :]
+    aqx = Q[:, :, 0:1] - a[:, None, :, 0]
+    aqy = Q[:, :, 1:2] - a[:, None, :, 1]
+    abx = ab[:, None, :, 0]
+    aby = ab[:, None, :, 1]
+    t = np.clip((aqx * abx + aqy * aby) / den, 0.0, 1.0)
+    return np.hypot(aqx - t * abx, aqy - t * aby)
 
 
 def _lookup(img: np.ndarray, uv: np.ndarray) -> float:

@@ -210,6 +210,6 @@ FitConfig.NAMED.update({
     "robust": FitConfig(
         objective=ObjectiveConfig(n_samples=30, pointwise=True, pointwise_cap=50.0, inside=1.0, limits=1.0,
                                   anchors=1.0, anchor_weights=ROBUST_ANCHORS, context=True, min_side_ratio=0.3,
-                                  temporal=0.5, resplit=True, outline=1.0, outline_points=120),
+                                  temporal=0.5, resplit=True, outline=1.0, outline_points=120, lookup="dt"),
         xtol=5e-3, max_evals=200, velocity=0.5, swap_legs=True),
 })

@@ -234,3 +234,30 @@ def test_feet_and_crotch_from_the_gap_between_the_legs():
     # feet joined at the floor: the gap is a hole, not on the outer contour: no crotch from it
     kp = S.from_mask(_legs_mask(close_feet=True)).keypoints
     assert "crotch" not in kp or kp["crotch"][1] > 330
+
+
+def _legs_prior():
+    P = {"pelvis": (150, 200), "neck": (150, 60), "head": (150, 30), "right_shoulder": (115, 70), "left_shoulder": (185, 70),
+         "right_elbow": (115, 130), "left_elbow": (185, 130), "right_hand": (115, 185), "left_hand": (185, 185),
+         "right_hip": (130, 200), "right_knee": (125, 285), "right_ankle": (120, 370),
+         "left_hip": (170, 200), "left_knee": (185, 285), "left_ankle": (200, 370)}
+    return {k: np.array(v, float) for k, v in P.items()}
+
+
+def test_runs_wrap_around_and_leg_sides_from_prior():
+    m = np.array([1, 1, 0, 0, 1, 1, 1, 0, 1], bool)
+    runs = C._runs(m)
+    assert sorted(map(list, runs)) == [[4, 5, 6], [8, 0, 1]]
+    # legs apart: both legs visible, inner and outer sides of comparable length
+    sil = S.from_mask(_legs_mask())
+    cl = C.label_segments(sil, None, _legs_prior())
+    for nm in ("left_leg", "right_leg"):
+        sd = cl.sides[nm]
+        assert sd.visible and min(len(sd.side1), len(sd.side2)) > 0.5 * max(len(sd.side1), len(sd.side2))
+        assert len(sd.side1) > 100  # inner: sole to crotch (~170 px)
+    # the inner side (side1) of the image-left leg lies towards the other leg
+    assert cl.sides["right_leg"].side1[:, 0].mean() > cl.sides["right_leg"].side2[:, 0].mean()
+    # feet joined at the floor: the inner sides are not on the outer contour -> not separable
+    sil2 = S.from_mask(_legs_mask(close_feet=True))
+    cl2 = C.label_segments(sil2, None, _legs_prior())
+    assert not cl2.sides["left_leg"].visible and not cl2.sides["right_leg"].visible

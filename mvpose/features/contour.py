@@ -32,6 +32,8 @@ predicted joints. Without a prior the person is assumed to face the camera: imag
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 from scipy import sparse
 from scipy.sparse.csgraph import dijkstra
@@ -196,6 +198,54 @@ def _prior_labels(c: np.ndarray, prior: dict | None) -> np.ndarray | None:
     return ids[np.argmax(np.stack(votes), 0)]
 
 
+#: a limb side shorter than this fraction of the limb's projected length is a sliver
+_MIN_SIDE = 0.3
+
+
+def _sides_ok(ls: LimbSides, length: float) -> bool:
+    """Visible, and both sides at least :data:`_MIN_SIDE` of the limb's projected length and of
+    comparable length (the shorter at least 0.4 of the longer)."""
+    if not ls.visible:
+        return False
+    n1, n2 = len(ls.side1), len(ls.side2)
+    return min(n1, n2) >= _MIN_SIDE * length and min(n1, n2) >= 0.4 * max(n1, n2, 1)
+
+
+def _runs(mask: np.ndarray) -> list[np.ndarray]:
+    """Contiguous runs of True positions along a closed contour (a run may wrap around)."""
+    K = mask.size
+    if not mask.any():
+        return []
+    if mask.all():
+        return [np.arange(K)]
+    start = int(np.flatnonzero(~mask)[0])
+    order = (start + np.arange(K)) % K
+    mm = mask[order].astype(np.int8)
+    d = np.diff(np.concatenate([[0], mm, [0]]))
+    b, e = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    return [order[i:j] for i, j in zip(b, e)]
+
+
+def _run_sides(c: np.ndarray, labels: np.ndarray, lid: int, root: np.ndarray, ref_segs, ref_first: bool):
+    """The two sides of a limb from its longest labelled contour run: split at the run's point
+    farthest from ``root`` (the hand / foot end). The side nearer the ``ref_segs`` (the torso for
+    an arm, the other leg for a leg) comes first when ``ref_first``, else second. None when the
+    limb has no run of at least 6 pixels."""
+    runs = [r for r in _runs(labels == lid) if r.size >= 6]
+    if not runs:
+        return None
+    r = max(runs, key=len)
+    X = c[r].astype(float)
+    j = int(np.argmax(np.linalg.norm(X - root[None], axis=1)))
+    s1, s2 = X[:j + 1], X[j:]
+    if len(s1) < 2 or len(s2) < 2:
+        return None
+    d1 = float(np.mean(_dist_to_segments(s1, ref_segs)))
+    d2 = float(np.mean(_dist_to_segments(s2, ref_segs)))
+    near, far = (s1, s2) if d1 <= d2 else (s2, s1)
+    return (near, far) if ref_first else (far, near)
+
+
 def label_segments(silhouette: Silhouette, skin: Skin | None = None, prior: dict | None = None, *,
                    hand_radius: float = 0.055, min_armpit_depth: float = 0.03, hip_offset: float = 0.05,
                    neck_range=(0.07, 0.22)) -> ContourLabels:
@@ -333,20 +383,31 @@ def label_segments(silhouette: Silhouette, skin: Skin | None = None, prior: dict
             sides[nm] = LimbSides(nm, c[la].astype(float), c[lb].astype(float), False)
 
     # with a full prior: each contour pixel takes the limb whose predicted bones (as capsules)
-    # are nearest; the labelled runs are the segments, arms not separated geometrically get
-    # their sides from their runs (split at the point farthest from the shoulder)
+    # are nearest; a limb whose geometric sides are missing or not comparable (one side a
+    # sliver) gets its sides from its longest labelled run, split at the point farthest from
+    # the limb's root joint (the hand / foot end)
     PR = _prior_labels(c, prior)
     if PR is not None:
         labels[:] = PR
+        P = {k: np.asarray(v, float) for k, v in prior.items()}
         for side in ("left", "right"):
-            nm = f"{side}_arm"
-            if not sides[nm].visible:
-                pos = np.flatnonzero(labels == LIMB_ID[nm])
-                P = {k: np.asarray(v, float) for k, v in prior.items()}
-                if pos.size >= 6:
-                    d = np.linalg.norm(c[pos] - P[f"{side}_shoulder"][None], axis=1)
-                    j = int(np.argmax(d))
-                    sides[nm] = LimbSides(nm, c[pos[:j + 1]].astype(float), c[pos[j:]].astype(float), True)
+            other = "right" if side == "left" else "left"
+            for kind, root, mid, end in (("arm", "shoulder", "elbow", "hand"), ("leg", "hip", "knee", "ankle")):
+                nm = f"{side}_{kind}"
+                L = float(np.linalg.norm(P[f"{side}_{root}"] - P[f"{side}_{mid}"]) + np.linalg.norm(P[f"{side}_{mid}"] - P[f"{side}_{end}"]))
+                if _sides_ok(sides[nm], L):
+                    continue
+                if kind == "arm":  # side1 outer (away from the torso), side2 inner
+                    ref = [(P["pelvis"], P["neck"])]
+                    inner_first = False
+                else:  # side1 inner (towards the other leg), side2 outer
+                    ref = [(P[f"{other}_hip"], P[f"{other}_knee"]), (P[f"{other}_knee"], P[f"{other}_ankle"])]
+                    inner_first = True
+                rs = _run_sides(c, PR, LIMB_ID[nm], P[f"{side}_{root}"], ref, inner_first)
+                if rs is not None and min(len(rs[0]), len(rs[1])) >= _MIN_SIDE * L:
+                    sides[nm] = LimbSides(nm, rs[0], rs[1], True)
+                elif sides[nm].visible:  # a sliver side: the limb is not separable in this view
+                    sides[nm] = replace(sides[nm], visible=False)
 
     # hands from skin
     if skin is not None and skin.mask is not None and skin.mask.any() and height > 0:

@@ -62,8 +62,11 @@ CAMERAS = ("cam3", "cam5", "cam7")
 
 
 def parse_kv(s: str) -> dict:
+    """``"a=1,b={2: 0.1, 3: 0.2}"`` -> dict (values are Python literals; commas inside them are fine)."""
+    import re
+
     out = {}
-    for item in filter(None, s.split(",")):
+    for item in filter(None, re.split(r",(?=\s*[A-Za-z_]\w*\s*=)", s)):
         k, v = item.split("=", 1)
         out[k.strip()] = ast.literal_eval(v.strip())
     return out

@@ -66,6 +66,10 @@ objective:
     silhouette's crop at ``dt_scale`` of the resolution (about 1 px error at 0.5), with every
     view and term of an evaluation batched into a few array operations -- several times faster.
     The recorded samples (:meth:`StageObjective.samples`) always come from the exact trees.
+``rest_prior`` / ``rest_weight``
+    a prior pulling parameters towards the rest pose: ``rest_weight * N * sum_k (x_k / s_k)^2``
+    over ``rest_prior`` = {parameter index: s_k (radians)}, e.g. the clavicles, which the
+    silhouettes barely determine.
 ``context``
     evaluate in the torso stage also the limbs below it (legs, arms, head) at their current local
     angles, so the torso's yaw and its position along its own axis become observable.
@@ -116,6 +120,8 @@ class ObjectiveConfig:
     outline_cap: float = 30.0
     lookup: str = "tree"
     dt_scale: float = 0.5
+    rest_prior: dict | None = None
+    rest_weight: float = 0.0
 
 
 #: Keypoint roles for the anchors: joint -> groups of keypoint names that may mark it. The first
@@ -129,10 +135,12 @@ ANCHOR_KEYPOINTS: dict[str, tuple[tuple[str, ...], ...]] = {
     "right_ankle": (("right_foot",), ("foot_a", "foot_b")),
     "left_hand": (("left_hand",), ("hand_a", "hand_b")),
     "right_hand": (("right_hand",), ("hand_a", "hand_b")),
+    "left_elbow": (("left_elbow",), ("elbow_a", "elbow_b")),
+    "right_elbow": (("right_elbow",), ("elbow_a", "elbow_b")),
 }
 #: Relative weight of each anchor (the silhouette centroid is a crude root estimate).
 ANCHOR_WEIGHT: dict[str, float] = {"pelvis": 0.3, "neck": 0.0, "head": 1.0, "left_ankle": 1.0, "right_ankle": 1.0,
-                                   "left_hand": 1.0, "right_hand": 1.0}
+                                   "left_hand": 1.0, "right_hand": 1.0, "left_elbow": 0.0, "right_elbow": 0.0}
 
 
 #: Capsule radii of the outline term (fractions of the body height; generic anthropometry).
@@ -397,7 +405,8 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
                     c = [np.asarray(kp[n], float) for n in names if n in kp and np.all(np.isfinite(kp[n]))]
                     if c:
                         break
-                if joint in ("left_hand", "right_hand") and not vf.skin.hand_visible.get(joint, True):
+                hand = joint.replace("elbow", "hand")
+                if hand in ("left_hand", "right_hand") and not vf.skin.hand_visible.get(hand, True):
                     c = []
                 if c:
                     anchors[joint] = np.unique(np.asarray(c).reshape(-1, 2), axis=0)
@@ -489,6 +498,9 @@ class StageObjective:
         self.limbs = sorted({BONE_LIMB[b] for b in fitted})
         self.limb_bones = {l: [k for k, b in enumerate(fitted) if BONE_LIMB[b] == l] for l in self.limbs}
         self.limit_idx = [(k, JOINT_LIMITS[i]) for k, i in enumerate(self.index) if i in JOINT_LIMITS]
+        rp = config.rest_prior or {}
+        self._rest_k = np.array([k for k, i in enumerate(self.index) if int(i) in rp], int)
+        self._rest_s = np.array([rp[int(i)] for i in self.index if int(i) in rp], float)
         # anchored joints that this stage moves
         moved_joints = {b.child for b in BONES if b.name in self.moving}
         if stage == "torso":
@@ -652,6 +664,8 @@ class StageObjective:
             total += cfg.limits * n * math.degrees(viol)
         if cfg.temporal > 0 and self.reference is not None:
             total += cfg.temporal * n * float(np.sum(((np.asarray(x, float) - self.reference) / self.ref_scale) ** 2))
+        if cfg.rest_weight > 0 and len(self._rest_k):
+            total += cfg.rest_weight * n * float(np.sum((np.asarray(x, float)[self._rest_k] / self._rest_s) ** 2))
         return total
 
     # -- kinematics -------------------------------------------------------------------------
@@ -747,6 +761,8 @@ class StageObjective:
             total += cfg.outline * n * len(BONES) * self._outline_cost(J)
         if cfg.temporal > 0 and self.reference is not None:
             total += cfg.temporal * n * float(np.sum(((np.asarray(x, float) - self.reference) / self.ref_scale) ** 2))
+        if cfg.rest_weight > 0 and len(self._rest_k):
+            total += cfg.rest_weight * n * float(np.sum((np.asarray(x, float)[self._rest_k] / self._rest_s) ** 2))
         return (total, samples) if want_samples else (total, None)
 
     def _outline_cost(self, J: np.ndarray) -> float:

@@ -197,10 +197,13 @@ def predicted_joints_2d(params, skeleton: Skeleton, camera: Camera) -> dict[str,
 
 
 #: Anchor weights of the robust preset: the crown (silhouette top, ~3 px) and the lower neck
-#: (face ellipse end, ~10 px) pin the torso; the feet weakly the ankles; the silhouette
-#: centroid (not the pelvis) and the skin hands (ellipse ends, biased ~40 px) only faintly.
+#: (neck skin, ~5 px) pin the torso; the feet weakly the ankles; the silhouette centroid (not the
+#: pelvis) only faintly; the skin hands and elbows (region extremities, ~2 px) firmly.
 ROBUST_ANCHORS = {"pelvis": 0.2, "neck": 0.5, "head": 1.0, "left_ankle": 0.5, "right_ankle": 0.5,
-                  "left_hand": 0.2, "right_hand": 0.2}
+                  "left_hand": 1.0, "right_hand": 1.0, "left_elbow": 1.0, "right_elbow": 1.0}
+#: The clavicles (Ry, Rz) stay near rest unless the images insist (sigma 0.15 rad): the
+#: shoulders are hardly determined by the silhouettes.
+CLAVICLE_PRIOR = {17: 0.15, 18: 0.15, 23: 0.15, 24: 0.15}
 
 FitConfig.NAMED.update({
     # the paper's eqs. 3-4 exactly: |sum d1 - sum d2| per bone and view, six stages, one pass
@@ -210,6 +213,7 @@ FitConfig.NAMED.update({
     "robust": FitConfig(
         objective=ObjectiveConfig(n_samples=30, pointwise=True, pointwise_cap=50.0, inside=1.0, limits=1.0,
                                   anchors=1.0, anchor_weights=ROBUST_ANCHORS, context=True, min_side_ratio=0.3,
-                                  temporal=0.5, resplit=True, outline=1.0, outline_points=120, lookup="dt"),
+                                  temporal=0.5, resplit=True, outline=1.0, outline_points=120, lookup="dt",
+                                  rest_prior=CLAVICLE_PRIOR, rest_weight=1.0),
         xtol=5e-3, max_evals=200, velocity=0.5, swap_legs=True),
 })

@@ -35,7 +35,9 @@ class FitConfig:
     exchanged and keep whichever pair of legs has the lower cost (a left / right leg swap is the
     typical tracking failure when the legs cross). init_stages / init_keep: the initial yaw
     hypotheses are first scored with these stages only and the ``init_keep`` best are fitted in
-    full (None: every hypothesis is fitted in full, the previous behaviour).
+    full (None: every hypothesis is fitted in full, the previous behaviour). velocity_legs: the
+    damping for the leg parameters (6..13) if given (a swinging leg keeps its speed through the
+    frames where the two legs' contours merge; None: ``velocity``).
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -51,6 +53,7 @@ class FitConfig:
     swap_legs: bool = False
     init_stages: tuple[str, ...] | None = None
     init_keep: int = 2
+    velocity_legs: float | None = None
 
     #: Named presets (filled below the class): ``FitConfig.named(name)``.
     NAMED: ClassVar[dict[str, "FitConfig"]] = {}
@@ -215,5 +218,5 @@ FitConfig.NAMED.update({
                                   anchors=1.0, anchor_weights=ROBUST_ANCHORS, context=True, min_side_ratio=0.3,
                                   temporal=0.5, resplit=True, outline=1.0, outline_points=120, lookup="dt",
                                   rest_prior=CLAVICLE_PRIOR, rest_weight=1.0),
-        xtol=5e-3, max_evals=200, velocity=0.5, swap_legs=True),
+        xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True),
 })

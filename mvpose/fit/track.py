@@ -37,14 +37,19 @@ class Tracker:
         used in the first frame to relabel the views with each initial hypothesis and with the
         chosen initial pose.
     skeleton : fixed bone lengths (default: estimated at initialisation).
+    refine_height : with no ``skeleton`` given, rescale the default skeleton whenever a frame's
+        triangulated silhouette top shows the person taller than so far (mid-stride crowns are
+        ~4 % low, so the first frame's estimate is usually short). Equivalent to the pipeline's
+        ``StandingHeight`` (both keep the maximum; running both is harmless).
     """
 
     def __init__(self, rig: Rig, config: FitConfig = FitConfig(), relabel: Callable | None = None,
-                 skeleton: Skeleton | None = None):
+                 skeleton: Skeleton | None = None, refine_height: bool = True):
         self.rig = rig
         self.config = config
         self.relabel = relabel
         self.skeleton: Skeleton | None = skeleton
+        self.refine_height = bool(refine_height) and skeleton is None
         self.history: list[np.ndarray] = []  # fitted params, most recent last
         self.init = None  # the Initialisation of the first frame
 
@@ -54,8 +59,10 @@ class Tracker:
         if not self.history:
             return None
         p = self.history[-1]
-        v = float(self.config.velocity)
-        if v > 0 and len(self.history) >= 2:
+        v = np.full(p.shape, float(self.config.velocity))
+        if self.config.velocity_legs is not None:
+            v[6:14] = float(self.config.velocity_legs)
+        if np.any(v > 0) and len(self.history) >= 2:
             p = p + v * (self.history[-1] - self.history[-2])
         return p.copy()
 
@@ -70,6 +77,8 @@ class Tracker:
     def step(self, views: Sequence[ViewFeatures], frame: int = 0) -> FrameFit:
         """Fit one frame (initialising first if this is the first frame)."""
         views = list(views)
+        if self.history and self.refine_height:
+            self._update_height(views)
         if not self.history:
             from .init import initialise
 
@@ -87,3 +96,21 @@ class Tracker:
         self.history.append(ff.params.copy())
         del self.history[:-3]
         return ff
+
+    def _update_height(self, views) -> None:
+        from .init import _CROWN, robust_triangulate
+
+        sk = self.skeleton
+        if sk is None or not np.isfinite(sk.height):
+            return
+        sub = self.rig.select([v.camera for v in views])
+        uv = np.full((len(views), 2), np.nan)
+        for c, v in enumerate(views):
+            p = v.silhouette.keypoints.get("head_top")
+            if p is not None:
+                uv[c] = p
+        X, _ = robust_triangulate(sub, uv, 25.0)
+        if np.all(np.isfinite(X)):
+            h = float(X[2]) / _CROWN
+            if 0.9 < h < 2.5 and h > sk.height * 1.005:
+                self.skeleton = Skeleton.default(h)

@@ -172,6 +172,20 @@ def test_distance_transform_lookup_matches_the_trees(world, stage):
     assert len(sd) == len(st) and all(np.array_equal(u.d1, v.d1) for u, v in zip(sd, st))
 
 
+@pytest.mark.parametrize("stage", ["torso", "head", "left_arm", "right_arm", "left_leg", "right_leg"])
+def test_stage_kinematics_equal_full_forward_kinematics(world, stage):
+    rig, sk, p, J, feats = world
+    cfg = FitConfig.named("robust").objective
+    prep = prepare_frame(feats, rig, cfg, pose_2d={c.name: predicted_joints_2d(p, sk, c) for c in rig})
+    idx = list(stage_params(stage))
+    obj = StageObjective(prep, sk, p, stage, idx, cfg)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        q = p.copy()
+        q[idx] += rng.normal(0, 0.3, len(idx))
+        np.testing.assert_allclose(obj.joints(q[idx]), forward_kinematics(q, sk), atol=1e-12)
+
+
 def test_fit_recovers_pose_from_perturbed_start(world):
     rig, sk, p, J, feats = world
     rng = np.random.default_rng(3)

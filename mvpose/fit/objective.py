@@ -219,6 +219,41 @@ class DistanceMaps:
         uv[w[..., 0] <= 1e-9] = np.nan
         return uv, z
 
+    def table(self, view: np.ndarray, channels) -> tuple:
+        """Per-point constants of :meth:`lookup_table` for fixed views ``view`` (P,) and
+        ``channels`` (ints or (P,) ints): precomputed once per stage."""
+        V, C, Hm, Wm = self.maps.shape
+        view = np.asarray(view, int)
+        base = view * (C * Hm * Wm)
+        return (self.origin[view, 0].astype(float), self.origin[view, 1].astype(float),
+                self.size[view, 0] - 1.001, self.size[view, 1] - 1.001,
+                [base + np.asarray(c, int) * (Hm * Wm) for c in channels])
+
+    def lookup_table(self, tab: tuple, uv: np.ndarray) -> list[np.ndarray]:
+        """:meth:`lookup` with the per-point constants of :meth:`table`."""
+        ox, oy, wl, hl, bases = tab
+        s = self.scale
+        Wm = self.maps.shape[3]
+        gx = (uv[:, 0] - ox) * s
+        gy = (uv[:, 1] - oy) * s
+        cx = np.minimum(np.maximum(gx, 0.0), wl)
+        cy = np.minimum(np.maximum(gy, 0.0), hl)
+        extra = (np.abs(gx - cx) + np.abs(gy - cy)) * (1.0 / s)
+        ix = cx.astype(np.int64)
+        iy = cy.astype(np.int64)
+        fx = cx - ix
+        fy = cy - iy
+        off = iy * Wm + ix
+        flat = self.maps.reshape(-1)
+        gx1 = 1 - fx
+        out = []
+        for b in bases:
+            i = b + off
+            a = flat[i] * gx1 + flat[i + 1] * fx
+            c = flat[i + Wm] * gx1 + flat[i + Wm + 1] * fx
+            out.append(a + (c - a) * fy + extra)
+        return out
+
     def lookup(self, view: np.ndarray, uv: np.ndarray, channels) -> list[np.ndarray]:
         """Bilinear values of ``maps`` at full-res pixels ``uv`` (P, 2) of views ``view`` (P,),
         one (P,) array per entry of ``channels`` (each an int or (P,) ints). Outside a crop the
@@ -568,6 +603,8 @@ class StageObjective:
         self._n_groups = len(self._sv) // n if n else 0
         self._in_v = np.repeat(np.arange(V), nb * n)
         self._in_i = np.tile(np.arange(nb * n), V)
+        self._tab_sides = M.table(self._sv, (self._c1, self._c2)) if len(self._sv) else None
+        self._tab_in = M.table(self._in_v, (0,))
         self._lim_k = np.array([k for k, _ in self.limit_idx], int)
         self._lim_lo = np.array([lh[0] for _, lh in self.limit_idx], float)
         self._lim_hi = np.array([lh[1] for _, lh in self.limit_idx], float)
@@ -614,11 +651,11 @@ class StageObjective:
             ns = nb * n
             if len(self._sv):
                 pts = uv[self._sv, self._si]
-                if not np.all(np.isfinite(pts)):
+                if not math.isfinite(float(pts.sum())):
                     bad = ~np.all(np.isfinite(pts), axis=1)
                     total += 1e6 * n * float(np.any(bad.reshape(-1, n), axis=1).sum())
                     pts = np.where(bad[:, None], 0.0, pts)
-                d1, d2 = M.lookup(self._sv, pts, (self._c1, self._c2))
+                d1, d2 = M.lookup_table(self._tab_sides, pts)
                 if not self._unit_w:
                     d1 = self._w1 * d1
                     d2 = self._w2 * d2
@@ -631,13 +668,11 @@ class StageObjective:
                     total += float(np.abs((d1 - d2).reshape(-1, n).sum(axis=1)).sum())
             if cfg.inside > 0:
                 pin = uv[:, :ns].reshape(-1, 2)
-                ok = np.all(np.isfinite(pin), axis=1)
-                if not ok.all():
-                    pin = pin[ok]
-                    iv = self._in_v[ok]
+                if not math.isfinite(float(pin.sum())):
+                    ok = np.all(np.isfinite(pin), axis=1)
+                    total += cfg.inside * float(M.lookup(self._in_v[ok], pin[ok], (0,))[0].sum())
                 else:
-                    iv = self._in_v
-                total += cfg.inside * float(M.lookup(iv, pin, (0,))[0].sum())
+                    total += cfg.inside * float(M.lookup_table(self._tab_in, pin)[0].sum())
             off = ns
         else:
             off = 0
@@ -676,6 +711,33 @@ class StageObjective:
 
     def joints(self, x) -> np.ndarray:
         """(15, 3) joints for stage parameters ``x`` (only the stage's subtree is recomputed)."""
+        plan = getattr(self, "_fk_plan", None)
+        if plan is None:
+            plan = self._fk_plan = [
+                (b.name, JOINT_INDEX[b.parent], JOINT_INDEX[b.child], b.parent_bone, self.offsets[b.name],
+                 tuple((_AXIS[a], i) for a, i in zip(b.axes, b.params)))
+                for b in self.order if b.name in set(self.moving)]
+        p = self.base.copy()
+        p[self.index] = x
+        J = self.base_joints.copy()
+        frames = self.base_frames.copy()
+        if self.stage == "torso":
+            J[0] = p[0:3]
+        for name, ja, jb, parent, off, axes in plan:
+            if axes:
+                a = [0.0, 0.0, 0.0]
+                for k, i in axes:
+                    a[k] = p[i]
+                R = _rot(a[0], a[1], a[2])
+                if parent is not None:
+                    R = frames[parent] @ R
+            else:
+                R = frames[parent] if parent is not None else np.eye(3)
+            frames[name] = R
+            J[jb] = J[ja] + R @ off
+        return J
+
+    def _joints_reference(self, x) -> np.ndarray:
         p = self.params(x)
         J = self.base_joints.copy()
         frames = dict(self.base_frames)

@@ -135,20 +135,21 @@ def run(preset: str = "robust", features: str = "real", n_frames: int = 50, obje
     if features == "real":
         from mvpose.features import relabel
     tracker = Tracker(rig, config=cfg, relabel=relabel)
-    est, starts, times, stage_t = [], [], [], {}
+    est, starts, times, cpu, stage_t = [], [], [], [], {}
     t_init = 0.0
     for k, fid in enumerate(ids):
         views = frame_features(cache, fid, features)
         if features == "real" and k > 0:
             pri = tracker.priors()
             views = [relabel(v, pri[v.camera]) for v in views]
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         ff = tracker.step(views, frame=fid)
-        dt = time.perf_counter() - t0
+        dt, dc = time.perf_counter() - t0, time.process_time() - c0
         if k == 0:
-            t_init = dt
+            t_init, c_init = dt, dc
         else:
-            times.append(ff.seconds.get("total", dt))
+            times.append(dt)
+            cpu.append(dc)
         for s in ff.stages:
             stage_t[s.name] = stage_t.get(s.name, 0.0) + s.seconds
         est.append(ff.joints)
@@ -169,6 +170,7 @@ def run(preset: str = "robust", features: str = "real", n_frames: int = 50, obje
     print("per joint: " + ", ".join(f"{j} {v:.0f}" for j, v in zip(JOINTS, pj)))
     if times:
         print(f"fit s/frame (frames 1..): mean {np.mean(times):.3f}, max {np.max(times):.3f}; first frame (init) {t_init:.2f} s;"
+              f" CPU core-s/frame {np.mean(cpu):.3f} (first frame {c_init:.2f});"
               " per stage " + ", ".join(f"{k} {v / len(ids):.3f}" for k, v in stage_t.items()))
     print(f"paper: Table 2 average {PAPER_TABLE2['average']:.1f} mm, sequence ~{PAPER_TABLE2['sequence_mean']:.0f} mm")
     return err, times

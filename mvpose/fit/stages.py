@@ -37,7 +37,9 @@ class FitConfig:
     hypotheses are first scored with these stages only and the ``init_keep`` best are fitted in
     full (None: every hypothesis is fitted in full, the previous behaviour). velocity_legs: the
     damping for the leg parameters (6..13) if given (a swinging leg keeps its speed through the
-    frames where the two legs' contours merge; None: ``velocity``).
+    frames where the two legs' contours merge; None: ``velocity``). swap_legs_within: run the
+    leg swap test only when the fitted knees or ankles are closer than this (metres): legs far
+    apart are not confused (None: always).
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -54,6 +56,7 @@ class FitConfig:
     init_stages: tuple[str, ...] | None = None
     init_keep: int = 2
     velocity_legs: float | None = None
+    swap_legs_within: float | None = None
 
     #: Named presets (filled below the class): ``FitConfig.named(name)``.
     NAMED: ClassVar[dict[str, "FitConfig"]] = {}
@@ -111,6 +114,14 @@ def _try_leg_swap(prepared, skeleton, p, stages, config, want_samples, reference
     return p, stages
 
 
+def _legs_close(p, skeleton, config) -> bool:
+    if config.swap_legs_within is None:
+        return True
+    J = forward_kinematics(p, skeleton)
+    d = min(np.linalg.norm(J[2] - J[5]), np.linalg.norm(J[3] - J[6]))
+    return bool(d < config.swap_legs_within)
+
+
 def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, start_params, *,
               config: FitConfig = FitConfig(), frame: int = 0, prepared: PreparedFrame | None = None,
               want_samples: bool = True, reference=None) -> FrameFit:
@@ -163,7 +174,7 @@ def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, st
             stages.append(sf)
             if not sf.views_used:
                 warnings.append(f"stage {name}: no view shows its limb; kept the start values")
-        if config.swap_legs and {"left_leg", "right_leg"} <= set(config.stages):
+        if config.swap_legs and {"left_leg", "right_leg"} <= set(config.stages) and _legs_close(p, skeleton, config):
             p, stages = _try_leg_swap(prepared, skeleton, p, stages, config, want_samples and last, reference)
     cost = float(sum(s.search.cost for s in stages[-len(config.stages):]))
     seconds["total"] = time.perf_counter() - t0
@@ -218,5 +229,5 @@ FitConfig.NAMED.update({
                                   anchors=1.0, anchor_weights=ROBUST_ANCHORS, context=True, min_side_ratio=0.3,
                                   temporal=0.5, resplit=True, outline=1.0, outline_points=120, lookup="dt",
                                   rest_prior=CLAVICLE_PRIOR, rest_weight=1.0),
-        xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True),
+        xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2),
 })

@@ -290,6 +290,13 @@ def _init_only_joints(views, rig, skeleton, yaw: float) -> np.ndarray | None:
     return forward_kinematics(standing_params(skeleton, xy=kp["root"][:2], yaw=yaw), skeleton)
 
 
+def _add_quality(quality: "Quality", rig, feats: dict, gt_maps: dict, gt_joints) -> None:
+    for cam in rig:
+        gm = gt_maps.get(cam.name)
+        if gm and cam.name in feats:
+            quality.add(feats[cam.name], gm, _gt_joints_2d(gt_joints, cam) if gt_joints is not None else None)
+
+
 def _gt_joints_2d(gt_joints: np.ndarray, camera) -> dict[str, np.ndarray]:
     uv = camera.project(gt_joints)
     return {n: uv[i] for i, n in enumerate(JOINTS)}
@@ -488,11 +495,8 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
                                 init_errors.append(evaluate.joint_errors(base, fr.gt_joints))
                                 init_pairs.append((base, fr.gt_joints))
                     if fr.gt_maps:
-                        for cam in rig:
-                            gm = fr.gt_maps.get(cam.name)
-                            if gm and cam.name in feats:
-                                quality.add(feats[cam.name], gm,
-                                            _gt_joints_2d(fr.gt_joints, cam) if fr.gt_joints is not None else None)
+                        # measured on the recorder's thread (in frame order), off the fitting's path
+                        rec_futures.append(rec_pool.submit(_add_quality, quality, rig, feats, fr.gt_maps, fr.gt_joints))
                 except MvposeError as e:
                     error = str(e)
                 except Exception as e:  # noqa: BLE001 - a frame that fails is logged as failed, the run goes on

@@ -20,6 +20,8 @@ height) of it (re-attaching a body part split off by a break in the mask).
 """
 from __future__ import annotations
 
+import collections
+
 import cv2
 import numpy as np
 
@@ -39,12 +41,36 @@ def _resize(img: np.ndarray, size_wh: tuple[int, int], interp=cv2.INTER_AREA) ->
     return cv2.resize(img, size_wh, interpolation=interp)
 
 
-def foreground_plate(img: np.ndarray, plate: np.ndarray, *, plate_chroma: float = 0.12, plate_dark: float = 0.45,
-                     plate_bright: float = 1.35) -> np.ndarray:
-    """Raw foreground (bool) against a background plate (both RGB, same size)."""
-    I = img.astype(np.float32)
-    B = plate.astype(np.float32) + 1.0
+_PLATES: "collections.OrderedDict" = collections.OrderedDict()  # the working-resolution plate terms, per plate
+
+
+def _plate_terms(plate: np.ndarray, wh: tuple[int, int] | None = None):
+    """(B, |B|^2) of a background plate (resized to ``wh``), cached: a plate is the same for
+    every frame of a camera, so its float terms are computed once per run, not per frame."""
+    key = (id(plate), wh)
+    hit = _PLATES.get(key)
+    if hit is not None and hit[0] is plate:
+        _PLATES.move_to_end(key)
+        return hit[1], hit[2]
+    p = _resize(plate, wh) if wh is not None else plate
+    B = p.astype(np.float32) + 1.0
     bb = cv2.transform(B * B, np.ones((1, 3), np.float32))
+    _PLATES[key] = (plate, B, bb)
+    while len(_PLATES) > 16:
+        _PLATES.popitem(last=False)
+    return B, bb
+
+
+def foreground_plate(img: np.ndarray, plate: np.ndarray, *, plate_chroma: float = 0.12, plate_dark: float = 0.45,
+                     plate_bright: float = 1.35, terms=None) -> np.ndarray:
+    """Raw foreground (bool) against a background plate (both RGB, same size); ``terms``: the
+    plate's cached (B, |B|^2) from :func:`_plate_terms`."""
+    I = img.astype(np.float32)
+    if terms is not None:
+        B, bb = terms
+    else:
+        B = plate.astype(np.float32) + 1.0
+        bb = cv2.transform(B * B, np.ones((1, 3), np.float32))
     a = cv2.transform(I * B, np.ones((1, 3), np.float32)) / bb
     diff = I - a[..., None] * B
     cd = np.sqrt(cv2.transform(diff * diff, np.ones((1, 3), np.float32)) / bb)
@@ -167,7 +193,8 @@ def extract(image: np.ndarray, background: np.ndarray | None = None, *, working_
         bg = np.asarray(background)
         if bg.shape != img.shape:
             raise ValueError(f"background plate shape {bg.shape} differs from the image's {img.shape}")
-        fg = foreground_plate(small, _resize(bg, wh), plate_chroma=plate_chroma, plate_dark=plate_dark, plate_bright=plate_bright)
+        fg = foreground_plate(small, None, plate_chroma=plate_chroma, plate_dark=plate_dark, plate_bright=plate_bright,
+                              terms=_plate_terms(bg, wh))
     else:
         fg = foreground_border(small, chroma_sigma=chroma_sigma, dark_fraction=dark_fraction, border=border)
     m = clean(fg, open_px=open_px, close_px=close_px, max_hole_fraction=max_hole_fraction,

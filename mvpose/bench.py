@@ -30,7 +30,7 @@ class BenchConfig:
 
     @property
     def name(self) -> str:
-        return f"{self.cameras}cam_{self.size[0]}x{self.size[1]}_{self.frames}f"
+        return f"{self.cameras}cam_{self.size[0]}x{self.size[1]}_{self.frames}f" + (f"_{self.fps:g}fps" if self.fps != 25.0 else "")
 
 
 def sweep(quick: bool = False) -> list[BenchConfig]:
@@ -38,10 +38,10 @@ def sweep(quick: bool = False) -> list[BenchConfig]:
     if quick:
         return [BenchConfig(3, (640, 360), 6)]
     base = BenchConfig(3, (1920, 1080), 50)
-    cfgs = [base, BenchConfig(4, (1920, 1080), 50), BenchConfig(8, (1920, 1080), 50),
-            BenchConfig(3, (960, 540), 50), BenchConfig(3, (960, 540), 200, fps=60.0)]
-    cfgs.append(BenchConfig(3, (960, 540), 50, fps=60.0))  # same frame rate as the 200-frame run, for memory
-    return cfgs
+    # the 200-frame sequence is the same 2 s of walking sampled at 100 fps, so that the person
+    # stays in the capture volume: cost and memory against length, same motion
+    return [base, BenchConfig(4, (1920, 1080), 50), BenchConfig(8, (1920, 1080), 50),
+            BenchConfig(3, (960, 540), 50), BenchConfig(3, (960, 540), 200, fps=100.0)]
 
 
 _CHILD = r"""

@@ -35,8 +35,9 @@ from .rig import DEFAULT_CAMERAS, studio_rig
 
 #: Output frame rate of the synthetic sequences (the i3DPost rate).
 FPS = 25.0
-#: the studio's capture volume is centred on this many first frames of the clip (at 25 fps: 2 s)
-CENTRE_FRAMES = 50
+#: the studio's capture volume is centred on the first seconds of the clip (the default
+#: sequence: 50 frames at 25 fps)
+CENTRE_SECONDS = 2.0
 
 
 @dataclass
@@ -104,9 +105,9 @@ class SyntheticSequence:
         clip = joints_from_bvh(load_bvh(self.motion_path), fps=float(o.fps))
         if o.proportions == "standard":
             clip = retarget(clip)
-        # the capture volume is centred on the first CENTRE_FRAMES frames of the walk (the default
+        # the capture volume is centred on the first CENTRE_SECONDS of the walk (the default
         # sequence), whatever frames are selected, so ground truth coordinates agree across runs
-        c = clip[:CENTRE_FRAMES, 0, :2].mean(axis=0)
+        c = clip[: max(1, int(round(CENTRE_SECONDS * float(o.fps)))), 0, :2].mean(axis=0)
         clip[..., 0] -= c[0]
         clip[..., 1] -= c[1]
         T = clip.shape[0]

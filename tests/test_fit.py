@@ -232,6 +232,30 @@ def test_limb_hidden_in_one_view_is_fitted_from_the_others(world):
                      f" ankle {err[a]:.0f} mm; start {err0[k]:.0f} / {err0[a]:.0f} mm)")
 
 
+def test_facing_from_face_skin(world):
+    """The face skin's size per view, largest where the face looks, gives the yaw (front and
+    back are not confused); with the face in no view it cannot tell."""
+    from mvpose.features.types import Ellipse, Skin
+    from mvpose.fit.init import facing_from_face
+
+    rig, sk, p, J, feats = world
+    head = J[JOINTS.index("head")]
+    for yaw in np.deg2rad([0.0, 100.0, 200.0, 290.0]):
+        face = np.array([-np.sin(yaw), np.cos(yaw)])
+        views = []
+        for c, vf in zip(rig, feats):
+            C = -c.R.T @ c.t
+            d = (C[:2] - head[:2]) / np.linalg.norm(C[:2] - head[:2])
+            z = float(c.depth(head[None])[0])
+            area = max(0.0, 0.012 + 0.01 * float(face @ d)) * (c.K[0, 0] / z) ** 2  # metric area -> px
+            ells = (Ellipse(np.zeros(2), np.ones(2), 0.0, np.zeros((2, 2)), int(area), "face"),) if area > 1 else ()
+            views.append(replace(vf, skin=replace(vf.skin, ellipses=ells)))
+        est = facing_from_face(views, rig, head)
+        assert est is not None and abs(np.angle(np.exp(1j * (est - yaw)))) < np.deg2rad(5), (np.rad2deg(yaw), est)
+    none = [replace(vf, skin=replace(vf.skin, ellipses=())) for vf in feats]
+    assert facing_from_face(none, rig, head) is None
+
+
 def test_predicted_joints_2d(world):
     rig, sk, p, J, feats = world
     d = predicted_joints_2d(p, sk, rig[0])

@@ -184,6 +184,40 @@ def params_from_joints(joints: np.ndarray, skeleton: Skeleton, start: np.ndarray
     return best.x
 
 
+def facing_from_face(features: Sequence[ViewFeatures], rig: Rig, head: np.ndarray) -> float | None:
+    """The person's yaw (radians) from the face skin, or None if it cannot tell.
+
+    A view facing the person's front sees the face (a large skin region at the head), one
+    behind sees hair and at most the neck. Each view's face-ellipse area, scaled to metric by
+    its depth ((z / f)^2; 0 when the view has no face ellipse), is modelled as
+    ``a_c = alpha + u . d_c`` with ``d_c`` the horizontal unit direction from the head to camera
+    ``c``; with three or more views the least-squares ``u`` points where the face looks. None
+    with fewer than three views or a fit that does not grow towards the front.
+    """
+    rows, a = [], []
+    for vf in features:
+        cam = rig[vf.camera]
+        faces = [float(e.area) for e in vf.skin.ellipses if getattr(e, "role", "") == "face"]
+        area = max(faces) if faces else 0.0
+        z = float(cam.depth(np.asarray(head, float)[None])[0])
+        if not np.isfinite(z) or z <= 0:
+            continue
+        C = -cam.R.T @ cam.t
+        d = C[:2] - head[:2]
+        n = np.linalg.norm(d)
+        if n < 1e-6:
+            continue
+        rows.append([1.0, d[0] / n, d[1] / n])
+        a.append(area * (z / cam.K[0, 0]) ** 2)
+    if len(rows) < 3 or max(a) <= 0:
+        return None
+    sol, *_ = np.linalg.lstsq(np.asarray(rows), np.asarray(a), rcond=None)
+    u = sol[1:]
+    if np.linalg.norm(u) < 0.1 * max(a):
+        return None
+    return float(np.arctan2(-u[0], u[1]))  # rest faces +Y: facing (-sin yaw, cos yaw)
+
+
 # --------------------------------------------------------------------------------------------
 def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig = FitConfig(),
                yaws: Sequence[float] | None = None, skeleton: Skeleton | None = None,
@@ -221,7 +255,17 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
         root = kp["head_top"] - np.array([0, 0, 0.42 * height])
     else:
         raise ValueError("cannot initialise: neither the silhouette centroid nor its top triangulates in two views")
-    yaws = list(np.deg2rad(np.arange(0, 360, 45))) if yaws is None else list(yaws)
+    if yaws is None:
+        face_yaw = None
+        if config.init_face:
+            head = kp.get("head", kp.get("head_top"))
+            face_yaw = facing_from_face(features, rig, head if head is not None else root + [0, 0, 0.6])
+        info["face_yaw"] = face_yaw
+        if face_yaw is not None:  # the face tells front from back: a few yaws around it
+            yaws = [face_yaw + np.deg2rad(d) for d in config.init_face_spread]
+        else:
+            yaws = list(np.deg2rad(np.arange(0, 360, 45)))
+    yaws = list(yaws)
     hyps = []
     pre = config.init_stages
     scored = []

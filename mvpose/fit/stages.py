@@ -39,7 +39,12 @@ class FitConfig:
     damping for the leg parameters (6..13) if given (a swinging leg keeps its speed through the
     frames where the two legs' contours merge; None: ``velocity``). swap_legs_within: run the
     leg swap test only when the fitted knees or ankles are closer than this (metres): legs far
-    apart are not confused (None: always).
+    apart are not confused (None: always). init_face: estimate the first frame's facing from
+    the face skin (:func:`mvpose.fit.init.facing_from_face`) and fit only the yaws
+    ``init_face_spread`` (degrees) around it (the 8 directions if the face cannot tell).
+    relabel_swap: in :class:`mvpose.fit.track.Tracker` (which has the relabelling), when the legs
+    are close (``swap_legs_within``), also try the legs exchanged with the views relabelled for
+    that pose, and keep it if its leg costs are lower.
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -57,6 +62,9 @@ class FitConfig:
     init_keep: int = 2
     velocity_legs: float | None = None
     swap_legs_within: float | None = None
+    init_face: bool = False
+    relabel_swap: bool = False
+    init_face_spread: tuple[float, ...] = (-45.0, -15.0, 0.0, 15.0, 45.0)
 
     #: Named presets (filled below the class): ``FitConfig.named(name)``.
     NAMED: ClassVar[dict[str, "FitConfig"]] = {}
@@ -94,16 +102,22 @@ def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, s
 _LEG_SWAP = ((6, 10), (7, 11), (8, 12), (9, 13))
 
 
+def swap_leg_params(p) -> np.ndarray:
+    """The 29-vector with the two legs' parameters exchanged (y / z rotations mirrored)."""
+    p = np.asarray(p, float)
+    q = p.copy()
+    for a, b in _LEG_SWAP:
+        q[a], q[b] = p[b], p[a]
+    for i in (7, 8, 11, 12):
+        q[i] = -q[i]
+    return q
+
+
 def _try_leg_swap(prepared, skeleton, p, stages, config, want_samples, reference):
     """Refit both legs from the exchanged leg parameters; keep the pair with the lower cost."""
     cur = [s for s in stages if s.name in ("left_leg", "right_leg")][-2:]
     cost_cur = sum(s.search.cost for s in cur)
-    q = p.copy()
-    for a, b in _LEG_SWAP:
-        q[a], q[b] = p[b], p[a]
-    # a leg's y/z rotations mirror when moved to the other side
-    for i in (7, 8, 11, 12):
-        q[i] = -q[i]
+    q = swap_leg_params(p)
     alt = []
     for name in ("left_leg", "right_leg"):
         q, sf = fit_stage(prepared, skeleton, q, name, config, want_samples=want_samples, reference=reference)
@@ -229,5 +243,6 @@ FitConfig.NAMED.update({
                                   anchors=1.0, anchor_weights=ROBUST_ANCHORS, context=True, min_side_ratio=0.3,
                                   temporal=0.5, resplit=True, outline=1.0, outline_points=120, lookup="dt",
                                   rest_prior=CLAVICLE_PRIOR, rest_weight=1.0),
-        xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2),
+        xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2,
+        init_face=True),
 })

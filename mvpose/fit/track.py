@@ -22,7 +22,7 @@ import numpy as np
 from ..cameras import Rig
 from ..features.types import ViewFeatures
 from ..skeleton import Skeleton
-from .stages import FitConfig, fit_frame, predicted_joints_2d
+from .stages import FitConfig, _legs_close, fit_frame, predicted_joints_2d, swap_leg_params
 from .types import FrameFit
 
 
@@ -93,8 +93,31 @@ class Tracker:
             start = self.predicted_params()
             ff = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame,
                            reference=start)
+            if self.relabel is not None and self.config.relabel_swap and _legs_close(ff.params, self.skeleton, self.config):
+                ff = self._relabelled_leg_swap(views, ff, start, frame)
         self.history.append(ff.params.copy())
         del self.history[:-3]
+        return ff
+
+    def _relabelled_leg_swap(self, views, ff: FrameFit, start, frame: int) -> FrameFit:
+        """The legs exchanged, the views relabelled with that pose, the legs refitted: kept if
+        the two leg stages cost less than the fit's (each against its own labelling)."""
+        from dataclasses import replace
+
+        legs = [s for s in ff.stages if s.name in ("left_leg", "right_leg")][-2:]
+        if len(legs) < 2:
+            return ff
+        q = swap_leg_params(ff.params)
+        rel = [self.relabel(v, predicted_joints_2d(q, self.skeleton, self.rig[v.camera])) for v in views]
+        alt = fit_frame(rel, self.rig, self.skeleton, q, frame=frame, reference=swap_leg_params(start),
+                        config=replace(self.config, stages=("left_leg", "right_leg"), swap_legs=False))
+        if alt.cost < sum(s.search.cost for s in legs):
+            keep = tuple(s for s in ff.stages if s.name not in ("left_leg", "right_leg"))
+            secs = dict(ff.seconds)
+            secs["leg_swap"] = alt.seconds.get("total", 0.0)
+            return replace(ff, params=alt.params, joints=alt.joints, stages=keep + alt.stages, seconds=secs,
+                           cost=float(sum(s.search.cost for s in keep) + alt.cost),
+                           warnings=ff.warnings + ("legs exchanged (relabelled swap test)",))
         return ff
 
     def _update_height(self, views) -> None:

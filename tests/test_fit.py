@@ -256,6 +256,30 @@ def test_facing_from_face_skin(world):
     assert facing_from_face(none, rig, head) is None
 
 
+def test_tracker_initialises_then_tracks_a_moving_capsule_person(world):
+    """The pipeline's calls: priors() is None per camera before the first frame and the
+    predicted 2D joints after; step() initialises (facing found), then tracks a walk-like motion."""
+    from mvpose.fit.track import Tracker
+
+    rig, sk, p, J, feats = world
+    tr = Tracker(rig, config=FitConfig.named("robust"), skeleton=sk)
+    assert tr.priors() == {c.name: None for c in rig}
+    errs = []
+    for k in range(3):
+        q = p.copy()
+        q[0] += 0.03 * k
+        q[6] += 0.05 * k
+        q[10] -= 0.05 * k
+        Jk = forward_kinematics(q, sk)
+        views = [oracle_features(*render_capsules(Jk, c), c.name, c.project(Jk)) for c in rig]
+        ff = tr.step(views, frame=k)
+        errs.append(joint_errors(ff.joints, Jk).mean())
+        pri = tr.priors()
+        assert set(pri) == {c.name for c in rig} and set(pri[rig[0].name]) == set(JOINTS)
+    assert tr.skeleton is sk and len(tr.history) == 3
+    assert max(errs) < 35.0, errs  # ~28-30 mm (capsule world, real oracle-feature limits)
+
+
 def test_predicted_joints_2d(world):
     rig, sk, p, J, feats = world
     d = predicted_joints_2d(p, sk, rig[0])

@@ -39,6 +39,7 @@ from scipy import sparse
 from scipy.sparse.csgraph import dijkstra
 
 from ..parts import LIMB_ID
+from ..skeleton import DEFAULT_PROPORTIONS
 from .silhouette import _nearest, side_arcs, walk_side
 from .types import ContourLabels, LimbSides, Silhouette, Skin
 
@@ -171,15 +172,78 @@ _PRIOR_LIMBS = {
 _PRIOR_RADII = {"head": 0.22, "torso": 0.42, "left_arm": 0.09, "right_arm": 0.09, "left_leg": 0.14, "right_leg": 0.14}
 
 
-def _prior_labels(c: np.ndarray, prior: dict | None) -> np.ndarray | None:
-    """Limb ids of contour pixels from the nearest predicted limb capsule, or None when the
-    prior lacks joints."""
-    if not prior:
-        return None
+#: default skeleton proportions (fractions of the standing height) used by the 2D body model
+_PROP = {"torso": DEFAULT_PROPORTIONS["torso"], "hip": DEFAULT_PROPORTIONS["left_hip"],
+         "clavicle": DEFAULT_PROPORTIONS["left_clavicle"], "head": DEFAULT_PROPORTIONS["head"],
+         "forearm": DEFAULT_PROPORTIONS["left_forearm"], "thigh": DEFAULT_PROPORTIONS["left_thigh"],
+         "shin": DEFAULT_PROPORTIONS["left_shin"]}
+#: the body model's reference height (m): its radii are those of a person of this height
+_H_M = 1.75
+_LIMB = LIMB_ID
+
+
+def _body_model(P: dict, H: float) -> list[tuple[np.ndarray, np.ndarray, float, float, int]]:
+    """The synthetic body's solids projected into 2D from the predicted joints: round cones
+    (a, b, radius at a, radius at b, limb id), radii in pixels; ``H`` is the body height in
+    pixels. Radii after :mod:`mvpose.synth.render` (metres / 1.75 m): thighs 0.075 -> 0.05,
+    shins 0.05 -> 0.04, upper arms 0.045 -> 0.04, forearms 0.035 -> 0.03, hands 0.027, torso an
+    elliptic capsule 0.14 -> 0.16 half width x 0.11 half depth, seen at the angle given by the
+    projected shoulder and hip spans, the pelvis, the neck (0.05) and the head (0.085 x 0.12)."""
+    m = H / _H_M  # pixels per metre
+    out = []
+    up = P["neck"] - P["pelvis"]
+    tl = float(np.linalg.norm(up)) + 1e-9
+    tm = _PROP["torso"] * H  # true torso length, px
+    # view angle of the torso: projected shoulder and hip spans against their true lengths
+    cs = float(np.linalg.norm(P["left_shoulder"] - P["right_shoulder"])) / (2 * _PROP["clavicle"] * H)
+    ch = float(np.linalg.norm(P["left_hip"] - P["right_hip"])) / (2 * _PROP["hip"] * H)
+    cphi = float(np.clip(0.5 * (cs + ch), 0.0, 1.0))
+    sphi = np.sqrt(1 - cphi ** 2)
+    hw = lambda lat, fwd: m * float(np.hypot(lat * cphi, fwd * sphi))  # noqa: E731
+    T = _LIMB
+    for side in ("left", "right"):
+        hip, knee, ank = P[f"{side}_hip"], P[f"{side}_knee"], P[f"{side}_ankle"]
+        L = T[f"{side}_leg"]
+        out.append((hip, knee, 0.075 * m, 0.05 * m, L))
+        out.append((knee, ank, 0.05 * m, 0.04 * m, L))
+        d = ank - knee
+        d = d / (np.linalg.norm(d) + 1e-9)
+        out.append((ank, ank + 0.05 * m * d, 0.045 * m, 0.04 * m, L))
+        sh, el, hd = P[f"{side}_shoulder"], P[f"{side}_elbow"], P[f"{side}_hand"]
+        A = T[f"{side}_arm"]
+        out.append((sh, el, 0.045 * m, 0.04 * m, A))
+        fv = hd - el
+        fl = float(np.linalg.norm(fv)) + 1e-9
+        wr = hd - fv * min(0.06 * m / fl, 0.7)
+        out.append((el, wr, 0.035 * m, 0.03 * m, A))
+        out.append((wr, hd + fv * (0.06 * m / (_PROP["forearm"] * H)), 0.027 * m, 0.027 * m, T[f"{side}_hand"]))
+    t_id = T["torso"]
+    bot = P["pelvis"] + up * (0.04 * m / tm)
+    top = P["neck"] - up * (0.075 * m / tm)
+    out.append((bot, top, hw(0.14, 0.11), hw(0.16, 0.11), t_id))
+    dn = -up * (0.03 * m / tm)
+    out.append((P["left_shoulder"] + dn, P["right_shoulder"] + dn, 0.05 * m, 0.05 * m, t_id))
+    hm = 0.5 * (P["left_hip"] + P["right_hip"])
+    c = 0.5 * (hm + P["pelvis"])
+    lat = P["left_hip"] - P["right_hip"]
+    ln = float(np.linalg.norm(lat))
+    half = max(0.15, _PROP["hip"] * _H_M + 0.075) - 0.11
+    e = lat / ln * half * m * cphi if ln > 1e-6 else np.zeros(2)
+    out.append((c - e, c + e, 0.11 * m, 0.11 * m, t_id))
+    hv = P["head"] - P["neck"]
+    hm_ = _PROP["head"] * H
+    hc = P["head"] - hv * (0.11 * m / hm_)
+    hd_ = T["head"]
+    out.append((hc - hv * (0.03 * m / hm_), hc + hv * (0.03 * m / hm_), 0.09 * m, 0.09 * m, hd_))
+    out.append((P["neck"] - hv * (0.01 * m / hm_), P["neck"] + hv * (0.11 * m / hm_), 0.05 * m, 0.048 * m, hd_))
+    return out
+
+
+def _capsule_labels(c: np.ndarray, prior: dict) -> np.ndarray | None:
+    """Limb ids of contour pixels from the nearest limb capsule of the predicted bones (radii
+    :data:`_PRIOR_RADII`, fractions of the projected torso length), smoothed along the contour
+    (window ~2%): the coarse labelling the limb sides of :func:`_run_sides` are split from."""
     P = {k: np.asarray(v, float) for k, v in prior.items() if v is not None}
-    need = {j for segs in _PRIOR_LIMBS.values() for s in segs for j in s}
-    if not need <= set(P) or not all(np.all(np.isfinite(P[j])) for j in need):
-        return None
     tl = float(np.linalg.norm(P["neck"] - P["pelvis"]))
     if tl < 2:
         return None
@@ -187,7 +251,6 @@ def _prior_labels(c: np.ndarray, prior: dict | None) -> np.ndarray | None:
     names = list(_PRIOR_LIMBS)
     D = np.stack([_dist_to_segments(X, [(P[a], P[b]) for a, b in _PRIOR_LIMBS[n]]) - _PRIOR_RADII[n] * tl for n in names])
     lab = np.array([LIMB_ID[n] for n in names], np.uint8)[np.argmin(D, 0)]
-    # majority filter along the contour (closed), window ~ 2% of the contour
     w = max(3, (len(c) // 50) | 1)
     ids = np.unique(lab)
     pad = w // 2
@@ -196,6 +259,56 @@ def _prior_labels(c: np.ndarray, prior: dict | None) -> np.ndarray | None:
         v = np.concatenate([(lab == i)[-pad:], lab == i, (lab == i)[:pad]]).astype(float)
         votes.append(np.convolve(v, np.ones(w), mode="valid"))
     return ids[np.argmax(np.stack(votes), 0)]
+
+
+def _height_px(P: dict) -> float:
+    """Body height in pixels from the predicted joints: the largest of the torso, thigh and
+    shin lengths over their proportions (the least foreshortened bone)."""
+    L = [np.linalg.norm(P["neck"] - P["pelvis"]) / _PROP["torso"]]
+    for s in ("left", "right"):
+        L.append(np.linalg.norm(P[f"{s}_knee"] - P[f"{s}_hip"]) / _PROP["thigh"])
+        L.append(np.linalg.norm(P[f"{s}_ankle"] - P[f"{s}_knee"]) / _PROP["shin"])
+    return float(max(L))
+
+
+def _prior_labels(c: np.ndarray, prior: dict | None, smooth: bool = True) -> np.ndarray | None:
+    """Limb ids of contour pixels from the nearest outline of the 2D body model of the
+    predicted pose (:func:`_body_model`; hands included), or None when the prior lacks joints."""
+    if not prior:
+        return None
+    P = {k: np.asarray(v, float) for k, v in prior.items() if v is not None}
+    need = {j for segs in _PRIOR_LIMBS.values() for s in segs for j in s}
+    if not need <= set(P) or not all(np.all(np.isfinite(P[j])) for j in need):
+        return None
+    H = _height_px(P)
+    if H < 10:
+        return None
+    X = c.astype(float)
+    best = np.full(len(X), np.inf)
+    lab = np.zeros(len(X), np.uint8)
+    for a, b, ra, rb, lid in _body_model(P, H):
+        ab = b - a
+        t = np.clip(((X - a) @ ab) / max(float(ab @ ab), 1e-9), 0, 1)
+        d = np.linalg.norm(X - (a + t[:, None] * ab), axis=1) - (ra + t * (rb - ra))
+        sel = d < best
+        best[sel] = d[sel]
+        lab[sel] = lid
+    if not smooth:
+        return lab
+    # majority filter along the contour (closed), window ~ 1% of the contour
+    w = max(3, (len(c) // _SMOOTH_DIV) | 1)
+    ids = np.unique(lab)
+    pad = w // 2
+    votes = []
+    for i in ids:
+        v = np.concatenate([(lab == i)[-pad:], lab == i, (lab == i)[:pad]]).astype(float)
+        votes.append(np.convolve(v, np.ones(w), mode="valid"))
+    return ids[np.argmax(np.stack(votes), 0)]
+
+
+_SMOOTH_DIV = 100
+LEGS_OLD = False
+_LEG_IDS = (LIMB_ID["left_leg"], LIMB_ID["right_leg"])
 
 
 #: a limb side shorter than this fraction of the limb's projected length is a sliver
@@ -388,6 +501,12 @@ def label_segments(silhouette: Silhouette, skin: Skin | None = None, prior: dict
     # the limb's root joint (the hand / foot end)
     PR = _prior_labels(c, prior)
     if PR is not None:
+        PC = _capsule_labels(c, prior)
+        if PC is None:
+            PC = PR
+        if LEGS_OLD:
+            legs = np.isin(PC, _LEG_IDS) | np.isin(PR, _LEG_IDS)
+            PR = np.where(legs, PC, PR)
         labels[:] = PR
         P = {k: np.asarray(v, float) for k, v in prior.items()}
         for side in ("left", "right"):
@@ -403,7 +522,7 @@ def label_segments(silhouette: Silhouette, skin: Skin | None = None, prior: dict
                 else:  # side1 inner (towards the other leg), side2 outer
                     ref = [(P[f"{other}_hip"], P[f"{other}_knee"]), (P[f"{other}_knee"], P[f"{other}_ankle"])]
                     inner_first = True
-                rs = _run_sides(c, PR, LIMB_ID[nm], P[f"{side}_{root}"], ref, inner_first)
+                rs = _run_sides(c, PC, LIMB_ID[nm], P[f"{side}_{root}"], ref, inner_first)
                 if rs is not None and min(len(rs[0]), len(rs[1])) >= _MIN_SIDE * L:
                     sides[nm] = LimbSides(nm, rs[0], rs[1], True)
                 elif sides[nm].visible:  # a sliver side: the limb is not separable in this view

@@ -98,7 +98,7 @@ def build_cache(cache: Path, n_frames: int | None = None):
             v = views[c.name]
             real.append(extract_view(v.image, c.name, background=seq.backgrounds.get(c.name), skin_model=skin_model))
             orac.append(oracle_features(v.parts, v.skin, c.name, c.project(seq.joints[i])))
-        tmp = out.with_suffix(".tmp")
+        tmp = out.with_suffix(f".{os.getpid()}.tmp")
         with open(tmp, "wb") as f:
             pickle.dump({"real": real, "oracle": orac}, f)
         tmp.rename(out)

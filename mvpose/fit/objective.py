@@ -42,7 +42,8 @@ objective:
 ``temporal``
     weight of a weak prior on the change from the predicted pose (the previous frame's, or its
     constant-velocity extrapolation): ``temporal * N * sum_k ((x_k - x_ref_k) / s_k)^2`` with
-    ``s = temporal_scale`` (metres for the translation, radians for the angles).
+    ``s = temporal_scale`` (metres for the translation, radians for the angles;
+    ``temporal_scale_legs`` radians for the leg angles if given).
 ``pointwise_cap``
     with ``pointwise``: each sample's ``|d1 - d2|`` is capped at this many pixels (0 = no cap),
     so a few samples next to a missing stretch of boundary cannot dominate.
@@ -121,6 +122,7 @@ class ObjectiveConfig:
     lookup: str = "tree"
     dt_scale: float = 0.5
     rest_prior: dict | None = None
+    temporal_scale_legs: float | None = None
     rest_weight: float = 0.0
 
 
@@ -505,7 +507,9 @@ class StageObjective:
                  config: ObjectiveConfig = ObjectiveConfig(), reference=None):
         self.prepared = prepared
         self.reference = None if reference is None else np.asarray(reference, float)[np.asarray(param_index, int)]
-        self.ref_scale = np.array([config.temporal_scale[0] if i < 3 else config.temporal_scale[1] for i in param_index])
+        self.ref_scale = np.array([config.temporal_scale[0] if i < 3 else
+                                   (config.temporal_scale_legs if (config.temporal_scale_legs and 6 <= i < 14)
+                                    else config.temporal_scale[1]) for i in param_index])
         self.skeleton = skeleton
         self.base = np.asarray(base_params, float).copy()
         self.stage = stage

@@ -8,7 +8,16 @@ The renders and the prior-free features are cached per frame under ``--cache`` (
 ``/tmp/mvpose_fit_cache/<hash of the feature/synth sources>``), so only the fitting (and, for real features, the prior-dependent
 relabelling, :func:`mvpose.features.relabel`) runs on later calls.
 
+Reported: mean joint error, worst joint, per joint, the start-of-frame error, wall and CPU
+seconds per frame of ``Tracker.step`` (frames 1.., and the first frame's initialisation) and per
+stage. The relabelling (:func:`mvpose.features.relabel`) runs from the working tree, so an
+uncommitted edit of the feature code changes the figures; the cached prior-free features are
+keyed by the committed feature/synth sources.
+
 Examples::
+
+    python benchmarks/fit_accuracy.py --quiet                   # robust preset, real features
+    python benchmarks/fit_accuracy.py --quiet --preset paper    # eqs. 3-4 exactly
 
     python benchmarks/fit_accuracy.py --preset paper --features real
     python benchmarks/fit_accuracy.py --preset robust --features oracle

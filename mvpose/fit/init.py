@@ -6,7 +6,10 @@ missing a keypoint are skipped, inconsistent views rejected by trying view subse
 height is estimated from the silhouette top, the default skeleton is scaled to it, and the pose
 is started standing at the triangulated root. The person's facing direction cannot be told from
 silhouettes alone (front / back and left / right are ambiguous), so several yaw hypotheses are
-each fitted on the whole frame and the one with the lowest cost is kept.
+each fitted on the whole frame and the one with the lowest cost is kept. With
+``FitConfig.init_face`` (the robust preset) the facing is first estimated from the face skin
+(:func:`facing_from_face`: a view facing the person sees the face, one behind sees hair) and only
+a few yaws around it are fitted; the 8 directions are the fallback when the face cannot tell.
 
 Also helpers used by tests and benchmarks: :func:`skeleton_from_joints` (bone lengths measured
 from 3D joints) and :func:`params_from_joints` (inverse kinematics).

@@ -243,40 +243,6 @@ def _project_joints(params, skeleton, camera) -> dict[str, np.ndarray]:
     return predicted_joints_2d(params, skeleton, camera)
 
 
-class StandingHeight:
-    """The person's standing height (m), refined online from the silhouette tops.
-
-    The paper scales the default skeleton to the height of a person standing in the first
-    frame. A walking person's crown is lowest mid-stride and highest at mid-stance, within
-    about 1 % of the standing height; so the estimate is the highest triangulated silhouette
-    top seen so far (robust to one bad view), divided by the default skeleton's crown height
-    per metre of body height, and the skeleton grows when a frame shows the person taller.
-    """
-
-    def __init__(self):
-        from .skeleton import JOINT_INDEX, Skeleton, forward_kinematics, standing_params
-
-        unit = Skeleton.default(1.0)
-        self.crown_per_metre = float(forward_kinematics(standing_params(unit), unit)[JOINT_INDEX["head"], 2])
-        self.height: float | None = None
-
-    def update(self, views, rig) -> float | None:
-        from .fit.init import robust_triangulate
-
-        sub = rig.select([v.camera for v in views])
-        uv = np.full((len(views), 2), np.nan)
-        for c, v in enumerate(views):
-            p = v.silhouette.keypoints.get("head_top")
-            if p is not None:
-                uv[c] = p
-        X, _ = robust_triangulate(sub, uv, 25.0)
-        if np.all(np.isfinite(X)):
-            h = float(X[2]) / self.crown_per_metre
-            if 0.9 < h < 2.5 and (self.height is None or h > self.height):
-                self.height = h
-        return self.height
-
-
 def _init_only_joints(views, rig, skeleton, yaw: float) -> np.ndarray | None:
     """The "initialisation only" baseline of a frame (no fitting): the height-scaled default
     skeleton standing at the frame's triangulated silhouette centroid, facing the first frame's
@@ -429,8 +395,8 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     warnings: list[str] = list(source.warnings)
     from .skeleton import Skeleton
 
-    heights = StandingHeight()
-    # initialises on its first frame (the default skeleton scaled to the standing height), then tracks
+    # initialises on its first frame (the default skeleton scaled to the standing height, refined
+    # whenever a frame shows the person taller), then tracks
     tracker = Tracker(rig, config=fit_config, relabel=relabel,
                       skeleton=Skeleton.default(options.height) if options.height else None)
     skeleton = None
@@ -465,10 +431,6 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
                         views = [relabel(v, priors[v.camera]) for v in views]
                         add_time("features", time.perf_counter() - t0)
                     feats = {v.camera: v for v in views}
-                    if options.fit and not options.height:
-                        h = heights.update(views, rig)
-                        if h is not None and (tracker.skeleton is None or h > tracker.skeleton.height * 1.005):
-                            tracker.skeleton = Skeleton.default(h)  # the person stood taller: scale up
                     if options.fit:
                         first = not tracker.history
                         t0 = time.perf_counter()

@@ -97,6 +97,16 @@ def load_easymocap(path: str | Path) -> Rig:
     return rig
 
 
+def _open_for_writing(path: Path, rig: Rig) -> cv2.FileStorage:
+    """An OpenCV FileStorage for writing, with the ``names`` sequence both files start with."""
+    fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_WRITE)
+    fs.startWriteStruct("names", cv2.FileNode_SEQ)
+    for c in rig:
+        fs.write("", c.name)
+    fs.endWriteStruct()
+    return fs
+
+
 def save_easymocap(rig: Rig, folder: str | Path) -> tuple[Path, Path]:
     """Write ``intri.yml`` and ``extri.yml`` into ``folder``."""
     from .atomic import atomic_path
@@ -105,11 +115,7 @@ def save_easymocap(rig: Rig, folder: str | Path) -> tuple[Path, Path]:
     folder.mkdir(parents=True, exist_ok=True)
     intri, extri = folder / "intri.yml", folder / "extri.yml"
     with atomic_path(intri, ".yml") as tmp:
-        fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
-        fs.startWriteStruct("names", cv2.FileNode_SEQ)
-        for c in rig:
-            fs.write("", c.name)
-        fs.endWriteStruct()
+        fs = _open_for_writing(tmp, rig)
         for c in rig:
             fs.write(f"K_{c.name}", c.K)
             d = c.dist if c.dist.size else np.zeros(5)
@@ -118,11 +124,7 @@ def save_easymocap(rig: Rig, folder: str | Path) -> tuple[Path, Path]:
             fs.write(f"W_{c.name}", int(c.size[0]))
         fs.release()
     with atomic_path(extri, ".yml") as tmp:
-        fs = cv2.FileStorage(str(tmp), cv2.FILE_STORAGE_WRITE)
-        fs.startWriteStruct("names", cv2.FileNode_SEQ)
-        for c in rig:
-            fs.write("", c.name)
-        fs.endWriteStruct()
+        fs = _open_for_writing(tmp, rig)
         for c in rig:
             fs.write(f"R_{c.name}", c.rvec.reshape(3, 1))
             fs.write(f"Rot_{c.name}", c.R)

@@ -121,7 +121,8 @@ def run(
     frames: Optional[str] = typer.Option(None, "--frames", help="Frames A:B or A:B:STEP (B exclusive)."),
     background_frames: int = typer.Option(0, "--background-frames", min=0, help="Use the first K frames of each camera as the empty background plate."),
     save: Optional[Path] = typer.Option(None, "--save", help="Write the Rerun recording to this .rrd file."),
-    connect: Optional[str] = typer.Option(None, "--connect", help="Stream into a running Rerun viewer (URL, or 'default')."),
+    connect: bool = typer.Option(False, "--connect", help="Stream into a running Rerun viewer (at --url)."),
+    url: str = typer.Option("rerun+http://127.0.0.1:9876/proxy", "--url", help="The viewer's gRPC URL for --connect."),
     spawn: bool = typer.Option(False, "--spawn", help="Start a Rerun viewer and stream into it."),
     summary: Optional[Path] = typer.Option(None, "--summary", help="Write the run summary as JSON."),
     csv: Optional[Path] = typer.Option(None, "--csv", help="Write the estimated joints as long-form CSV (frame,joint,x,y,z; metres)."),
@@ -144,7 +145,7 @@ def run(
         _fail(f"{data}: data folder not found")
     if data is not None and not data.is_dir():
         _fail(f"{data}: not a folder")
-    if save is None and connect is None and not spawn:
+    if save is None and not connect and not spawn:
         save = Path("mvpose.rrd")
         typer.echo(f"no --save/--connect/--spawn given: writing {save}", err=True)
     if save is not None and save.suffix != ".rrd":
@@ -154,7 +155,7 @@ def run(
     if hasattr(FitConfig, "NAMED") and objective not in FitConfig.NAMED:
         raise typer.BadParameter(f"{objective!r}: choose one of {', '.join(FitConfig.NAMED)}", param_hint="--objective")
     opts = RunOptions(data=data, calibration=calibration, cameras=cams, frames=frames_t,
-                      background_frames=background_frames, save=save, connect=connect, spawn=spawn, summary=summary,
+                      background_frames=background_frames, save=save, connect=url if connect else None, spawn=spawn, summary=summary,
                       csv=csv, trc=trc, raw_images=raw_images, fit=not no_fit, objective=objective, threads=threads,
                       seed=seed, height=height)
     if quiet:

@@ -129,6 +129,8 @@ BEST_COLOR = (255, 0, 255)
 _LIMB_LUT = np.array([LIMB_COLORS[LIMBS[i]] for i in range(max(LIMBS) + 1)] + [(255, 255, 255)], np.uint8)
 
 JPEG_QUALITY = 85
+#: no time-based chunk flushing (a day): see :class:`Recorder`
+DETERMINISTIC_FLUSH_TICK_S = 86400.0
 ELLIPSE_POINTS = 48
 
 _ENTITY_TABLE: tuple[tuple[str, str, str], ...] = (
@@ -464,7 +466,12 @@ class Recorder:
         self._iteration = 0
         self._frames = 0
         self.enabled = bool(save is not None or connect is not None or spawn)
-        self.rec = rr.RecordingStream(app_id, recording_id=recording_id, send_properties=False)
+        # chunk boundaries must not depend on timing, or two identical runs split their rows into
+        # different chunks and `rerun rrd compare` finds them different: no periodic flush, only
+        # flushes by size (memory stays bounded), which depend on the logging order alone
+        batcher = rr.ChunkBatcherConfig(flush_tick=DETERMINISTIC_FLUSH_TICK_S, flush_num_bytes=8 * 1024 * 1024,
+                                        flush_num_rows=4096)
+        self.rec = rr.RecordingStream(app_id, recording_id=recording_id, send_properties=False, batcher_config=batcher)
         self.rec.set_log_time_enabled(False)
         self.blueprint = default_blueprint(rig)
         sinks: list[Any] = []

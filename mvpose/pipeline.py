@@ -75,6 +75,7 @@ class Frame:
     seconds: dict[str, float] = field(default_factory=dict)
     error: str | None = None
     views: list | None = None  # prior-free ViewFeatures, filled by the prefetch thread
+    cpu: list = field(default_factory=list)  # CPU seconds of each view's feature extraction
 
 
 class SyntheticSource:
@@ -279,14 +280,13 @@ def _sequential(source, rig, extract):
     """The unoptimised path: read, extract and hand over one frame at a time on this thread."""
     for fr in source.frames():
         if not fr.error:
-            t0 = time.perf_counter()
             try:
                 fr.views = [extract(fr, c) for c in rig]
             except MvposeError as e:
                 fr.error = str(e)
             except Exception as e:  # noqa: BLE001
                 fr.error = f"{type(e).__name__}: {e}"
-            fr.seconds["features"] = time.perf_counter() - t0
+            fr.seconds["features"] = sum(fr.cpu)  # CPU seconds of the views' extraction
         yield fr
 
 
@@ -315,14 +315,13 @@ def _prefetch(source, rig, pool, extract, stop: threading.Event, depth: int = 2)
                 if stop.is_set():
                     return
                 if not fr.error:
-                    t0 = time.perf_counter()
                     try:
                         fr.views = list(pool.map(lambda cam: extract(fr, cam), rig)) if pool else [extract(fr, c) for c in rig]
                     except MvposeError as e:
                         fr.error = str(e)
                     except Exception as e:  # noqa: BLE001 - a frame that fails is logged and the run goes on
                         fr.error = f"{type(e).__name__}: {e}"
-                    fr.seconds["features"] = time.perf_counter() - t0
+                    fr.seconds["features"] = sum(fr.cpu)  # CPU seconds of the views' extraction
                 if not put(fr):
                     return
             put(_End())
@@ -377,8 +376,11 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     backgrounds = source.backgrounds or {}
 
     def extract(fr, cam):
-        return extract_view(fr.images[cam.name], cam.name, background=backgrounds.get(cam.name),
-                            skin_model=skin_model, prior=None)
+        t0 = time.thread_time()
+        vf = extract_view(fr.images[cam.name], cam.name, background=backgrounds.get(cam.name),
+                          skin_model=skin_model, prior=None)
+        fr.cpu.append(time.thread_time() - t0)  # list.append is atomic across the view threads
+        return vf
 
     stage_seconds: dict[str, list[float]] = {}
 
@@ -405,8 +407,13 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     interrupted = False
     stop = threading.Event()
 
+    def timed_log(*args, **kw):
+        c0 = time.thread_time()
+        recorder.log_frame(*args, **kw)
+        add_time("record", time.thread_time() - c0)  # CPU seconds on the recorder's thread
+
     def log(*args, **kw):
-        rec_futures.append(rec_pool.submit(recorder.log_frame, *args, **kw))
+        rec_futures.append(rec_pool.submit(timed_log, *args, **kw))
         while len(rec_futures) > 2:  # bounded: memory stays flat
             rec_futures.popleft().result()
 
@@ -427,23 +434,23 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
                         raise MvposeError("empty silhouette in every view (the person is not in the picture)")
                     priors = tracker.priors() if options.fit else {c.name: None for c in rig}
                     if any(p is not None for p in priors.values()):  # left/right naming from the predicted pose
-                        t0 = time.perf_counter()
+                        t0 = time.thread_time()
                         views = [relabel(v, priors[v.camera]) for v in views]
-                        add_time("features", time.perf_counter() - t0)
+                        add_time("features", time.thread_time() - t0)
                     feats = {v.camera: v for v in views}
                     if options.fit:
                         first = not tracker.history
-                        t0 = time.perf_counter()
+                        t0, c0 = time.perf_counter(), time.thread_time()
                         fit = tracker.step(views, frame=fr.frame)
-                        dt = time.perf_counter() - t0
-                        stages_dt = sum(st.seconds for st in fit.stages)
+                        dt, cpu = time.perf_counter() - t0, time.thread_time() - c0
+                        stages_share = min(1.0, sum(st.seconds for st in fit.stages) / max(dt, 1e-9))
                         skeleton = tracker.skeleton
                         if first:  # the initialisation's own search, and the views relabelled with its pose
-                            add_time("init", dt - stages_dt)
+                            add_time("init", cpu * (1.0 - stages_share))
                             feats = {v.camera: relabel(v, _project_joints(tracker.init.params, skeleton, rig[v.camera]))
                                      for v in views}
                             init_yaw = float(tracker.init.info.get("yaw", 0.0))
-                        add_time("fit", stages_dt if first else dt)
+                        add_time("fit", cpu * stages_share if first else cpu)
                         for st in fit.stages:
                             add_time(f"fit.{st.name}", st.seconds)
                         frame_warnings.extend(fit.warnings)
@@ -466,10 +473,8 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
             if error is not None:
                 failed.append({"frame": fr.frame, "error": error})
                 frame_warnings.append(error)
-            t0 = time.perf_counter()
             log(fr.frame, fr.images, features=feats, fit=fit, skeleton=skeleton, gt_joints=fr.gt_joints,
                 errors_mm=err_mm, failed=error, warnings=tuple(frame_warnings))
-            add_time("record", time.perf_counter() - t0)
             warnings.extend(f"frame {fr.frame}: {w}" for w in frame_warnings)
             n_done += 1
             if progress:

@@ -469,8 +469,8 @@ class Recorder:
         # chunk boundaries must not depend on timing, or two identical runs split their rows into
         # different chunks and `rerun rrd compare` finds them different: no periodic flush, only
         # flushes by size (memory stays bounded), which depend on the logging order alone
-        batcher = rr.ChunkBatcherConfig(flush_tick=DETERMINISTIC_FLUSH_TICK_S, flush_num_bytes=8 * 1024 * 1024,
-                                        flush_num_rows=4096)
+        batcher = rr.ChunkBatcherConfig(flush_tick=DETERMINISTIC_FLUSH_TICK_S, flush_num_bytes=1024 * 1024,
+                                        flush_num_rows=256)
         self.rec = rr.RecordingStream(app_id, recording_id=recording_id, send_properties=False, batcher_config=batcher)
         self.rec.set_log_time_enabled(False)
         self.blueprint = default_blueprint(rig)

@@ -152,6 +152,17 @@ def _name_sides(kp_ab: dict, prior: dict | None, kind: str) -> tuple[dict[str, s
     return (default if c0 <= c1 else {"a": "left", "b": "right"}), True
 
 
+def _majority_filter(lab: np.ndarray, w: int) -> np.ndarray:
+    """Majority vote of the labels in a window of ``w`` (odd) pixels along the closed contour."""
+    ids = np.unique(lab)
+    pad = w // 2
+    votes = []
+    for i in ids:
+        v = np.concatenate([(lab == i)[-pad:], lab == i, (lab == i)[:pad]]).astype(float)
+        votes.append(np.convolve(v, np.ones(w), mode="valid"))
+    return ids[np.argmax(np.stack(votes), 0)]
+
+
 def _dist_to_segments(X: np.ndarray, segs: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     d = np.full(len(X), np.inf)
     for a, b in segs:
@@ -251,14 +262,7 @@ def _capsule_labels(c: np.ndarray, prior: dict) -> np.ndarray | None:
     names = list(_PRIOR_LIMBS)
     D = np.stack([_dist_to_segments(X, [(P[a], P[b]) for a, b in _PRIOR_LIMBS[n]]) - _PRIOR_RADII[n] * tl for n in names])
     lab = np.array([LIMB_ID[n] for n in names], np.uint8)[np.argmin(D, 0)]
-    w = max(3, (len(c) // 50) | 1)
-    ids = np.unique(lab)
-    pad = w // 2
-    votes = []
-    for i in ids:
-        v = np.concatenate([(lab == i)[-pad:], lab == i, (lab == i)[:pad]]).astype(float)
-        votes.append(np.convolve(v, np.ones(w), mode="valid"))
-    return ids[np.argmax(np.stack(votes), 0)]
+    return _majority_filter(lab, max(3, (len(c) // 50) | 1))
 
 
 def _height_px(P: dict) -> float:
@@ -296,14 +300,7 @@ def _prior_labels(c: np.ndarray, prior: dict | None, smooth: bool = True) -> np.
     if not smooth:
         return lab
     # majority filter along the contour (closed), window ~ 1% of the contour
-    w = max(3, (len(c) // _SMOOTH_DIV) | 1)
-    ids = np.unique(lab)
-    pad = w // 2
-    votes = []
-    for i in ids:
-        v = np.concatenate([(lab == i)[-pad:], lab == i, (lab == i)[:pad]]).astype(float)
-        votes.append(np.convolve(v, np.ones(w), mode="valid"))
-    return ids[np.argmax(np.stack(votes), 0)]
+    return _majority_filter(lab, max(3, (len(c) // _SMOOTH_DIV) | 1))
 
 
 _SMOOTH_DIV = 100

@@ -525,11 +525,6 @@ def render_view(joints: np.ndarray, camera: Camera, appearance: Appearance | Non
     skin (H, W) bool.
     """
     ap = appearance or Appearance()
-    w, h = camera.size
-    if background is None:
-        background = background_plate(camera, ap, None)
-    if background.shape != (h, w, 3):
-        raise ValueError(f"background plate has shape {background.shape}, camera {camera.name} needs {(h, w, 3)}")
     return render_primitives(body_primitives(joints, ap), camera, ap, rng, background, shadow_joints=joints)
 
 

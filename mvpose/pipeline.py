@@ -238,12 +238,6 @@ class Quality:
 # ------------------------------------------------------------------------------------------
 # The run
 # ------------------------------------------------------------------------------------------
-def _project_joints(params, skeleton, camera) -> dict[str, np.ndarray]:
-    from .fit.stages import predicted_joints_2d
-
-    return predicted_joints_2d(params, skeleton, camera)
-
-
 def _init_only_joints(views, rig, skeleton, yaw: float) -> np.ndarray | None:
     """The "initialisation only" baseline of a frame (no fitting): the height-scaled default
     skeleton standing at the frame's triangulated silhouette centroid, facing the first frame's
@@ -354,7 +348,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     from . import evaluate
     from .features import extract_view, relabel
     from .features.skin import load_default as load_skin_model
-    from .fit.stages import FitConfig
+    from .fit.stages import FitConfig, predicted_joints_2d
     from .fit.track import Tracker
     from .record import Recorder
 
@@ -447,7 +441,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
                         skeleton = tracker.skeleton
                         if first:  # the initialisation's own search, and the views relabelled with its pose
                             add_time("init", cpu * (1.0 - stages_share))
-                            feats = {v.camera: relabel(v, _project_joints(tracker.init.params, skeleton, rig[v.camera]))
+                            feats = {v.camera: relabel(v, predicted_joints_2d(tracker.init.params, skeleton, rig[v.camera]))
                                      for v in views}
                             init_yaw = float(tracker.init.info.get("yaw", 0.0))
                         add_time("fit", cpu * stages_share if first else cpu)

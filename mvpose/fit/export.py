@@ -45,17 +45,13 @@ def write_csv(path: str | os.PathLike, joints, frames=None) -> None:
 
 
 def read_csv(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
-    """Read a long joints CSV: returns (frames (T,), joints (T, 15, 3) metres; NaN if missing)."""
-    lines = Path(path).read_text(encoding="utf-8").splitlines()
-    if not lines or lines[0].strip().replace(" ", "") != "frame,joint,x,y,z":
-        raise ValueError(f"{path}: not a joints CSV (expected header frame,joint,x,y,z)")
-    rows = [ln.split(",") for ln in lines[1:] if ln.strip()]
-    frames = sorted({int(r[0]) for r in rows})
-    fi = {f: i for i, f in enumerate(frames)}
-    ji = {n: k for k, n in enumerate(JOINTS)}
-    J = np.full((len(frames), len(JOINTS), 3), np.nan)
-    for r in rows:
-        J[fi[int(r[0])], ji[r[1]]] = [float(r[2]), float(r[3]), float(r[4])]
+    """Read a long joints CSV: returns (frames (T,), joints (T, 15, 3) metres; NaN if missing).
+
+    The same reader as the ground truth's (:func:`mvpose.io.footage.read_joints_csv`).
+    """
+    from ..io.footage import read_joints_csv
+
+    frames, J = read_joints_csv(Path(path))
     return np.asarray(frames), J
 
 

@@ -14,10 +14,9 @@ Layout written by :func:`write_sequence` (read by ``mvpose run --data DIR``)::
 from __future__ import annotations
 
 import csv
-import io
 import zlib
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -26,6 +25,7 @@ import numpy as np
 
 from ..cameras import Rig, save_toml
 from ..errors import InputError
+from ..fit.export import csv_text
 from ..io.atomic import write_bytes, write_text
 from ..skeleton import JOINTS, N_JOINTS
 from .bvh import load_bvh
@@ -176,16 +176,6 @@ def _write_png(path: Path, img: np.ndarray) -> None:
     write_bytes(path, buf.tobytes())
 
 
-def joints_csv_text(frame_ids, joints: np.ndarray) -> str:
-    """CSV text ``frame,joint,x,y,z`` for joints (T, 15, 3) (metres)."""
-    out = io.StringIO()
-    out.write("frame,joint,x,y,z\n")
-    for f, J in zip(frame_ids, joints):
-        for name, p in zip(JOINTS, J):
-            out.write(f"{int(f)},{name},{p[0]:.6f},{p[1]:.6f},{p[2]:.6f}\n")
-    return out.getvalue()
-
-
 def read_joints_csv(path) -> tuple[list[int], np.ndarray]:
     """Read ``ground_truth/joints.csv``.
 
@@ -308,7 +298,7 @@ def write_sequence(seq: SyntheticSequence, out_dir, progress: Callable[[int, int
     save_toml(seq.rig, out / "calibration.toml")
     for name, plate in seq.backgrounds.items():
         _write_png(out / "background" / f"{name}.png", cv2.cvtColor(plate, cv2.COLOR_RGB2BGR))
-    write_text(out / "ground_truth" / "joints.csv", joints_csv_text(seq.frame_ids, seq.joints))
+    write_text(out / "ground_truth" / "joints.csv", csv_text(seq.joints, seq.frame_ids))
     total = len(seq.frame_ids)
     with ThreadPoolExecutor(max_workers=max(1, int(workers))) as pool:
         pending = []

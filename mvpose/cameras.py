@@ -11,11 +11,10 @@ Calibration files: the TOML schema that anipose and Pose2Sim share (one table pe
 """
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Sequence
 
 import cv2
 import numpy as np

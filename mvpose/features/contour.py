@@ -40,7 +40,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from ..parts import LIMB_ID
 from ..skeleton import DEFAULT_PROPORTIONS
-from .silhouette import _nearest, side_arcs, walk_side
+from .silhouette import side_arcs, walk_side
 from .types import ContourLabels, LimbSides, Silhouette, Skin
 
 _EMPTY = np.zeros((0, 2))

@@ -25,8 +25,7 @@ from scipy.optimize import least_squares
 
 from ..cameras import Rig
 from ..features.types import ViewFeatures
-from ..skeleton import (BONES, DEFAULT_PROPORTIONS, HIP_DROP, JOINT_INDEX, JOINTS, N_PARAMS, Skeleton,
-                        forward_kinematics, standing_params)
+from ..skeleton import (BONES, DEFAULT_PROPORTIONS, HIP_DROP, JOINT_INDEX, Skeleton, forward_kinematics, standing_params)
 from .stages import FitConfig, fit_frame, predicted_joints_2d
 
 #: Height of the head joint (crown) in the default skeleton's rest pose, as a fraction of height.

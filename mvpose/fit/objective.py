@@ -78,7 +78,7 @@ objective:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from typing import Sequence
 
 import cv2
@@ -88,7 +88,7 @@ from scipy.spatial import cKDTree
 from ..cameras import Rig
 from ..features.types import ViewFeatures
 from ..parts import BONE_LIMB
-from ..skeleton import BONE_INDEX, BONES, JOINT_INDEX, JOINT_LIMITS, N_JOINTS, STAGES, Skeleton, rotation_xyz
+from ..skeleton import BONE_INDEX, BONES, JOINT_INDEX, JOINT_LIMITS, STAGES, Skeleton
 from .types import BoneSamples
 
 

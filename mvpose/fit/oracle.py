@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from ..features.types import ContourLabels, Ellipse, LimbSides, Silhouette, Skin, ViewFeatures
-from ..parts import LIMB_ID, LIMBS, PART_ID, PART_LIMB, PARTS
+from ..parts import LIMB_ID, PART_ID, PART_LIMB, PARTS
 from ..skeleton import JOINT_INDEX, JOINTS
 
 #: Limbs whose two sides are the contour left and right of the limb's axis (proximal -> distal

@@ -8,7 +8,7 @@ starts from the previous frame's result (:func:`fit_sequence`).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable, ClassVar, Iterable, Sequence
 
 import numpy as np

@@ -20,14 +20,14 @@ import csv
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Sequence
 
 import cv2
 import numpy as np
 
 from ..cameras import Rig, load_calibration
-from ..errors import CalibrationError, InputError
-from ..skeleton import JOINT_INDEX, JOINTS, N_JOINTS
+from ..errors import InputError
+from ..skeleton import JOINT_INDEX, N_JOINTS
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 VIDEO_EXTS = (".mp4", ".avi", ".mov", ".mkv", ".m4v", ".webm", ".mpg", ".mpeg")

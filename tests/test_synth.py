@@ -297,6 +297,20 @@ def test_sequence_determinism_and_validation():
         SyntheticSequence(SynthOptions(size=SMALL, select=("cam9",)))
 
 
+def test_render_does_not_depend_on_earlier_renders():
+    """The noise an image gets is the same whatever was rendered before it in the process (the
+    noise bank grows for bigger images; the offsets into it must not grow with it)."""
+    from mvpose.synth import render as R
+
+    o = SynthOptions(frames=(6, 7, 1), size=SMALL, cameras=4, select=("cam2",), seed=5)
+    R._NOISE_BANK.clear()
+    a = SyntheticSequence(o).render(0)["cam2"].image
+    SyntheticSequence(SynthOptions(frames=(6, 7, 1), size=(SMALL[0] * 3, SMALL[1] * 3), cameras=4,
+                                   select=("cam2",), seed=5)).render(0)  # a bigger bank
+    b = SyntheticSequence(o).render(0)["cam2"].image
+    assert np.array_equal(a, b)
+
+
 def test_write_sequence_roundtrip(tmp_path):
     seq = SyntheticSequence(SynthOptions(frames=(10, 13, 1), size=SMALL, select=DEFAULT_CAMERAS))
     calls = []

@@ -456,13 +456,19 @@ def background_plate(camera: Camera, appearance: Appearance | None = None, rng: 
 _NOISE_BANK: dict = {}
 
 
+#: Noise of an image of ``n`` values starts at an offset drawn from [0, NOISE_OFFSETS).
+NOISE_OFFSETS = 2_000_003
+
+
 def _noise_bank(n: int, sigma: float) -> np.ndarray:
-    """A fixed bank of int16 Gaussian noise, at least ``n`` values long."""
+    """A fixed bank of int16 Gaussian noise, at least ``n + NOISE_OFFSETS`` values long. Banks
+    of any length share their first values (one seeded stream), so what an image gets does not
+    depend on the images rendered before it in the process."""
     key = round(float(sigma), 4)
     bank = _NOISE_BANK.get(key)
-    if bank is None or bank.size < n + 1_000_003:
+    if bank is None or bank.size < n + NOISE_OFFSETS:
         g = np.random.default_rng(12345)
-        size = n + 2_000_003
+        size = n + NOISE_OFFSETS
         bank = np.rint(g.normal(0.0, sigma, size)).astype(np.int16)
         _NOISE_BANK.clear()
         _NOISE_BANK[key] = bank
@@ -624,7 +630,7 @@ def render_primitives(prims: list[Primitive], camera: Camera, appearance: Appear
     if rng is not None and ap.noise > 0:
         n = h * w * 3
         bank = _noise_bank(n, ap.noise)
-        off = int(rng.integers(0, bank.size - n))
+        off = int(rng.integers(0, NOISE_OFFSETS))
         img += bank[off: off + n].reshape(h, w, 3)
     np.clip(img, 0, 255, out=img)
     return Rendered(img.astype(np.uint8), sil, parts, skin)

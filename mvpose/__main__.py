@@ -1,3 +1,4 @@
 from .cli import app
 
-app(prog_name="mvpose")
+if __name__ == "__main__":  # not when a spawned child imports it
+    app(prog_name="mvpose")

@@ -98,6 +98,7 @@ def run_options(session: Session, out_dir: Path):
         raw_images=bool(o.get("raw_images", False)), fit=bool(o.get("fit", True)),
         objective=str(o.get("objective", "robust")), threads=int(o.get("threads", 1)), seed=int(o.get("seed", 0)),
         height=float(o["height"]) if o.get("height") is not None else None,
+        feature_process=False,  # the sessions already run side by side, one process each
     )
 
 

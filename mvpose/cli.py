@@ -130,6 +130,8 @@ def run(
     no_fit: bool = typer.Option(False, "--no-fit", help="Stop after feature extraction."),
     objective: str = typer.Option("robust", "--objective", help="Fitting preset: 'robust' (eq. 4 per bone plus keypoint anchors, silhouette terms, tracking prior; the default) or 'paper' (eqs. 3-4 exactly). See README."),
     threads: int = typer.Option(2, "--threads", min=1, max=64, help="Threads for per-view feature extraction."),
+    feature_process: bool = typer.Option(True, "--feature-process/--no-feature-process",
+                                         help="Read frames and extract features in a second process while this one fits (same results)."),
     height: Optional[float] = typer.Option(None, "--height", min=0.9, max=2.5, help="The subject's standing height in metres (default: estimated from the silhouettes)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the synthetic default sequence."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
@@ -156,7 +158,7 @@ def run(
     opts = RunOptions(data=data, calibration=calibration, cameras=cams, frames=frames_t,
                       background_frames=background_frames, save=save, connect=url if connect else None, spawn=spawn, summary=summary,
                       csv=csv, trc=trc, raw_images=raw_images, fit=not no_fit, objective=objective, threads=threads,
-                      seed=seed, height=height)
+                      feature_process=feature_process, seed=seed, height=height)
     if quiet:
         result = run_pipeline(opts)
     else:

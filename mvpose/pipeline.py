@@ -51,13 +51,14 @@ class RunOptions:
     log_search: bool = True
     synth: object = None  # SynthOptions for the embedded source (tests, benchmarks); None = the default
     parallel: bool = True  # False: the unoptimised sequential path (same results, slower)
+    feature_process: bool = True  # with parallel: read and extract features in a child process
     height: float | None = None  # the subject's standing height (m); None: estimated from the first frames
 
 
     def describe(self) -> dict:
         """The options that shape the result (not where it goes: sinks and output paths are left
         out, so that the same run saved under two names gives equal recordings)."""
-        sinks = {"save", "connect", "spawn", "summary", "csv", "trc", "synth", "threads", "parallel"}
+        sinks = {"save", "connect", "spawn", "summary", "csv", "trc", "synth", "threads", "parallel", "feature_process"}
         d = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items() if k not in sinks}
         d["cameras"] = list(self.cameras) if self.cameras else None
         return d
@@ -76,6 +77,7 @@ class Frame:
     error: str | None = None
     views: list | None = None  # prior-free ViewFeatures, filled by the prefetch thread
     cpu: list = field(default_factory=list)  # CPU seconds of each view's feature extraction
+    pre_quality: dict | None = None  # cam -> prior_free_quality(...) when ground-truth maps exist
 
 
 class SyntheticSource:
@@ -185,7 +187,13 @@ def open_source(options: RunOptions):
 # Quality measurement against ground truth
 # ------------------------------------------------------------------------------------------
 class Quality:
-    """Pools feature-quality figures over views and frames."""
+    """Pools feature-quality figures over views and frames.
+
+    Split in two so that the heavy part runs where the features are extracted (the feature
+    process): :func:`prior_free_quality` measures what the prior-dependent relabelling does not
+    change (silhouette IoU, skin precision / recall, the ground-truth limb of every contour
+    pixel); :meth:`add` then scores the relabelled view (skin ellipse end points, contour labels).
+    """
 
     def __init__(self):
         self.iou: list[float] = []
@@ -194,28 +202,27 @@ class Quality:
         self.contour_ok = self.contour_n = 0
         self.overlap_ok = self.overlap_n = 0
 
-    def add(self, vf, gt: dict[str, np.ndarray], gt_joints_2d: dict[str, np.ndarray] | None):
+    def add(self, pre: dict, vf, gt_joints_2d: dict[str, np.ndarray] | None):
         from .features import quality as q
 
-        sil = gt.get("silhouettes")
-        if sil is not None:
-            self.iou.append(q.silhouette_iou(vf.silhouette.mask, sil > 0))
-        skin = gt.get("skin")
-        if skin is not None:
-            c = q.skin_precision_recall(vf.skin.mask, skin > 0)
+        if "iou" in pre:
+            self.iou.append(pre["iou"])
+        if "skin" in pre:
+            c = pre["skin"]
             self.skin_tp += c["tp"]
             self.skin_fp += c["fp"]
             self.skin_fn += c["fn"]
         if gt_joints_2d is not None:
             e = q.ellipse_endpoint_errors(vf.skin, gt_joints_2d)
             self.endpoint_px.extend(v for k, v in e.items() if k != "median" and np.isfinite(v))
-        parts = gt.get("parts")
-        if parts is not None:
-            c = q.contour_label_accuracy(vf.contour, parts)
-            ok, n = c["correct"], c["total"]
+        gt = pre.get("contour_gt")
+        # relabelling keeps the contour pixels (it renames them): the labels line up with them
+        if gt is not None and np.array_equal(np.asarray(vf.contour.points), pre["contour_points"]):
+            ok = int(np.count_nonzero(np.asarray(vf.contour.labels) == gt))
+            n = int(gt.size)
             self.contour_ok += ok
             self.contour_n += n
-            if q.legs_overlap(parts):
+            if pre["legs_overlap"]:
                 self.overlap_ok += ok
                 self.overlap_n += n
 
@@ -251,11 +258,44 @@ def _init_only_joints(views, rig, skeleton, yaw: float) -> np.ndarray | None:
     return forward_kinematics(standing_params(skeleton, xy=kp["root"][:2], yaw=yaw), skeleton)
 
 
-def _add_quality(quality: "Quality", rig, feats: dict, gt_maps: dict, gt_joints) -> None:
+def prior_free_quality(vf, gt: dict[str, np.ndarray]) -> dict:
+    """The quality figures of one view's prior-free features against its ground-truth maps
+    (``silhouettes``, ``skin``, ``parts``): see :class:`Quality`."""
+    from .features import quality as q
+
+    out: dict = {}
+    sil = gt.get("silhouettes")
+    if sil is not None:
+        out["iou"] = q.silhouette_iou(vf.silhouette.mask, sil > 0)
+    skin = gt.get("skin")
+    if skin is not None:
+        c = q.skin_precision_recall(vf.skin.mask, skin > 0)
+        out["skin"] = {k: c[k] for k in ("tp", "fp", "fn")}
+    parts = gt.get("parts")
+    if parts is not None:
+        pts = np.asarray(vf.contour.points)
+        out["contour_points"] = pts
+        out["contour_gt"] = q.contour_gt_labels(pts, parts) if pts.size else np.zeros(0, np.uint8)
+        out["legs_overlap"] = bool(q.legs_overlap(parts))
+    return out
+
+
+def _frame_quality(fr, rig) -> dict | None:
+    """:func:`prior_free_quality` of every view of a frame with ground-truth maps."""
+    if not fr.gt_maps or not fr.views:
+        return None
+    out = {}
+    for vf in fr.views:
+        gm = fr.gt_maps.get(vf.camera)
+        if gm:
+            out[vf.camera] = prior_free_quality(vf, gm)
+    return out
+
+
+def _add_quality(quality: "Quality", rig, feats: dict, pre: dict, gt_joints) -> None:
     for cam in rig:
-        gm = gt_maps.get(cam.name)
-        if gm and cam.name in feats:
-            quality.add(feats[cam.name], gm, _gt_joints_2d(gt_joints, cam) if gt_joints is not None else None)
+        if cam.name in pre and cam.name in feats:
+            quality.add(pre[cam.name], feats[cam.name], _gt_joints_2d(gt_joints, cam) if gt_joints is not None else None)
 
 
 def _gt_joints_2d(gt_joints: np.ndarray, camera) -> dict[str, np.ndarray]:
@@ -270,18 +310,45 @@ class _End:
         self.exc = exc
 
 
+def make_extractor(backgrounds: dict | None, skin_model) -> Callable:
+    """``extract(frame, camera) -> ViewFeatures``: one view's prior-free features; adds its CPU
+    seconds to ``frame.cpu``."""
+    from .features import extract_view
+
+    backgrounds = backgrounds or {}
+
+    def extract(fr, cam):
+        t0 = time.thread_time()
+        vf = extract_view(fr.images[cam.name], cam.name, background=backgrounds.get(cam.name),
+                          skin_model=skin_model, prior=None)
+        fr.cpu.append(time.thread_time() - t0)  # list.append is atomic across the view threads
+        return vf
+
+    return extract
+
+
+def extract_frame(fr: Frame, rig, pool, extract) -> Frame:
+    """Fill ``fr.views`` with every view's prior-free features (views in parallel on ``pool``)
+    and ``fr.pre_quality`` when there are ground-truth maps (which are then dropped); a frame
+    whose extraction fails gets ``fr.error``."""
+    if fr.error:
+        return fr
+    try:
+        fr.views = list(pool.map(lambda cam: extract(fr, cam), rig)) if pool else [extract(fr, c) for c in rig]
+        fr.pre_quality = _frame_quality(fr, rig)
+    except MvposeError as e:
+        fr.error = str(e)
+    except Exception as e:  # noqa: BLE001 - a frame that fails is logged and the run goes on
+        fr.error = f"{type(e).__name__}: {e}"
+    fr.seconds["features"] = sum(fr.cpu)  # CPU seconds of the views' extraction
+    fr.gt_maps = None
+    return fr
+
+
 def _sequential(source, rig, extract):
     """The unoptimised path: read, extract and hand over one frame at a time on this thread."""
     for fr in source.frames():
-        if not fr.error:
-            try:
-                fr.views = [extract(fr, c) for c in rig]
-            except MvposeError as e:
-                fr.error = str(e)
-            except Exception as e:  # noqa: BLE001
-                fr.error = f"{type(e).__name__}: {e}"
-            fr.seconds["features"] = sum(fr.cpu)  # CPU seconds of the views' extraction
-        yield fr
+        yield extract_frame(fr, rig, None, extract)
 
 
 def _prefetch(source, rig, pool, extract, stop: threading.Event, depth: int = 2):
@@ -308,15 +375,7 @@ def _prefetch(source, rig, pool, extract, stop: threading.Event, depth: int = 2)
             for fr in source.frames():
                 if stop.is_set():
                     return
-                if not fr.error:
-                    try:
-                        fr.views = list(pool.map(lambda cam: extract(fr, cam), rig)) if pool else [extract(fr, c) for c in rig]
-                    except MvposeError as e:
-                        fr.error = str(e)
-                    except Exception as e:  # noqa: BLE001 - a frame that fails is logged and the run goes on
-                        fr.error = f"{type(e).__name__}: {e}"
-                    fr.seconds["features"] = sum(fr.cpu)  # CPU seconds of the views' extraction
-                if not put(fr):
+                if not put(extract_frame(fr, rig, pool, extract)):
                     return
             put(_End())
         except BaseException as e:  # noqa: BLE001 - handed to the consumer
@@ -341,40 +400,44 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
         on_frame: Callable[[int, dict], None] | None = None) -> dict:
     """Run the whole pipeline; returns the summary (the ``--summary`` JSON, see README).
 
-    Three things overlap on the machine's cores: reading and prior-free feature extraction of
-    the next frame (a prefetch thread, views in parallel), labelling and fitting of the current
-    frame (this thread), and logging of the previous frame (a recorder thread).
+    Three things overlap on the machine's cores: reading, prior-free feature extraction and
+    JPEG encoding of the next frames (a child process, :mod:`mvpose.producer`; or, with
+    ``feature_process=False``, a prefetch thread), labelling and fitting of the current frame
+    (this thread), and logging of the previous frame (a recorder thread). ``parallel=False``
+    does everything in turn on this thread (the same results).
     """
-    from . import evaluate
-    from .features import extract_view, relabel
+    from . import evaluate, producer
+    from .features import relabel
     from .features.skin import load_default as load_skin_model
     from .fit.stages import FitConfig, predicted_joints_2d
     from .fit.track import Tracker
     from .record import Recorder
 
-    t_start = time.perf_counter()
-    source = open_source(options)
-    rig = source.rig
-    skin_model = load_skin_model()
     if options.objective not in FitConfig.NAMED:
         raise InputError(f"unknown objective {options.objective!r}; choose one of {', '.join(FitConfig.NAMED)}")
+    t_start = time.perf_counter()
+    in_child = options.parallel and options.feature_process and producer.available()
+    if in_child:  # reading and prior-free features in a child process (see mvpose.producer)
+        recorded = options.save is not None or options.connect is not None or options.spawn
+        source = producer.ProcessSource(options, threads=options.threads,
+                                        image_mode=("raw" if options.raw_images else "jpeg") if recorded else "none")
+    else:
+        source = open_source(options)
+    rig = source.rig
     fit_config = FitConfig.named(options.objective)
-    recorder = Recorder(rig, save=options.save, connect=options.connect, spawn=options.spawn,
-                        raw_images=options.raw_images, recording_id=options.recording_id,
-                        description_md=_description(source, options), log_search=options.log_search)
+    try:
+        recorder = Recorder(rig, save=options.save, connect=options.connect, spawn=options.spawn,
+                            raw_images=options.raw_images, recording_id=options.recording_id,
+                            description_md=_description(source, options), log_search=options.log_search)
+    except BaseException:
+        source.close()
+        raise
     rec_pool = ThreadPoolExecutor(1, thread_name_prefix="mvpose-record")  # every recorder call, in order
     rec_futures: collections.deque = collections.deque()
     rec_pool.submit(recorder.log_setup, rig, source.backgrounds).result()
     pool = (ThreadPoolExecutor(max(1, min(options.threads, len(rig))), thread_name_prefix="mvpose-view")
-            if options.threads > 1 and options.parallel else None)
-    backgrounds = source.backgrounds or {}
-
-    def extract(fr, cam):
-        t0 = time.thread_time()
-        vf = extract_view(fr.images[cam.name], cam.name, background=backgrounds.get(cam.name),
-                          skin_model=skin_model, prior=None)
-        fr.cpu.append(time.thread_time() - t0)  # list.append is atomic across the view threads
-        return vf
+            if options.threads > 1 and options.parallel and not in_child else None)
+    extract = None if in_child else make_extractor(source.backgrounds, load_skin_model())
 
     stage_seconds: dict[str, list[float]] = {}
 
@@ -412,7 +475,12 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
             rec_futures.popleft().result()
 
     try:
-        frames = _prefetch(source, rig, pool, extract, stop) if options.parallel else _sequential(source, rig, extract)
+        if in_child:
+            frames = source.frames()
+        elif options.parallel:
+            frames = _prefetch(source, rig, pool, extract, stop)
+        else:
+            frames = _sequential(source, rig, extract)
         for k, fr in enumerate(frames):
             for name, dt in fr.seconds.items():
                 add_time(name, dt)
@@ -457,9 +525,9 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
                             if base is not None:
                                 init_errors.append(evaluate.joint_errors(base, fr.gt_joints))
                                 init_pairs.append((base, fr.gt_joints))
-                    if fr.gt_maps:
-                        # measured on the recorder's thread (in frame order), off the fitting's path
-                        rec_futures.append(rec_pool.submit(_add_quality, quality, rig, feats, fr.gt_maps, fr.gt_joints))
+                    if fr.pre_quality:
+                        # scored on the recorder's thread (in frame order), off the fitting's path
+                        rec_futures.append(rec_pool.submit(_add_quality, quality, rig, feats, fr.pre_quality, fr.gt_joints))
                 except MvposeError as e:
                     error = str(e)
                 except Exception as e:  # noqa: BLE001 - a frame that fails is logged as failed, the run goes on

@@ -85,6 +85,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
+from .io.images import JPEG_QUALITY, JpegImage, encode_jpeg
 from .parts import LIMB_COLORS, LIMBS, PARTS, part_color
 from .skeleton import BONE_JOINT_PAIRS, BONES, JOINT_INDEX, JOINTS, STAGES, Skeleton
 
@@ -128,7 +129,6 @@ BEST_COLOR = (255, 0, 255)
 #: transparent in the annotation context) stay visible.
 _LIMB_LUT = np.array([LIMB_COLORS[LIMBS[i]] for i in range(max(LIMBS) + 1)] + [(255, 255, 255)], np.uint8)
 
-JPEG_QUALITY = 85
 #: no time-based chunk flushing (a day): see :class:`Recorder`
 DETERMINISTIC_FLUSH_TICK_S = 86400.0
 ELLIPSE_POINTS = 48
@@ -321,18 +321,11 @@ def ellipse_outline(center, axes, angle_deg, n: int = ELLIPSE_POINTS) -> np.ndar
     return np.stack([center[0] + c * x - s * y, center[1] + s * x + c * y], axis=1)
 
 
-def _jpeg(img: np.ndarray) -> bytes:
-    a = np.asarray(img)
-    if a.dtype != np.uint8:
-        a = np.clip(a, 0, 255).astype(np.uint8)
-    if a.ndim == 3 and a.shape[2] == 3:
-        a = cv2.cvtColor(a, cv2.COLOR_RGB2BGR)
-    elif a.ndim == 3 and a.shape[2] == 4:
-        a = cv2.cvtColor(a, cv2.COLOR_RGBA2BGR)
-    ok, buf = cv2.imencode(".jpg", a, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-    if not ok:  # pragma: no cover - cv2 failure
-        raise ValueError("JPEG encoding failed")
-    return buf.tobytes()
+def _jpeg(img) -> bytes:
+    """JPEG bytes of an image (an already encoded :class:`mvpose.io.images.JpegImage` is kept)."""
+    if isinstance(img, JpegImage):
+        return img.data
+    return encode_jpeg(img, JPEG_QUALITY).data
 
 
 def strips_array(segs: np.ndarray) -> pa.Array:
@@ -593,9 +586,10 @@ class Recorder:
                "`--summary` JSON.\n")
         return md
 
-    def _images(self, imgs: list[np.ndarray]) -> list:
-        """Image archetypes for several images; JPEG encoding runs on two threads (cv2 releases the GIL)."""
-        if self.raw_images or len(imgs) < 2:
+    def _images(self, imgs: list) -> list:
+        """Image archetypes for several images (arrays, or JpegImage encoded elsewhere); JPEG
+        encoding runs on two threads (cv2 releases the GIL)."""
+        if self.raw_images or len(imgs) < 2 or all(isinstance(im, JpegImage) for im in imgs):
             return [self._image(im) for im in imgs]
         if self._pool is None:
             from concurrent.futures import ThreadPoolExecutor
@@ -603,7 +597,9 @@ class Recorder:
             self._pool = ThreadPoolExecutor(2, thread_name_prefix="mvpose-jpeg")
         return [rr.EncodedImage(contents=b, media_type=rr.MediaType.JPEG) for b in self._pool.map(_jpeg, imgs)]
 
-    def _image(self, img: np.ndarray):
+    def _image(self, img):
+        if isinstance(img, JpegImage):
+            return rr.EncodedImage(contents=img.data, media_type=rr.MediaType.JPEG)
         if self.raw_images:
             return rr.Image(np.ascontiguousarray(img), color_model="RGB" if np.ndim(img) == 3 else "L")
         return rr.EncodedImage(contents=_jpeg(img), media_type=rr.MediaType.JPEG)

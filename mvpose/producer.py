@@ -1,0 +1,277 @@
+"""The frame source and the prior-free feature extraction in a worker process.
+
+On two cores the pipeline has two halves of about equal cost: reading (or rendering) a frame,
+extracting its silhouettes and skin regions and encoding its images as JPEG; and relabelling,
+fitting and recording it. Threads cannot run the two halves side by side, because the fit is
+many small numpy calls that hold the interpreter lock; so :class:`ProcessSource` runs the first
+half in a child process (started with ``spawn``: no fork of a threaded process) and hands each
+frame over through a bounded queue. The main process then owns one core for the fit.
+
+What crosses the process boundary per frame is small: the full-frame masks of the features are
+cropped to their bounding boxes (:class:`Cropped`; rebuilt exactly on arrival), the images are
+JPEG bytes (or nothing, when nothing is recorded), and the ground-truth maps stay in the child,
+which measures the prior-free quality figures there (``Frame.pre_quality``). The results are
+bit-identical to the single-process paths (``tests/test_pipeline.py``).
+
+The child ignores Ctrl-C (the terminal sends it to the whole process group): the main process
+stops it. Errors opening the source (a missing file, a bad calibration) come back as the same
+:class:`mvpose.errors.InputError`, with its one-line message.
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import pickle
+import queue
+import signal
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, replace
+from typing import Iterator
+
+import numpy as np
+
+from .errors import MvposeError
+
+#: Frames the child may run ahead of the fit. Bounded, so memory stays flat; deep enough that
+#: the first frame's initialisation (several seconds) does not leave the child idle.
+DEPTH = 8
+
+
+# ------------------------------------------------------------------------------------------
+# Compact transport of full-frame arrays
+# ------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Cropped:
+    """A 2D array that equals ``fill`` outside the box ``[y0:y0+h, x0:x0+w]`` (``crop``)."""
+
+    shape: tuple[int, int]
+    y0: int
+    x0: int
+    crop: np.ndarray
+    fill: object
+
+    @classmethod
+    def of(cls, a: np.ndarray) -> "Cropped | np.ndarray":
+        """``a`` cropped to the box of its values other than ``a[0, 0]`` (``a`` itself when that
+        does not apply: not 2D, or NaN-filled)."""
+        if not isinstance(a, np.ndarray) or a.ndim != 2 or a.size == 0:
+            return a
+        fill = a[0, 0]
+        if a.dtype.kind == "f" and not np.isfinite(fill):
+            return a
+        nz = a if (a.dtype == np.bool_ and not fill) else (a != fill)
+        rows = np.flatnonzero(nz.any(axis=1))
+        if rows.size == 0:
+            return cls(a.shape, 0, 0, a[:0, :0].copy(), fill.item())
+        cols = np.flatnonzero(nz[rows[0]:rows[-1] + 1].any(axis=0))
+        y0, y1, x0, x1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+        return cls(a.shape, y0, x0, np.ascontiguousarray(a[y0:y1, x0:x1]), fill.item())
+
+    def full(self) -> np.ndarray:
+        """The array again, exactly."""
+        if self.fill == 0:
+            out = np.zeros(self.shape, self.crop.dtype)
+        else:
+            out = np.full(self.shape, self.fill, self.crop.dtype)
+        h, w = self.crop.shape
+        out[self.y0:self.y0 + h, self.x0:self.x0 + w] = self.crop
+        return out
+
+
+def _full(a):
+    return a.full() if isinstance(a, Cropped) else a
+
+
+def pack_view(vf):
+    """A ViewFeatures with its full-frame masks (silhouette, skin, skin likelihood) cropped."""
+    sil = replace(vf.silhouette, mask=Cropped.of(vf.silhouette.mask))
+    skin = replace(vf.skin, mask=Cropped.of(vf.skin.mask), likelihood=Cropped.of(vf.skin.likelihood))
+    return replace(vf, silhouette=sil, skin=skin)
+
+
+def unpack_view(vf):
+    """The inverse of :func:`pack_view`."""
+    sil = replace(vf.silhouette, mask=_full(vf.silhouette.mask))
+    skin = replace(vf.skin, mask=_full(vf.skin.mask), likelihood=_full(vf.skin.likelihood))
+    return replace(vf, silhouette=sil, skin=skin)
+
+
+# ------------------------------------------------------------------------------------------
+# Messages
+# ------------------------------------------------------------------------------------------
+@dataclass
+class _Header:
+    """What the main process needs to know of the source before the first frame."""
+
+    kind: str
+    rig: object
+    frame_ids: list
+    backgrounds: dict | None
+    warnings: list
+    description: str
+
+
+@dataclass
+class _End:
+    """The end of the frames, or the exception that ended them."""
+
+    exc: BaseException | None = None
+
+
+def _portable(exc: BaseException) -> BaseException:
+    """``exc`` if it survives pickling, else a RuntimeError with its type and message."""
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return exc
+    except Exception:  # noqa: BLE001
+        return RuntimeError(f"{type(exc).__name__}: {exc}")
+
+
+def _encode_images(images: dict | None, mode: str, pool) -> tuple[dict | None, float]:
+    """Images as they travel: JPEG (``mode="jpeg"``), raw arrays (``"raw"``) or not at all
+    (``"none"``); returns them and the CPU seconds the encoding took."""
+    if not images or mode == "none":
+        return ({k: None for k in images} if images else images), 0.0
+    if mode == "raw":
+        return dict(images), 0.0
+    from .io.images import encode_jpeg
+
+    def enc(im):
+        t0 = time.thread_time()
+        out = encode_jpeg(im) if im is not None else None
+        return out, time.thread_time() - t0
+
+    names = list(images)
+    res = list(pool.map(enc, [images[n] for n in names])) if pool else [enc(images[n]) for n in names]
+    return {n: r[0] for n, r in zip(names, res)}, float(sum(r[1] for r in res))
+
+
+# ------------------------------------------------------------------------------------------
+# The child
+# ------------------------------------------------------------------------------------------
+def _child(options, q, stop, image_mode: str, threads: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides when to stop
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    source = pool = None
+    try:
+        from .features.skin import load_default
+        from .pipeline import extract_frame, make_extractor, open_source
+
+        source = open_source(options)
+        rig = source.rig
+        pool = ThreadPoolExecutor(max(1, min(threads, len(rig))), thread_name_prefix="mvpose-view") if threads > 1 else None
+        backgrounds, _ = _encode_images(source.backgrounds, image_mode, pool)
+        if not put(_Header(source.kind, rig, list(source.frame_ids), backgrounds, list(source.warnings),
+                           source.description())):
+            return
+        extract = make_extractor(source.backgrounds, load_default())
+        for fr in source.frames():
+            if stop.is_set():
+                return
+            fr = extract_frame(fr, rig, pool, extract)
+            if fr.views:
+                fr.views = [pack_view(v) for v in fr.views]
+            fr.images, enc = _encode_images(fr.images, image_mode, pool)
+            if enc:
+                fr.seconds["record"] = enc  # JPEG encoding is part of the logging
+            fr.cpu = []
+            if not put(fr):
+                return
+        put(_End())
+    except BaseException as e:  # noqa: BLE001 - handed to the main process
+        put(_End(_portable(e)))
+    finally:
+        if stop.is_set():
+            q.cancel_join_thread()  # nobody reads any more: do not block on the queue at exit
+        if pool is not None:
+            pool.shutdown(wait=False)
+        if source is not None:
+            source.close()
+
+
+# ------------------------------------------------------------------------------------------
+# The main process's view of it
+# ------------------------------------------------------------------------------------------
+def available() -> bool:
+    """Whether this process may start a child (a daemonic process, such as a Dask or
+    multiprocessing pool worker, may not)."""
+    return not mp.current_process().daemon
+
+
+class ProcessSource:
+    """A frame source whose frames arrive with their prior-free features, from a child process.
+
+    Has the attributes of the sources in :mod:`mvpose.pipeline` (``kind``, ``rig``,
+    ``frame_ids``, ``backgrounds``, ``warnings``, ``description()``, ``frames()``, ``close()``).
+    ``image_mode``: ``"jpeg"`` (images arrive as :class:`mvpose.io.images.JpegImage`),
+    ``"raw"`` or ``"none"`` (no images: nothing is recorded).
+    """
+
+    def __init__(self, options, *, image_mode: str = "jpeg", threads: int = 2, depth: int = DEPTH):
+        ctx = mp.get_context("spawn")
+        self._q = ctx.Queue(maxsize=max(1, depth))
+        self._stop = ctx.Event()
+        self._proc = ctx.Process(target=_child, args=(options, self._q, self._stop, image_mode, threads),
+                                 name="mvpose-features", daemon=True)
+        self._proc.start()
+        try:
+            head = self._get()
+            if isinstance(head, _End):
+                raise head.exc if head.exc is not None else MvposeError("the feature process ended before the first frame")
+        except BaseException:
+            self.close()
+            raise
+        self.kind = head.kind
+        self.rig = head.rig
+        self.frame_ids = head.frame_ids
+        self.backgrounds = head.backgrounds
+        self.warnings = head.warnings
+        self._description = head.description
+
+    def description(self) -> str:
+        return self._description
+
+    def _get(self):
+        while True:
+            try:
+                return self._q.get(timeout=0.5)
+            except queue.Empty:
+                if not self._proc.is_alive():
+                    raise MvposeError(f"the feature process died (exit code {self._proc.exitcode})") from None
+
+    def frames(self) -> Iterator:
+        while True:
+            item = self._get()
+            if isinstance(item, _End):
+                if item.exc is not None:
+                    raise item.exc
+                return
+            if item.views:
+                item.views = [unpack_view(v) for v in item.views]
+            yield item
+
+    def close(self) -> None:
+        self._stop.set()
+        # drain, so that a child blocked on a full queue sees the stop
+        deadline = time.monotonic() + 10.0
+        while self._proc.is_alive() and time.monotonic() < deadline:
+            try:
+                self._q.get(timeout=0.05)
+            except queue.Empty:
+                pass
+            except (EOFError, OSError):
+                break
+        if self._proc.is_alive():
+            self._proc.terminate()
+        self._proc.join(timeout=5)
+        self._q.close()
+        self._q.cancel_join_thread()

@@ -1,0 +1,53 @@
+"""The feature process: exact transport of the features, errors that keep their message,
+and a clean stop."""
+import numpy as np
+import pytest
+
+from mvpose.errors import InputError
+from mvpose.pipeline import RunOptions
+from mvpose.producer import Cropped, ProcessSource
+from mvpose.synth.sequence import SynthOptions
+
+
+@pytest.mark.parametrize("make", [
+    lambda: np.pad(np.ones((3, 5), bool), ((10, 20), (7, 2))),
+    lambda: np.zeros((30, 40), bool),
+    lambda: np.pad(np.arange(12, dtype=np.float32).reshape(3, 4) + 1, ((4, 9), (1, 5)), constant_values=-7.5),
+    lambda: np.full((6, 8), 3, np.uint8),
+    lambda: np.eye(9, dtype=np.uint16),  # the box is the whole array
+])
+def test_cropped_roundtrip(make):
+    a = make()
+    c = Cropped.of(a)
+    assert isinstance(c, Cropped) and c.crop.size <= a.size
+    b = c.full()
+    assert b.dtype == a.dtype and b.shape == a.shape and np.array_equal(a, b)
+
+
+def test_cropped_keeps_what_it_cannot_crop():
+    nan = np.full((4, 4), np.nan)
+    assert Cropped.of(nan) is nan
+    v = np.zeros(5)
+    assert Cropped.of(v) is v
+    m = np.zeros((1080, 1920), bool)
+    m[500:700, 900:1000] = True
+    assert Cropped.of(m).crop.shape == (200, 100)
+
+
+def test_source_errors_come_back_with_their_message(tmp_path):
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="empty"):
+        ProcessSource(RunOptions(data=tmp_path / "empty"))
+
+
+def test_close_stops_the_child_mid_sequence():
+    synth = SynthOptions(frames=(20, 40, 1), cameras=8, size=(320, 180), select=("cam3", "cam5"), seed=3)
+    src = ProcessSource(RunOptions(synth=synth), image_mode="jpeg", depth=2)
+    assert src.rig.names == ["cam3", "cam5"] and len(src.frame_ids) == 20
+    fr = next(iter(src.frames()))
+    assert fr.frame == 20 and len(fr.views) == 2
+    assert fr.views[0].silhouette.mask.shape == (180, 320)  # rebuilt at full size
+    assert set(fr.images) == {"cam3", "cam5"} and fr.images["cam3"].data[:2] == b"\xff\xd8"  # JPEG
+    assert fr.gt_maps is None and set(fr.pre_quality) == {"cam3", "cam5"}
+    src.close()
+    assert not src._proc.is_alive()

@@ -401,12 +401,12 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     """Run the whole pipeline; returns the summary (the ``--summary`` JSON, see README).
 
     Three things overlap on the machine's cores: reading, prior-free feature extraction and
-    JPEG encoding of the next frames (a child process, :mod:`mvpose.producer`; or, with
+    JPEG encoding of the next frames (a child process, :mod:`mvpose.workers`; or, with
     ``feature_process=False``, a prefetch thread), labelling and fitting of the current frame
     (this thread), and logging of the previous frame (a recorder thread). ``parallel=False``
     does everything in turn on this thread (the same results).
     """
-    from . import evaluate, producer
+    from . import evaluate, workers
     from .features import relabel
     from .features.skin import load_default as load_skin_model
     from .fit.stages import FitConfig, predicted_joints_2d
@@ -416,19 +416,20 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     if options.objective not in FitConfig.NAMED:
         raise InputError(f"unknown objective {options.objective!r}; choose one of {', '.join(FitConfig.NAMED)}")
     t_start = time.perf_counter()
-    in_child = options.parallel and options.feature_process and producer.available()
-    if in_child:  # reading and prior-free features in a child process (see mvpose.producer)
-        recorded = options.save is not None or options.connect is not None or options.spawn
-        source = producer.ProcessSource(options, threads=options.threads,
+    in_child = options.parallel and options.feature_process and workers.available()
+    recorded = options.save is not None or options.connect is not None or options.spawn
+    if in_child:  # reading and prior-free features in a child process (see mvpose.workers)
+        source = workers.ProcessSource(options, threads=options.threads,
                                         image_mode=("raw" if options.raw_images else "jpeg") if recorded else "none")
     else:
         source = open_source(options)
     rig = source.rig
     fit_config = FitConfig.named(options.objective)
-    try:
-        recorder = Recorder(rig, save=options.save, connect=options.connect, spawn=options.spawn,
-                            raw_images=options.raw_images, recording_id=options.recording_id,
-                            description_md=_description(source, options), log_search=options.log_search)
+    try:  # the recorder in a child process too when the features are (see mvpose.workers)
+        recorder = (workers.RemoteRecorder if in_child and recorded else Recorder)(
+            rig, save=options.save, connect=options.connect, spawn=options.spawn, raw_images=options.raw_images,
+            recording_id=options.recording_id, description_md=_description(source, options),
+            log_search=options.log_search)
     except BaseException:
         source.close()
         raise
@@ -545,6 +546,10 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
                 on_frame(fr.frame, {"error_mm": None if err_mm is None else float(np.mean(err_mm))})
     except KeyboardInterrupt:
         interrupted = True
+    except BaseException:  # the run cannot go on: no recording is left behind
+        rec_pool.submit(recorder.abort, keep=False).result()
+        rec_pool.shutdown()
+        raise
     finally:
         stop.set()
         if pool:
@@ -553,6 +558,8 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     try:
         while rec_futures:
             rec_futures.popleft().result()
+        if isinstance(recorder, workers.RemoteRecorder):  # its CPU seconds, once all is logged
+            add_time("record", rec_pool.submit(recorder.sync).result())
     except BaseException:
         rec_pool.submit(recorder.abort).result()
         rec_pool.shutdown()

@@ -79,7 +79,6 @@ import tempfile
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
-import cv2
 import numpy as np
 import pyarrow as pa
 import rerun as rr

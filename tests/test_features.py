@@ -93,6 +93,35 @@ def test_shortest_path_on_square_contour():
     assert len(path) == 40  # 41 pixels of the two sides less the cut corner
 
 
+def test_arc_positions_are_the_shortest_paths_on_rendered_contours():
+    """The labelling takes the contour positions of an arc between two keypoints; that is the
+    restricted shortest path of eq. 2 plus the corner pixels it cuts: every arc pixel the path
+    skips has two path pixels 4-adjacent to it (a cut corner), on real rendered silhouettes."""
+    from mvpose.synth.sequence import SynthOptions, SyntheticSequence
+
+    seq = SyntheticSequence(SynthOptions(cameras=8, select=("cam3", "cam6"), size=(640, 360), frames=(5, 40, 30)))
+    checked = 0
+    for i in range(len(seq)):
+        for name, r in seq.render(i).items():
+            sil = S.extract(r.image, seq.backgrounds[name])
+            c = np.asarray(sil.contour).reshape(-1, 2)
+            G, pix, vert = C.contour_graph(c)
+            arcs = S.side_arcs(c, sil.keypoints)
+            for key in ("arc_a", "arc_b"):
+                arc = arcs[key]
+                for j0 in range(0, len(arc) - 10, 25):  # segments of 25 positions, like keypoint to keypoint
+                    sel = arc[j0:j0 + 26]
+                    path, w = C.shortest_path(G, vert[sel[0]], vert[sel[-1]], allowed=vert[sel])
+                    assert np.isfinite(w) and path[0] == vert[sel[0]] and path[-1] == vert[sel[-1]]
+                    on = {tuple(pix[v]) for v in path}
+                    for v in set(vert[sel].tolist()) - set(path.tolist()):
+                        x, y = pix[v]
+                        n4 = [(x + 1, y), (x - 1, y), (x, y + 1), (x, y - 1)]
+                        assert sum(q in on for q in n4) >= 2, (name, key, j0, (x, y))
+                    checked += 1
+    assert checked > 40
+
+
 def test_degenerate_inputs():
     img = np.zeros((120, 160, 3), np.uint8)
     img[:] = BLUE

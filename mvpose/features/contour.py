@@ -203,7 +203,6 @@ def _body_model(P: dict, H: float) -> list[tuple[np.ndarray, np.ndarray, float, 
     m = H / _H_M  # pixels per metre
     out = []
     up = P["neck"] - P["pelvis"]
-    tl = float(np.linalg.norm(up)) + 1e-9
     tm = _PROP["torso"] * H  # true torso length, px
     # view angle of the torso: projected shoulder and hip spans against their true lengths
     cs = float(np.linalg.norm(P["left_shoulder"] - P["right_shoulder"])) / (2 * _PROP["clavicle"] * H)
@@ -372,7 +371,6 @@ def label_segments(silhouette: Silhouette, skin: Skin | None = None, prior: dict
     if K < 16 or "head_top" not in kp:
         return ContourLabels(points=c.astype(np.int32), labels=labels, sides=_empty_sides(), keypoints={})
     height = _sil_height(silhouette)
-    G, pix, vert = contour_graph(c)
     arcs = side_arcs(c, kp)
     hands = _hand_points(skin)
     walk = {tag: walk_side(c, arcs[f"arc_{tag}"], kp, height, neck_range=neck_range, min_armpit_depth=min_armpit_depth,
@@ -399,15 +397,15 @@ def label_segments(silhouette: Silhouette, skin: Skin | None = None, prior: dict
             crotch_j = None
 
     def path_positions(arc_idx: np.ndarray, j0: int, j1: int) -> np.ndarray:
-        """Contour positions of the arc between arc positions j0 and j1, after the shortest path on
-        the arc's sub-graph (positions whose pixel lies off the path, diagonal corners cut by a
-        sqrt(2) edge, belong to the same arc and are kept)."""
+        """Contour positions of the arc between arc positions j0 and j1: the shortest path (eq. 2)
+        between the two keypoints on the arc's sub-graph, with the positions whose pixel it
+        skips (diagonal corners cut by a sqrt(2) edge) kept. On a contour, a simple closed
+        curve, that path runs along the arc itself, so the arc's positions are taken directly
+        (``tests/test_features.py`` checks the equivalence with :func:`shortest_path` on
+        rendered silhouettes); running Dijkstra per segment cost ~20 ms per frame and view."""
         if j1 < j0:
             j0, j1 = j1, j0
-        sel = arc_idx[j0:j1 + 1]
-        if sel.size >= 2:
-            shortest_path(G, vert[sel[0]], vert[sel[-1]], allowed=vert[sel])
-        return sel
+        return arc_idx[j0:j1 + 1]
 
     # arcs per image side
     seg: dict[str, np.ndarray] = {}

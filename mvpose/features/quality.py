@@ -104,6 +104,12 @@ def legs_overlap(gt_parts: np.ndarray, gap_px: int = 1) -> bool:
     the top third of the legs, where the thighs always meet) or occlude each other (a leg split
     in several pieces by the other leg, or hidden)."""
     parts = np.asarray(gt_parts)
+    # the same test on the parts' bounding box (plus a margin wider than every window below:
+    # outside it the map is empty, as beyond the image border), not on the whole image
+    rows, cols = np.flatnonzero(parts.any(axis=1)), np.flatnonzero(parts.any(axis=0))
+    if rows.size:
+        m = 2 * gap_px + 4
+        parts = parts[max(0, rows[0] - m):rows[-1] + 1 + m, max(0, cols[0] - m):cols[-1] + 1 + m]
     left = np.isin(parts, [PART_ID["left_thigh"], PART_ID["left_shin"], PART_ID["left_foot"]])
     right = np.isin(parts, [PART_ID["right_thigh"], PART_ID["right_shin"], PART_ID["right_foot"]])
     if not left.any() or not right.any():

@@ -5,7 +5,7 @@ import pytest
 
 from mvpose.errors import InputError
 from mvpose.pipeline import RunOptions
-from mvpose.producer import Cropped, ProcessSource
+from mvpose.workers import Cropped, ProcessSource
 from mvpose.synth.sequence import SynthOptions
 
 

@@ -1,28 +1,34 @@
-"""The frame source and the prior-free feature extraction in a worker process.
+"""The two worker processes of a run: the frame source with the prior-free feature extraction,
+and the recorder.
 
-On two cores the pipeline has two halves of about equal cost: reading (or rendering) a frame,
-extracting its silhouettes and skin regions and encoding its images as JPEG; and relabelling,
-fitting and recording it. Threads cannot run the two halves side by side, because the fit is
-many small numpy calls that hold the interpreter lock; so :class:`ProcessSource` runs the first
-half in a child process (started with ``spawn``: no fork of a threaded process) and hands each
-frame over through a bounded queue. The main process then owns one core for the fit.
+On two cores a run has three parts: reading (or rendering) a frame, extracting its silhouettes
+and skin regions and encoding its images as JPEG (about half of the work); relabelling and
+fitting it (most of the rest); and logging it to Rerun. Threads cannot run them side by side,
+because the fit is many small numpy calls that hold the interpreter lock, and the recorder's
+Python side competes for the same lock. So :class:`ProcessSource` runs the first part in a child
+process and hands each frame over through a bounded queue, :class:`RemoteRecorder` runs the
+:class:`mvpose.record.Recorder` in another, and the main process keeps the fit. Both children
+are started with ``spawn`` (no fork of a threaded process).
 
-What crosses the process boundary per frame is small: the full-frame masks of the features are
-cropped to their bounding boxes (:class:`Cropped`; rebuilt exactly on arrival), the images are
-JPEG bytes (or nothing, when nothing is recorded), and the ground-truth maps stay in the child,
-which measures the prior-free quality figures there (``Frame.pre_quality``). The results are
-bit-identical to the single-process paths (``tests/test_pipeline.py``).
+What crosses a process boundary per frame is small: the full-frame masks of the features are
+cropped to their bounding boxes (:class:`Cropped`, rebuilt exactly on arrival), the images are
+JPEG bytes (or nothing, when nothing is recorded), and the ground-truth maps stay in the feature
+process, which measures the prior-free quality figures there (``Frame.pre_quality``). Results
+and recordings are identical to the single-process paths (``tests/test_pipeline.py``).
 
-The child ignores Ctrl-C (the terminal sends it to the whole process group): the main process
-stops it. Errors opening the source (a missing file, a bad calibration) come back as the same
-:class:`mvpose.errors.InputError`, with its one-line message.
+The children ignore Ctrl-C (the terminal sends it to the whole process group): the main process
+stops them, and an interrupted run still ends with a valid recording. Errors opening the source
+(a missing file, a bad calibration) come back as the same :class:`mvpose.errors.InputError`,
+with its one-line message.
 """
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import pickle
 import queue
 import signal
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
@@ -82,10 +88,12 @@ def _full(a):
     return a.full() if isinstance(a, Cropped) else a
 
 
-def pack_view(vf):
-    """A ViewFeatures with its full-frame masks (silhouette, skin, skin likelihood) cropped."""
+def pack_view(vf, likelihood: bool = True):
+    """A ViewFeatures with its full-frame masks (silhouette, skin, skin likelihood) cropped;
+    ``likelihood=False`` leaves the likelihood out (an empty array: the recorder does not log it)."""
     sil = replace(vf.silhouette, mask=Cropped.of(vf.silhouette.mask))
-    skin = replace(vf.skin, mask=Cropped.of(vf.skin.mask), likelihood=Cropped.of(vf.skin.likelihood))
+    lk = Cropped.of(vf.skin.likelihood) if likelihood else np.zeros((0, 0), np.float32)
+    skin = replace(vf.skin, mask=Cropped.of(vf.skin.mask), likelihood=lk)
     return replace(vf, silhouette=sil, skin=skin)
 
 
@@ -273,5 +281,136 @@ class ProcessSource:
         if self._proc.is_alive():
             self._proc.terminate()
         self._proc.join(timeout=5)
+        self._q.close()
+        self._q.cancel_join_thread()
+
+
+# ------------------------------------------------------------------------------------------
+# The recorder in a child process
+# ------------------------------------------------------------------------------------------
+def _recorder_child(rig, kwargs: dict, q, results) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides when to stop
+    # terminated (the main process died): exit through atexit, which removes the temporary file
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
+    rec = None
+    cpu = 0.0
+    try:
+        from .record import Recorder
+
+        rec = Recorder(rig, **kwargs)
+        results.put(("ready", None))
+        while True:
+            name, args, kw = q.get()
+            t0 = time.process_time()  # this process does nothing else: its rerun threads count too
+            if name == "log_frame" and kw.get("features"):
+                kw["features"] = {c: (unpack_view(v) if v is not None else None) for c, v in kw["features"].items()}
+            if name == "sync":
+                results.put(("sync", cpu))
+                continue
+            getattr(rec, name)(*args, **kw)
+            cpu += time.process_time() - t0
+            if name in ("close", "abort"):
+                results.put(("done", cpu))
+                return
+    except BaseException as e:  # noqa: BLE001 - handed to the main process
+        with contextlib.suppress(Exception):
+            if rec is not None:
+                rec.abort(keep=False)
+        results.put(("error", _portable(e)))
+
+
+class RemoteRecorder:
+    """:class:`mvpose.record.Recorder` (same arguments) in a child process.
+
+    The logging calls (``log_setup``, ``log_frame``, ``log_summary``) are queued and return at
+    once (at most ``depth`` wait); :meth:`sync` waits until the child has logged everything
+    queued and returns the CPU seconds it has spent logging; :meth:`close` and :meth:`abort`
+    wait for the file to be finished (and renamed onto its target) and raise what went wrong
+    in the child.
+    """
+
+    enabled = True
+
+    def __init__(self, rig, *, depth: int = 3, **kwargs):
+        ctx = mp.get_context("spawn")
+        self._q = ctx.Queue(maxsize=max(1, depth))
+        self._results = ctx.Queue()
+        self._proc = ctx.Process(target=_recorder_child, args=(rig, kwargs, self._q, self._results),
+                                 name="mvpose-record", daemon=True)
+        self._proc.start()
+        self._finished = False
+        self.cpu_seconds = 0.0
+        try:
+            self._expect("ready")
+        except BaseException:
+            self._kill()
+            raise
+
+    def _expect(self, kind: str):
+        while True:
+            try:
+                got, value = self._results.get(timeout=0.5)
+            except queue.Empty:
+                if not self._proc.is_alive():
+                    raise MvposeError(f"the recorder process died (exit code {self._proc.exitcode})") from None
+                continue
+            if got == "error":
+                self._finished = True
+                self._proc.join(timeout=5)
+                raise value
+            if got == kind:
+                return value
+
+    def _send(self, name: str, *args, **kw) -> None:
+        if self._finished:
+            raise MvposeError("the recorder is closed")
+        while True:
+            try:
+                self._q.put((name, args, kw), timeout=0.5)
+                return
+            except queue.Full:
+                if not self._proc.is_alive():
+                    self._expect("never")  # raises the child's error, or that it died
+
+    def log_setup(self, *args, **kw) -> None:
+        self._send("log_setup", *args, **kw)
+
+    def log_frame(self, frame: int, images=None, features=None, **kw) -> None:
+        if features:
+            features = {c: (pack_view(v, likelihood=False) if v is not None else None) for c, v in features.items()}
+        self._send("log_frame", frame, images, features=features, **kw)
+
+    def log_summary(self, *args, **kw) -> None:
+        self._send("log_summary", *args, **kw)
+
+    def sync(self) -> float:
+        """Wait until everything queued is logged; the child's logging CPU seconds so far."""
+        self._send("sync")
+        self.cpu_seconds = float(self._expect("sync"))
+        return self.cpu_seconds
+
+    def _end(self, name: str, *args) -> None:
+        if self._finished:
+            return
+        try:
+            self._send(name, *args)
+            self.cpu_seconds = float(self._expect("done"))
+        finally:
+            self._finished = True
+            self._proc.join(timeout=30)
+            self._kill()
+
+    def close(self) -> None:
+        """Flush; with ``save``, the finished file is renamed onto the target."""
+        self._end("close")
+
+    def abort(self, keep: bool = True) -> None:
+        """As :meth:`mvpose.record.Recorder.abort`."""
+        self._end("abort", keep)
+
+    def _kill(self) -> None:
+        if self._proc.is_alive():
+            self._proc.terminate()  # its SIGTERM handler removes the temporary file
+            self._proc.join(timeout=5)
         self._q.close()
         self._q.cancel_join_thread()

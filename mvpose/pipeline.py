@@ -418,18 +418,26 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     t_start = time.perf_counter()
     in_child = options.parallel and options.feature_process and workers.available()
     recorded = options.save is not None or options.connect is not None or options.spawn
-    if in_child:  # reading and prior-free features in a child process (see mvpose.workers)
-        source = workers.ProcessSource(options, threads=options.threads,
-                                        image_mode=("raw" if options.raw_images else "jpeg") if recorded else "none")
-    else:
-        source = open_source(options)
+    # the recorder in a child process too when the features are (see mvpose.workers); started
+    # first, so that it imports rerun while the source opens
+    remote = workers.RemoteRecorder() if in_child and recorded else None
+    try:
+        if in_child:  # reading and prior-free features in a child process
+            source = workers.ProcessSource(options, threads=options.threads,
+                                            image_mode=("raw" if options.raw_images else "jpeg") if recorded else "none")
+        else:
+            source = open_source(options)
+    except BaseException:
+        if remote is not None:
+            remote.discard()
+        raise
     rig = source.rig
     fit_config = FitConfig.named(options.objective)
-    try:  # the recorder in a child process too when the features are (see mvpose.workers)
-        recorder = (workers.RemoteRecorder if in_child and recorded else Recorder)(
-            rig, save=options.save, connect=options.connect, spawn=options.spawn, raw_images=options.raw_images,
-            recording_id=options.recording_id, description_md=_description(source, options),
-            log_search=options.log_search)
+    try:
+        kw = dict(save=options.save, connect=options.connect, spawn=options.spawn, raw_images=options.raw_images,
+                  recording_id=options.recording_id, description_md=_description(source, options),
+                  log_search=options.log_search)
+        recorder = remote.open(rig, **kw) if remote is not None else Recorder(rig, **kw)
     except BaseException:
         source.close()
         raise

@@ -84,6 +84,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
+from .errors import InputError
 from .io.images import JPEG_QUALITY, JpegImage, encode_jpeg
 from .parts import LIMB_COLORS, LIMBS, PARTS, part_color
 from .skeleton import BONE_JOINT_PAIRS, BONES, JOINT_INDEX, JOINTS, STAGES, Skeleton
@@ -468,8 +469,11 @@ class Recorder:
         self.blueprint = default_blueprint(rig)
         sinks: list[Any] = []
         if self.target is not None:
-            self.target.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{self.target.name}.", suffix=".tmp", dir=self.target.parent)
+            try:
+                self.target.parent.mkdir(parents=True, exist_ok=True)
+                fd, tmp = tempfile.mkstemp(prefix=f".{self.target.name}.", suffix=".tmp", dir=self.target.parent)
+            except OSError as e:
+                raise InputError(f"{self.target}: cannot write the recording there ({e.strerror or e})") from None
             os.close(fd)
             self._tmp = Path(tmp)
             atexit.register(self._cleanup_tmp)

@@ -288,16 +288,19 @@ class ProcessSource:
 # ------------------------------------------------------------------------------------------
 # The recorder in a child process
 # ------------------------------------------------------------------------------------------
-def _recorder_child(rig, kwargs: dict, q, results) -> None:
+def _recorder_child(q, results) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides when to stop
     # terminated (the main process died): exit through atexit, which removes the temporary file
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
     rec = None
     cpu = 0.0
     try:
-        from .record import Recorder
+        from .record import Recorder  # rerun is imported while the main process opens the source
 
-        rec = Recorder(rig, **kwargs)
+        name, args, kwargs = q.get()
+        if name != "open":
+            return
+        rec = Recorder(*args, **kwargs)
         results.put(("ready", None))
         while True:
             name, args, kw = q.get()
@@ -320,7 +323,8 @@ def _recorder_child(rig, kwargs: dict, q, results) -> None:
 
 
 class RemoteRecorder:
-    """:class:`mvpose.record.Recorder` (same arguments) in a child process.
+    """:class:`mvpose.record.Recorder` in a child process: started first (it imports rerun
+    meanwhile), then :meth:`open` with the Recorder's arguments.
 
     The logging calls (``log_setup``, ``log_frame``, ``log_summary``) are queued and return at
     once (at most ``depth`` wait); :meth:`sync` waits until the child has logged everything
@@ -331,20 +335,41 @@ class RemoteRecorder:
 
     enabled = True
 
-    def __init__(self, rig, *, depth: int = 3, **kwargs):
+    def __init__(self, *, depth: int = 3):
         ctx = mp.get_context("spawn")
         self._q = ctx.Queue(maxsize=max(1, depth))
         self._results = ctx.Queue()
-        self._proc = ctx.Process(target=_recorder_child, args=(rig, kwargs, self._q, self._results),
+        self._proc = ctx.Process(target=_recorder_child, args=(self._q, self._results),
                                  name="mvpose-record", daemon=True)
         self._proc.start()
         self._finished = False
         self.cpu_seconds = 0.0
+
+    def open(self, rig, **kwargs) -> "RemoteRecorder":
+        """Create the child's Recorder (``Recorder(rig, **kwargs)``); returns self at once (the
+        child may still be importing rerun): an error surfaces at the next call."""
         try:
-            self._expect("ready")
+            self._send("open", rig, **kwargs)
         except BaseException:
-            self._kill()
+            self.discard()
             raise
+        return self
+
+    def _check(self) -> None:
+        """Raise the child's error if it has reported one (without waiting)."""
+        while True:
+            try:
+                got, value = self._results.get_nowait()
+            except queue.Empty:
+                return
+            if got == "error":
+                self._fail()
+                raise value
+
+    def discard(self) -> None:
+        """Stop the child without a recording (before :meth:`open`, or after a failure)."""
+        self._finished = True
+        self._kill()
 
     def _expect(self, kind: str):
         while True:
@@ -355,8 +380,7 @@ class RemoteRecorder:
                     raise MvposeError(f"the recorder process died (exit code {self._proc.exitcode})") from None
                 continue
             if got == "error":
-                self._finished = True
-                self._proc.join(timeout=5)
+                self._fail()
                 raise value
             if got == kind:
                 return value
@@ -364,6 +388,7 @@ class RemoteRecorder:
     def _send(self, name: str, *args, **kw) -> None:
         if self._finished:
             raise MvposeError("the recorder is closed")
+        self._check()
         while True:
             try:
                 self._q.put((name, args, kw), timeout=0.5)
@@ -389,8 +414,16 @@ class RemoteRecorder:
         self.cpu_seconds = float(self._expect("sync"))
         return self.cpu_seconds
 
+    def _fail(self) -> None:
+        """The child reported an error and ends: release it and the queue (whose feeder thread
+        would otherwise wait at exit for a reader that is gone)."""
+        self._finished = True
+        self._proc.join(timeout=5)
+        self._kill()
+
     def _end(self, name: str, *args) -> None:
         if self._finished:
+            self._kill()
             return
         try:
             self._send(name, *args)

@@ -51,3 +51,23 @@ def test_close_stops_the_child_mid_sequence():
     assert fr.gt_maps is None and set(fr.pre_quality) == {"cam3", "cam5"}
     src.close()
     assert not src._proc.is_alive()
+
+
+def test_unwritable_recording_fails_cleanly_and_exits(tmp_path):
+    """The recorder process reports the error; the run ends with it, promptly (no process or
+    queue thread left waiting at exit)."""
+    import subprocess
+    import sys
+
+    (tmp_path / "file").write_text("not a folder")
+    code = ("from mvpose.pipeline import RunOptions, run\n"
+            "from mvpose.synth.sequence import SynthOptions\n"
+            "from mvpose.errors import MvposeError\n"
+            "import multiprocessing as mp, sys\n"
+            "if __name__ == '__main__':\n"
+            "    o = SynthOptions(frames=(20, 23, 1), cameras=8, size=(320, 180), select=('cam3', 'cam5'), seed=3)\n"
+            f"    try: run(RunOptions(synth=o, save={str(tmp_path / 'file' / 'x.rrd')!r}))\n"
+            "    except MvposeError as e: print('ERR', e); print('children', len(mp.active_children())); sys.exit(3)\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 3, p.stderr[-2000:]
+    assert "cannot write the recording there" in p.stdout and "children 0" in p.stdout

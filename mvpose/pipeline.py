@@ -264,12 +264,13 @@ def prior_free_quality(vf, gt: dict[str, np.ndarray]) -> dict:
     from .features import quality as q
 
     out: dict = {}
-    sil = gt.get("silhouettes")
+    sil, skin = gt.get("silhouettes"), gt.get("skin")
+    # the counts on the box of every mask involved (outside it they are all empty)
+    box = _union_box([m for m in (vf.silhouette.mask, vf.skin.mask, sil, skin) if m is not None])
     if sil is not None:
-        out["iou"] = q.silhouette_iou(vf.silhouette.mask, sil > 0)
-    skin = gt.get("skin")
+        out["iou"] = q.silhouette_iou(vf.silhouette.mask[box], sil[box] > 0)
     if skin is not None:
-        c = q.skin_precision_recall(vf.skin.mask, skin > 0)
+        c = q.skin_precision_recall(vf.skin.mask[box], skin[box] > 0)
         out["skin"] = {k: c[k] for k in ("tp", "fp", "fn")}
     parts = gt.get("parts")
     if parts is not None:
@@ -278,6 +279,19 @@ def prior_free_quality(vf, gt: dict[str, np.ndarray]) -> dict:
         out["contour_gt"] = q.contour_gt_labels(pts, parts) if pts.size else np.zeros(0, np.uint8)
         out["legs_overlap"] = bool(q.legs_overlap(parts))
     return out
+
+
+def _union_box(masks) -> tuple[slice, slice]:
+    """The bounding box (slices) of the non-zero pixels of same-shaped 2D masks."""
+    rows = np.zeros(masks[0].shape[0], bool)
+    cols = np.zeros(masks[0].shape[1], bool)
+    for m in masks:
+        rows |= m.any(axis=1)
+        cols |= m.any(axis=0)
+    r, c = np.flatnonzero(rows), np.flatnonzero(cols)
+    if r.size == 0:
+        return slice(0, 0), slice(0, 0)
+    return slice(r[0], r[-1] + 1), slice(c[0], c[-1] + 1)
 
 
 def _frame_quality(fr, rig) -> dict | None:

@@ -66,14 +66,23 @@ def foreground_plate(img: np.ndarray, plate: np.ndarray, *, plate_chroma: float 
     """Raw foreground (bool) against a background plate (both RGB, same size); ``terms``: the
     plate's cached (B, |B|^2) from :func:`_plate_terms`."""
     I = img.astype(np.float32)
+    one = np.ones((1, 3), np.float32)
     if terms is not None:
         B, bb = terms
     else:
         B = plate.astype(np.float32) + 1.0
-        bb = cv2.transform(B * B, np.ones((1, 3), np.float32))
-    a = cv2.transform(I * B, np.ones((1, 3), np.float32)) / bb
-    diff = I - a[..., None] * B
-    cd = np.sqrt(cv2.transform(diff * diff, np.ones((1, 3), np.float32)) / bb)
+        bb = cv2.transform(B * B, one)
+    # a = I.B / |B|^2 (brightness ratio), cd = |I - a B| / |B| (chroma distance); computed in
+    # one reused buffer (the temporaries of the plain expressions doubled the time)
+    t = I * B
+    a = cv2.transform(t, one)
+    a /= bb
+    np.multiply(a[..., None], B, out=t)
+    np.subtract(I, t, out=t)
+    np.multiply(t, t, out=t)
+    cd = cv2.transform(t, one)
+    cd /= bb
+    np.sqrt(cd, out=cd)
     return (cd > plate_chroma) | (a < plate_dark) | (a > plate_bright)
 
 
@@ -151,7 +160,7 @@ def clean(fg: np.ndarray, *, open_px: int = 3, close_px: int = 3, max_hole_fract
         for i in cand:
             if i in touched:
                 keep[i] = True
-    m = keep[lab].astype(np.uint8)
+    m = keep.astype(np.uint8)[lab]
     # fill small holes (background components not touching the border)
     inv = (1 - m).astype(np.uint8)
     n2, lab2, st2, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
@@ -214,7 +223,7 @@ def _refine_full(img, background, m, *, small, **kw) -> np.ndarray:
     Hf, Wf = img.shape[:2]
     hs, ws = m.shape
     up = cv2.resize(m * 255, (Wf, Hf), interpolation=cv2.INTER_LINEAR) > 127
-    ys, xs = np.nonzero(m)
+    ys, xs = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))  # the box's rows and columns
     r = int(np.ceil(3 * Wf / ws))
     y0, y1 = max(0, int(ys.min() * Hf / hs) - 2 * r), min(Hf, int((ys.max() + 1) * Hf / hs) + 2 * r)
     x0, x1 = max(0, int(xs.min() * Wf / ws) - 2 * r), min(Wf, int((xs.max() + 1) * Wf / ws) + 2 * r)

@@ -216,9 +216,11 @@ class DistanceMaps:
             return uv, z
         H = X[None] @ self.A + self.b[:, None, :]
         w = H[..., 2:3]
+        if w.min() > 1e-9:  # (NaN: the comparison fails, the general path below)
+            return H[..., :2] / w, z
         with np.errstate(divide="ignore", invalid="ignore"):
             uv = H[..., :2] / w
-        uv[w[..., 0] <= 1e-9] = np.nan
+        uv[~(w[..., 0] > 1e-9)] = np.nan
         return uv, z
 
     def table(self, view: np.ndarray, channels) -> tuple:
@@ -248,11 +250,13 @@ class DistanceMaps:
         off = iy * Wm + ix
         flat = self.maps.reshape(-1)
         gx1 = 1 - fx
+        take = flat.take
         out = []
         for b in bases:
             i = b + off
-            a = flat[i] * gx1 + flat[i + 1] * fx
-            c = flat[i + Wm] * gx1 + flat[i + Wm + 1] * fx
+            a = take(i) * gx1 + take(i + 1) * fx
+            i += Wm
+            c = take(i) * gx1 + take(i + 1) * fx
             out.append(a + (c - a) * fy + extra)
         return out
 
@@ -941,7 +945,7 @@ def _seg_dist_v(Q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     aqy = Q[:, :, 1:2] - a[:, None, :, 1]
     abx = ab[:, None, :, 0]
     aby = ab[:, None, :, 1]
-    t = np.clip((aqx * abx + aqy * aby) / den, 0.0, 1.0)
+    t = np.minimum(np.maximum((aqx * abx + aqy * aby) / den, 0.0), 1.0)  # np.clip, with less overhead
     return np.hypot(aqx - t * abx, aqy - t * aby)
 
 

@@ -122,6 +122,41 @@ def test_arc_positions_are_the_shortest_paths_on_rendered_contours():
     assert checked > 40
 
 
+def test_clean_fills_holes_as_on_the_whole_image():
+    """clean() looks for holes in the mask's box only; on random blobs, with holes and blobs
+    at the image border, it fills exactly what the whole-image search fills."""
+    def reference(m, frac):  # the whole-image hole filling
+        inv = (1 - m).astype(np.uint8)
+        n2, lab2, st2, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
+        if n2 > 2:
+            H, W = m.shape
+            x, y, w, h, a = st2.T
+            inner = (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (a <= frac * m.sum())
+            inner[0] = False
+            m = m.copy()
+            m[inner[lab2]] = 1
+        return m
+
+    rng = np.random.default_rng(0)
+    filled = 0
+    for _ in range(150):
+        H, W = (int(v) for v in rng.integers(20, 100, 2))
+        m = np.zeros((H, W), np.uint8)
+        for _ in range(int(rng.integers(1, 5))):
+            cv2.circle(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), int(rng.integers(3, 30)), 1, -1)
+        for _ in range(int(rng.integers(0, 8))):
+            cv2.circle(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), int(rng.integers(1, 4)), 0, -1)
+        for frac in (0.004, 1.0):
+            # no opening / closing / re-attachment: the hole filling alone, after the biggest blob
+            out = S.clean(m, open_px=1, close_px=1, max_hole_fraction=frac, reattach_gap=0)
+            n, lab, st, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+            big = (lab == 1 + int(np.argmax(st[1:, 4]))).astype(np.uint8)
+            ref = reference(big, frac)
+            assert np.array_equal(out, ref)
+            filled += int(ref.sum() > big.sum())
+    assert filled > 20  # holes were there to fill
+
+
 def test_degenerate_inputs():
     img = np.zeros((120, 160, 3), np.uint8)
     img[:] = BLUE

@@ -161,17 +161,23 @@ def clean(fg: np.ndarray, *, open_px: int = 3, close_px: int = 3, max_hole_fract
             if i in touched:
                 keep[i] = True
     m = keep.astype(np.uint8)[lab]
-    # fill small holes (background components not touching the border)
-    inv = (1 - m).astype(np.uint8)
+    # fill small holes (background components not touching the border), looked for in the
+    # mask's box plus a 1-pixel ring: the ring belongs to the outside background, so a region
+    # touching the box's edge is open to the image border, as in the whole image
+    H, W = m.shape
+    rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+    y0, y1 = max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, H)
+    x0, x1 = max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, W)
+    sub = m[y0:y1, x0:x1]  # a view: filling it fills m
+    inv = (1 - sub).astype(np.uint8)
     n2, lab2, st2, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
     if n2 > 2:
         area = int(m.sum())
-        H, W = m.shape
+        hs, ws = sub.shape
         x, y, w, h, a = st2[:, 0], st2[:, 1], st2[:, 2], st2[:, 3], st2[:, 4]
-        inner = (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (a <= max_hole_fraction * area)
+        inner = (x > 0) & (y > 0) & (x + w < ws) & (y + h < hs) & (a <= max_hole_fraction * area)
         inner[0] = False  # label 0 of the inverted mask is the person
-        fill = inner[lab2]
-        m[fill] = 1
+        sub[inner[lab2]] = 1
     return m
 
 

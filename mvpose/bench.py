@@ -1,9 +1,12 @@
 """``mvpose bench``: per-stage speed, peak memory and accuracy over a sweep of synthetic sequences.
 
 Each configuration is rendered to disk first (not timed), then run from disk in a fresh
-process exactly as ``mvpose run --data DIR`` would, so that peak memory (the child's maximum
-resident set size) and timings belong to that configuration alone. The sweep covers cameras
-(3, 4, 8), resolution (960x540, 1920x1080) and sequence length (50, 200 frames).
+process exactly as ``mvpose run --data DIR`` would, so that peak memory and timings belong to
+that configuration alone. Peak memory is that of the whole process tree (the run and its
+feature and recorder processes, sampled every 50 ms). The sweep covers cameras (3, 4, 8),
+resolution (960x540, 1920x1080) and sequence length (50, 200 frames); the first configuration
+is also run on the unoptimised path (``parallel=False``: one thread, no worker processes), to
+show that the optimisations leave the result alone.
 """
 from __future__ import annotations
 
@@ -43,16 +46,55 @@ def sweep(quick: bool = False) -> list[BenchConfig]:
 
 
 _CHILD = r"""
-import json, resource, sys, time
+import json, os, sys, threading, time
 from pathlib import Path
 from mvpose.pipeline import RunOptions, run
+from mvpose.bench import tree_rss_mb
 data, out, reference = sys.argv[1], Path(sys.argv[2]), sys.argv[3] == "1"
+peak, done = [0.0], threading.Event()
+def sample():
+    while not done.wait(0.05):
+        peak[0] = max(peak[0], tree_rss_mb(os.getpid()))
+threading.Thread(target=sample, daemon=True).start()
 t0 = time.perf_counter()
-s = run(RunOptions(data=Path(data), save=out / "bench.rrd", summary=out / "summary.json"))
+opts = RunOptions(data=Path(data), save=out / "bench.rrd", summary=out / "summary.json")
+if reference:
+    opts = RunOptions(data=Path(data), save=out / "reference.rrd", parallel=False, threads=1)
+s = run(opts)
 s["wall_seconds"] = time.perf_counter() - t0
-s["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+done.set()
+s["peak_rss_mb"] = max(peak[0], tree_rss_mb(os.getpid()))
 print(json.dumps(s))
 """
+
+
+def tree_rss_mb(pid: int) -> float:
+    """Resident memory (MB) of a process and all its descendants, from /proc (0 elsewhere)."""
+    try:
+        kids: dict[int, list[int]] = {}
+        for d in os.listdir("/proc"):
+            if d.isdigit():
+                try:
+                    with open(f"/proc/{d}/stat") as f:
+                        ppid = int(f.read().rsplit(")", 1)[1].split()[1])
+                except (OSError, ValueError, IndexError):
+                    continue
+                kids.setdefault(ppid, []).append(int(d))
+        total, todo = 0, [pid]
+        while todo:
+            p = todo.pop()
+            todo.extend(kids.get(p, []))
+            try:
+                with open(f"/proc/{p}/status") as f:
+                    for line in f:
+                        if line.startswith("VmRSS:"):
+                            total += int(line.split()[1])
+                            break
+            except OSError:
+                continue
+        return total / 1024.0
+    except OSError:
+        return 0.0
 
 
 def _synth(cfg: BenchConfig, folder: Path) -> None:
@@ -72,16 +114,16 @@ def _synth(cfg: BenchConfig, folder: Path) -> None:
     write_sequence(SyntheticSequence(SynthOptions(**kw)), folder)
 
 
-def run_config(cfg: BenchConfig, workdir: Path) -> dict:
+def run_config(cfg: BenchConfig, workdir: Path, reference: bool = False) -> dict:
+    """One configuration's row (``reference``: also run it on the unoptimised path)."""
     seq = workdir / cfg.name
     if not (seq / "calibration.toml").is_file():
         _synth(cfg, seq)
     out = workdir / (cfg.name + "_out")
     out.mkdir(exist_ok=True)
-    p = subprocess.run([sys.executable, "-c", _CHILD, str(seq), str(out), "0"], capture_output=True, text=True)
-    if p.returncode != 0:
-        return {"config": cfg.name, "error": (p.stderr.strip().splitlines() or ["?"])[-1]}
-    s = json.loads(p.stdout.strip().splitlines()[-1])
+    s = _run_child(seq, out, reference=False)
+    if "error" in s:
+        return {"config": cfg.name, "error": s["error"]}
     spf = s["seconds_per_frame"]
     row = {
         "config": cfg.name, "cameras": cfg.cameras, "size": f"{cfg.size[0]}x{cfg.size[1]}", "frames": s["frames"],
@@ -93,25 +135,57 @@ def run_config(cfg: BenchConfig, workdir: Path) -> dict:
         "speedup_vs_paper": round(PAPER_SECONDS_PER_FRAME / spf["total"], 1) if spf.get("total") else None,
         "failed_frames": len(s["failed_frames"]),
     }
+    if reference:
+        r = _run_child(seq, out, reference=True)
+        row["unoptimised"] = ({"error": r["error"]} if "error" in r else
+                              {"ms_per_frame_total": round(r["seconds_per_frame"]["total"] * 1000, 1),
+                               "error_mm_mean": r["error_mm"]["mean"],
+                               "mean_error_difference_mm": round(abs(r["error_mm"]["mean"] - s["error_mm"]["mean"]), 3)})
     return row
 
 
+def _run_child(seq: Path, out: Path, reference: bool) -> dict:
+    p = subprocess.run([sys.executable, "-c", _CHILD, str(seq), str(out), "1" if reference else "0"],
+                       capture_output=True, text=True)
+    if p.returncode != 0:
+        return {"error": (p.stderr.strip().splitlines() or ["?"])[-1]}
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+STAGES = ["read", "features", "init", "fit", "record", "total"]
+FIT_STAGES = ["torso", "head", "left_arm", "right_arm", "left_leg", "right_leg"]
+
+
 def markdown(rows: list[dict]) -> str:
-    stages = ["read", "features", "init", "fit", "record", "total"]
-    head = "| config | frames | " + " | ".join(f"{s} ms" for s in stages) + " | features ms/view | peak MB | mean error mm | x paper speed |"
-    lines = [head, "|" + "---|" * (len(stages) + 6)]
+    """The sweep as Markdown: the stages (CPU ms per frame of the threads and processes doing
+    them; they overlap, so ``total``, the wall clock, is less than their sum), the fitting
+    stages within ``fit``, memory and accuracy, with the paper's figures beside ours."""
+    head = ("| config | frames | " + " | ".join(f"{s} ms" for s in STAGES) + " | features ms/view | "
+            + " | ".join(f"fit: {s}" for s in FIT_STAGES) + " | peak MB | mean error mm | x paper speed |")
+    lines = [head, "|" + "---|" * (len(STAGES) + len(FIT_STAGES) + 6)]
     for r in rows:
         if "error" in r:
             lines.append(f"| {r['config']} | failed: {r['error']} |")
             continue
-        ms = r["ms_per_frame"]
-        lines.append(f"| {r['config']} | {r['frames']} | " + " | ".join(str(ms.get(s, "")) for s in stages)
-                     + f" | {r['features_ms_per_view']} | {r['peak_rss_mb']} | {r['error_mm_mean']} | {r['speedup_vs_paper']} |")
-    lines.append(f"| paper (3 cameras, 1920x1080) | 50 | | | | | | {PAPER_SECONDS_PER_FRAME * 1000:.0f} | | | {PAPER_MEAN_ERROR_MM} | 1 |")
+        ms, det = r["ms_per_frame"], r.get("ms_per_frame_detail", {})
+        lines.append(f"| {r['config']} | {r['frames']} | " + " | ".join(str(ms.get(s, "")) for s in STAGES)
+                     + f" | {r['features_ms_per_view']} | " + " | ".join(str(det.get(f"fit.{s}", "")) for s in FIT_STAGES)
+                     + f" | {r['peak_rss_mb']} | {r['error_mm_mean']} | {r['speedup_vs_paper']} |")
+    cells = [""] * (len(STAGES) - 1) + [f"{PAPER_SECONDS_PER_FRAME * 1000:.0f}"] + [""] * (1 + len(FIT_STAGES) + 1)
+    lines.append("| paper (3 cameras, 1920x1080) | 50 | " + " | ".join(cells) + f" | {PAPER_MEAN_ERROR_MM} | 1 |")
+    for r in rows:
+        u = r.get("unoptimised")
+        if u and "error" not in u:
+            lines.append(f"\n{r['config']} on the unoptimised path (one thread, no worker processes): "
+                         f"{u['ms_per_frame_total']} ms per frame, mean error {u['error_mm_mean']} mm "
+                         f"(difference {u['mean_error_difference_mm']} mm).")
     return "\n".join(lines) + "\n"
 
 
-def run_bench(out: Path, configs: list[BenchConfig], workdir: Path | None = None, progress=None) -> list[dict]:
+def run_bench(out: Path, configs: list[BenchConfig], workdir: Path | None = None, progress=None,
+              reference: bool = True) -> list[dict]:
+    """Run the configurations, write bench.json and bench.md to ``out``; ``reference``: also
+    run the first configuration on the unoptimised path."""
     from .io.atomic import write_text
 
     rows = []
@@ -122,7 +196,7 @@ def run_bench(out: Path, configs: list[BenchConfig], workdir: Path | None = None
     workdir.mkdir(parents=True, exist_ok=True)
     try:
         for i, cfg in enumerate(configs):
-            rows.append(run_config(cfg, workdir))
+            rows.append(run_config(cfg, workdir, reference=reference and i == 0))
             if progress:
                 progress(i + 1, len(configs))
     finally:

@@ -330,6 +330,8 @@ def bench(
     quick: bool = typer.Option(False, "--quick", help="One small configuration (a smoke test)."),
     workdir: Optional[Path] = typer.Option(None, "--workdir", help="Keep the rendered sequences here (default: a temporary folder)."),
     only: Optional[str] = typer.Option(None, "--only", help="Run only the configurations whose names contain this text."),
+    reference: bool = typer.Option(True, "--reference/--no-reference",
+                                   help="Also run the first configuration on the unoptimised path (one thread, no worker processes)."),
 ):
     """Sweep cameras, resolution and length on synthetic sequences: per-stage ms/frame, memory, accuracy."""
     from .bench import markdown, run_bench, sweep
@@ -339,7 +341,7 @@ def bench(
         _fail(f"no configuration matches {only!r}")
     update, prog = _progress("configurations")
     with prog:
-        rows = run_bench(out, cfgs, workdir, progress=update)
+        rows = run_bench(out, cfgs, workdir, progress=update, reference=reference)
     typer.echo(markdown(rows))
     typer.echo(f"wrote {out / 'bench.json'} and {out / 'bench.md'}")
 

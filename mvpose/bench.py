@@ -194,6 +194,7 @@ def run_bench(out: Path, configs: list[BenchConfig], workdir: Path | None = None
         tmp = tempfile.TemporaryDirectory(prefix="mvpose-bench-")
         workdir = Path(tmp.name)
     workdir.mkdir(parents=True, exist_ok=True)
+    before = reference_loop()
     try:
         for i, cfg in enumerate(configs):
             rows.append(run_config(cfg, workdir, reference=reference and i == 0))
@@ -203,7 +204,9 @@ def run_bench(out: Path, configs: list[BenchConfig], workdir: Path | None = None
         if tmp is not None:
             tmp.cleanup()
     out.mkdir(parents=True, exist_ok=True)
-    write_text(out / "bench.json", json.dumps({"machine": machine(), "rows": rows}, indent=2) + "\n")
+    m = machine()
+    m["reference_loop_s_before"] = before
+    write_text(out / "bench.json", json.dumps({"machine": m, "rows": rows}, indent=2) + "\n")
     write_text(out / "bench.md", markdown(rows))
     return rows
 
@@ -211,4 +214,18 @@ def run_bench(out: Path, configs: list[BenchConfig], workdir: Path | None = None
 def machine() -> dict:
     import platform
 
-    return {"python": platform.python_version(), "cpu_count": os.cpu_count(), "platform": platform.platform()}
+    return {"python": platform.python_version(), "cpu_count": os.cpu_count(), "platform": platform.platform(),
+            "reference_loop_s": reference_loop()}
+
+
+def reference_loop(n: int = 5_000_000) -> float:
+    """Seconds of a fixed pure-Python loop on one core: how fast this machine is right now.
+    A shared virtual machine's speed drifts (here by up to 1.5x within an hour); divide a
+    sweep's times by this figure to compare sweeps taken at different times."""
+    import time
+
+    t0 = time.perf_counter()
+    s = 0
+    for i in range(n):
+        s += i * i
+    return round(time.perf_counter() - t0, 3)

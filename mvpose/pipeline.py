@@ -1,10 +1,14 @@
 """Run one sequence through every stage, frame by frame, and hand the results to the recorder.
 
-One frame's way: images -> ``features.extract_view`` per camera (threads; OpenCV releases the
-GIL) -> ``fit.init.initialise`` in the first frame, the previous frame's pose later ->
-``fit.stages.fit_frame`` (six stages of Nelder-Mead) -> errors against ground truth when it
-exists -> ``record.Recorder.log_frame``. Frames are streamed: nothing but the current frame's
-images is held in memory. A frame that fails is logged as failed and the run goes on.
+One frame's way: images -> ``features.extract_view`` per camera (prior-free: silhouette, skin,
+a first labelling) -> ``features.relabel`` with the pose predicted from the previous frames ->
+``fit.init.initialise`` in the first frame, the prediction later -> ``fit.stages.fit_frame``
+(six stages of Nelder-Mead) -> errors against ground truth when it exists ->
+``record.Recorder.log_frame``. Reading and the prior-free extraction run ahead in a feature
+process and the recorder in another (:mod:`mvpose.workers`), so that the fit owns a core; with
+``feature_process=False`` they are threads of this process, with ``parallel=False`` everything
+runs in turn on one thread; the three give identical results. Frames are streamed: memory
+stays flat however long the sequence. A frame that fails is logged as failed and the run goes on.
 """
 from __future__ import annotations
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import os
 import pickle
 import queue
 import signal
@@ -157,16 +158,23 @@ def _encode_images(images: dict | None, mode: str, pool) -> tuple[dict | None, f
 # ------------------------------------------------------------------------------------------
 # The child
 # ------------------------------------------------------------------------------------------
+def _orphaned(parent: int) -> bool:
+    """Whether the main process is gone (killed without a chance to stop its children)."""
+    return os.getppid() != parent
+
+
 def _child(options, q, stop, image_mode: str, threads: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides when to stop
+    parent = os.getppid()
 
     def put(item) -> bool:
-        while not stop.is_set():
+        while not stop.is_set() and not _orphaned(parent):
             try:
                 q.put(item, timeout=0.1)
                 return True
             except queue.Full:
                 continue
+        q.cancel_join_thread()
         return False
 
     source = pool = None
@@ -294,16 +302,26 @@ def _recorder_child(q, results) -> None:
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
     rec = None
     cpu = 0.0
+    parent = os.getppid()
+
+    def get():
+        while True:
+            try:
+                return q.get(timeout=1.0)
+            except queue.Empty:
+                if _orphaned(parent):  # the main process was killed: exit, removing the temporary file
+                    raise SystemExit(1) from None
+
     try:
         from .record import Recorder  # rerun is imported while the main process opens the source
 
-        name, args, kwargs = q.get()
+        name, args, kwargs = get()
         if name != "open":
             return
         rec = Recorder(*args, **kwargs)
         results.put(("ready", None))
         while True:
-            name, args, kw = q.get()
+            name, args, kw = get()
             t0 = time.process_time()  # this process does nothing else: its rerun threads count too
             if name == "log_frame" and kw.get("features"):
                 kw["features"] = {c: (unpack_view(v) if v is not None else None) for c, v in kw["features"].items()}

@@ -235,7 +235,13 @@ class DistanceMaps:
 
     def lookup_table(self, tab: tuple, uv: np.ndarray) -> list[np.ndarray]:
         """:meth:`lookup` with the per-point constants of :meth:`table`."""
-        ox, oy, wl, hl, bases = tab
+        return self.gather(self.bilinear(tab, uv), tab[4])
+
+    def bilinear(self, tab: tuple, uv: np.ndarray) -> tuple:
+        """The per-point terms of a bilinear lookup at ``uv`` (P, 2) with the constants of
+        :meth:`table`: (flat offset, fx, fy, 1 - fx, distance outside the crop), each (P,).
+        Indexing them selects points: the lookups of a subset need no terms of their own."""
+        ox, oy, wl, hl, _ = tab
         s = self.scale
         Wm = self.maps.shape[3]
         gx = (uv[:, 0] - ox) * s
@@ -247,10 +253,13 @@ class DistanceMaps:
         iy = cy.astype(np.int64)
         fx = cx - ix
         fy = cy - iy
-        off = iy * Wm + ix
-        flat = self.maps.reshape(-1)
-        gx1 = 1 - fx
-        take = flat.take
+        return iy * Wm + ix, fx, fy, 1 - fx, extra
+
+    def gather(self, terms: tuple, bases) -> list[np.ndarray]:
+        """Bilinear values for :meth:`bilinear` terms, one (P,) array per channel base."""
+        off, fx, fy, gx1, extra = terms
+        Wm = self.maps.shape[3]
+        take = self.maps.reshape(-1).take
         out = []
         for b in bases:
             i = b + off
@@ -613,6 +622,7 @@ class StageObjective:
         self._in_i = np.tile(np.arange(nb * n), V)
         self._tab_sides = M.table(self._sv, (self._c1, self._c2)) if len(self._sv) else None
         self._tab_in = M.table(self._in_v, (0,))
+        self._side_k = self._sv * (nb * n) + self._si  # each side point's row among all sample points
         self._lim_k = np.array([k for k, _ in self.limit_idx], int)
         self._lim_lo = np.array([lh[0] for _, lh in self.limit_idx], float)
         self._lim_hi = np.array([lh[1] for _, lh in self.limit_idx], float)
@@ -657,25 +667,24 @@ class StageObjective:
             uv, z = M.project(np.concatenate(parts) if len(parts) > 1 else parts[0])
         if nb:
             ns = nb * n
-            if len(self._sv):
+            pin = uv[:, :ns].reshape(-1, 2)
+            if cfg.inside > 0 and len(self._sv) and math.isfinite(float(pin.sum())):
+                # the usual case, in one pass: the bilinear terms of every sample point serve
+                # the inside term and, selected, the side terms
+                terms = M.bilinear(self._tab_in, pin)
+                (din,) = M.gather(terms, self._tab_in[4])
+                d1, d2 = M.gather(tuple(t[self._side_k] for t in terms), self._tab_sides[4])
+                total += self._side_cost(d1, d2)
+                total += cfg.inside * float(din.sum())
+            elif len(self._sv):
                 pts = uv[self._sv, self._si]
                 if not math.isfinite(float(pts.sum())):
                     bad = ~np.all(np.isfinite(pts), axis=1)
                     total += 1e6 * n * float(np.any(bad.reshape(-1, n), axis=1).sum())
                     pts = np.where(bad[:, None], 0.0, pts)
                 d1, d2 = M.lookup_table(self._tab_sides, pts)
-                if not self._unit_w:
-                    d1 = self._w1 * d1
-                    d2 = self._w2 * d2
-                if cfg.pointwise:
-                    dd = np.abs(d1 - d2)
-                    if cfg.pointwise_cap > 0:
-                        dd = np.minimum(dd, cfg.pointwise_cap)
-                    total += float(dd.sum())
-                else:
-                    total += float(np.abs((d1 - d2).reshape(-1, n).sum(axis=1)).sum())
-            if cfg.inside > 0:
-                pin = uv[:, :ns].reshape(-1, 2)
+                total += self._side_cost(d1, d2)
+            if cfg.inside > 0 and not (len(self._sv) and math.isfinite(float(pin.sum()))):
                 if not math.isfinite(float(pin.sum())):
                     ok = np.all(np.isfinite(pin), axis=1)
                     total += cfg.inside * float(M.lookup(self._in_v[ok], pin[ok], (0,))[0].sum())
@@ -710,6 +719,19 @@ class StageObjective:
         if cfg.rest_weight > 0 and len(self._rest_k):
             total += cfg.rest_weight * n * float(np.sum((np.asarray(x, float)[self._rest_k] / self._rest_s) ** 2))
         return total
+
+    def _side_cost(self, d1: np.ndarray, d2: np.ndarray) -> float:
+        """Eq. 4 over the side points (pointwise and capped, or per bone and view)."""
+        cfg = self.config
+        if not self._unit_w:
+            d1 = self._w1 * d1
+            d2 = self._w2 * d2
+        if cfg.pointwise:
+            dd = np.abs(d1 - d2)
+            if cfg.pointwise_cap > 0:
+                dd = np.minimum(dd, cfg.pointwise_cap)
+            return float(dd.sum())
+        return float(np.abs((d1 - d2).reshape(-1, self.n).sum(axis=1)).sum())
 
     # -- kinematics -------------------------------------------------------------------------
     def params(self, x) -> np.ndarray:

@@ -429,7 +429,6 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     from .features.skin import load_default as load_skin_model
     from .fit.stages import FitConfig, predicted_joints_2d
     from .fit.track import Tracker
-    from .record import Recorder
 
     if options.objective not in FitConfig.NAMED:
         raise InputError(f"unknown objective {options.objective!r}; choose one of {', '.join(FitConfig.NAMED)}")
@@ -455,7 +454,12 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
         kw = dict(save=options.save, connect=options.connect, spawn=options.spawn, raw_images=options.raw_images,
                   recording_id=options.recording_id, description_md=_description(source, options),
                   log_search=options.log_search)
-        recorder = remote.open(rig, **kw) if remote is not None else Recorder(rig, **kw)
+        if remote is not None:
+            recorder = remote.open(rig, **kw)
+        else:  # rerun is imported only where it is needed
+            from .record import Recorder
+
+            recorder = Recorder(rig, **kw)
     except BaseException:
         source.close()
         raise

@@ -463,7 +463,7 @@ class Recorder:
         # different chunks and `rerun rrd compare` finds them different: no periodic flush, only
         # flushes by size (memory stays bounded), which depend on the logging order alone
         batcher = rr.ChunkBatcherConfig(flush_tick=DETERMINISTIC_FLUSH_TICK_S, flush_num_bytes=1024 * 1024,
-                                        flush_num_rows=256)
+                                        flush_num_rows=64)
         self.rec = rr.RecordingStream(app_id, recording_id=recording_id, send_properties=False, batcher_config=batcher)
         self.rec.set_log_time_enabled(False)
         self.blueprint = default_blueprint(rig)
@@ -544,6 +544,8 @@ class Recorder:
     # -- setup -------------------------------------------------------------------------------
     def log_setup(self, rig=None, backgrounds: Mapping[str, np.ndarray] | None = None) -> None:
         """Static data: world coordinates, annotation context, floor, cameras, backgrounds, description."""
+        if not self.enabled:  # no sink: nothing to log (rerun would buffer it all in memory)
+            return
         rig = rig if rig is not None else self.rig
         rec = self.rec
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, annotation_context(), static=True)
@@ -614,6 +616,8 @@ class Recorder:
                   seconds: Mapping[str, float] | None = None, failed: str | None = None,
                   warnings: Iterable[str] = ()) -> None:
         """Log everything that exists for one frame (any argument may be None / empty)."""
+        if not self.enabled:
+            return
         rec = self.rec
         it0 = self._iteration
         n_iter = sum(st.search.n_iterations for st in fit.stages) if fit is not None else 0
@@ -838,6 +842,8 @@ class Recorder:
     def log_summary(self, summary: Mapping, markdown_table: str = "") -> None:
         """Store the summary (static ``summary`` JSON and the description's table), with every
         wall-clock figure removed (:func:`deterministic_summary`)."""
+        if not self.enabled:
+            return
         clean = deterministic_summary(dict(summary))
         text = json.dumps(clean, indent=1, sort_keys=True, allow_nan=True, default=str)
         self.rec.log("summary", rr.TextDocument(text, media_type=rr.MediaType.TEXT), static=True)

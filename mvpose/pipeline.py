@@ -146,13 +146,17 @@ class DiskSource:
         self._check_sizes()
 
     def _check_sizes(self):
-        """The calibration sanity check that needs images: the first frame's sizes."""
+        """The calibration sanity check that needs images: the first frame's sizes (the images
+        are kept for the first frame, which then needs no second decoding)."""
         first = self.frame_ids[0]
+        self._first: dict[str, np.ndarray] = {}
         for c in self.rig:
             s = self.footage.streams[c.name]
             if s.files is not None and first not in s.files:
                 continue
-            s.read(first, c.size)  # raises InputError naming the file when the size differs
+            img = s.read(first, c.size)  # raises InputError naming the file when the size differs
+            if s.files is not None:  # (a video would have to be rewound)
+                self._first[c.name] = img
 
     def description(self) -> str:
         return f"footage {self.footage.root} ({len(self.frame_ids)} frames, cameras {', '.join(self.rig.names)}; calibration {self.footage.calibration_path})"
@@ -169,7 +173,11 @@ class DiskSource:
         for fid in self.frame_ids:
             t0 = time.perf_counter()
             try:
-                images = self.footage.read(fid, readers)
+                if fid == self.frame_ids[0] and len(self._first) == len(self.rig):
+                    images = {c.name: self._first[c.name] for c in self.rig}
+                else:
+                    images = self.footage.read(fid, readers)
+                self._first = {}
             except InputError as e:
                 yield Frame(fid, {}, None, None, {"read": time.perf_counter() - t0}, error=str(e))
                 continue

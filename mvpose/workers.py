@@ -11,7 +11,8 @@ process and hands each frame over through a bounded queue, :class:`RemoteRecorde
 are started with ``spawn`` (no fork of a threaded process).
 
 What crosses a process boundary per frame is small: the full-frame masks of the features are
-cropped to their bounding boxes (:class:`Cropped`, rebuilt exactly on arrival), the images are
+cropped to their bounding boxes (:class:`Cropped`, rebuilt exactly on arrival; the skin
+likelihood map, which nothing after ``skin.detect`` reads, arrives empty), the images are
 JPEG bytes (or nothing, when nothing is recorded), and the ground-truth maps stay in the feature
 process, which measures the prior-free quality figures there (``Frame.pre_quality``). Results
 and recordings are identical to the single-process paths (``tests/test_pipeline.py``).
@@ -194,8 +195,8 @@ def _child(options, q, stop, image_mode: str, threads: int) -> None:
             if stop.is_set():
                 return
             fr = extract_frame(fr, rig, pool, extract)
-            if fr.views:
-                fr.views = [pack_view(v) for v in fr.views]
+            if fr.views:  # the skin likelihood stays here: nothing after skin.detect reads it
+                fr.views = [pack_view(v, likelihood=False) for v in fr.views]
             fr.images, enc = _encode_images(fr.images, image_mode, pool)
             if enc:
                 fr.seconds["record"] = enc  # JPEG encoding is part of the logging

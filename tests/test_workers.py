@@ -47,6 +47,8 @@ def test_close_stops_the_child_mid_sequence():
     fr = next(iter(src.frames()))
     assert fr.frame == 20 and len(fr.views) == 2
     assert fr.views[0].silhouette.mask.shape == (180, 320)  # rebuilt at full size
+    assert fr.views[0].skin.mask.shape == (180, 320) and fr.views[0].silhouette.area > 0
+    assert fr.views[0].skin.likelihood.size == 0  # stays in the feature process
     assert set(fr.images) == {"cam3", "cam5"} and fr.images["cam3"].data[:2] == b"\xff\xd8"  # JPEG
     assert fr.gt_maps is None and set(fr.pre_quality) == {"cam3", "cam5"}
     src.close()

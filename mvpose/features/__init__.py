@@ -7,7 +7,7 @@ and their ellipses, and the labelled contour.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 

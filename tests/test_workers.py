@@ -73,3 +73,46 @@ def test_unwritable_recording_fails_cleanly_and_exits(tmp_path):
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert p.returncode == 3, p.stderr[-2000:]
     assert "cannot write the recording there" in p.stdout and "children 0" in p.stdout
+
+
+def test_ctrl_c_ends_with_a_valid_recording(tmp_path):
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) in the middle of a run
+    with the feature and recorder processes: exit code 130, the frames so far in a valid
+    recording at the target, an interrupted summary, no temporary file and no process left."""
+    import json
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from mvpose.synth.sequence import SynthOptions, SyntheticSequence, write_sequence
+
+    seq = tmp_path / "seq"
+    write_sequence(SyntheticSequence(SynthOptions(frames=(0, 80, 1), cameras=8, size=(480, 270),
+                                                  select=("cam3", "cam5"), seed=2)), seq)
+    out = tmp_path / "run.rrd"
+    p = subprocess.Popen([sys.executable, "-m", "mvpose", "run", "--data", str(seq), "--save", str(out),
+                          "--summary", str(tmp_path / "s.json"), "-q"], start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.time() + 120
+    while time.time() < deadline and p.poll() is None:  # wait until frames are being written
+        tmps = list(tmp_path.glob(".run.rrd.*.tmp"))
+        if tmps and tmps[0].stat().st_size > 300_000:
+            break
+        time.sleep(0.1)
+    assert p.poll() is None, "the run ended before it could be interrupted"
+    os.killpg(p.pid, signal.SIGINT)
+    p.communicate(timeout=60)
+    assert p.returncode == 130
+    s = json.loads((tmp_path / "s.json").read_text())
+    assert s["interrupted"] and 0 < s["frames"] < 80
+    assert out.is_file() and not list(tmp_path.glob(".run.rrd.*"))
+    from mvpose.inspect import inspect
+
+    assert inspect(out)["frames"] >= 1
+    time.sleep(0.5)
+    ps = subprocess.run(["ps", "-eo", "pid,pgid,args"], capture_output=True, text=True).stdout
+    left = [line for line in ps.splitlines() if line.split()[1:2] == [str(p.pid)] and "<defunct>" not in line]
+    assert not left  # nothing of its process group still runs

@@ -276,6 +276,10 @@ def prior_free_quality(vf, gt: dict[str, np.ndarray]) -> dict:
     from .features import quality as q
 
     out: dict = {}
+    for kind, m in gt.items():
+        if m is not None and np.shape(m) != vf.silhouette.mask.shape:
+            raise InputError(f"ground truth: the {kind} map of {vf.camera} is {np.shape(m)[1::-1]} pixels, "
+                             f"the image {vf.silhouette.mask.shape[::-1]}")
     sil, skin = gt.get("silhouettes"), gt.get("skin")
     # the counts on the box of every mask involved (outside it they are all empty)
     box = _union_box([m for m in (vf.silhouette.mask, vf.skin.mask, sil, skin) if m is not None])

@@ -10,7 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from mvpose.errors import InputError, MvposeError
@@ -252,6 +252,8 @@ _garbage = st.one_of(st.binary(max_size=400), st.text(max_size=400).map(str.enco
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=_garbage)
+@example(data=b"-")  # a bare YAML sequence: OpenCV asserted on the first field lookup
+@example(data=b"")
 def test_readers_survive_garbage(tmp_path, data):
     from mvpose.batch import load_manifest
     from mvpose.cameras import load_toml

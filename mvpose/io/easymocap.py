@@ -34,6 +34,13 @@ def _open(path: Path) -> cv2.FileStorage:
         fs = None
     if fs is None or not fs.isOpened():
         raise CalibrationError(f"{path}: not a readable OpenCV YAML file")
+    try:
+        is_map = fs.root().isMap()
+    except (cv2.error, SystemError):
+        is_map = False
+    if not is_map:  # e.g. a bare sequence or scalar: OpenCV asserts on every field lookup
+        fs.release()
+        raise CalibrationError(f"{path}: not an OpenCV YAML file of named fields")
     return fs
 
 
@@ -65,6 +72,14 @@ def _mat(fs: cv2.FileStorage, key: str, path: Path, shape=None, required=True):
 def load_easymocap(path: str | Path) -> Rig:
     intri, extri = _paths(Path(path))
     fi, fe = _open(intri), _open(extri)
+    try:
+        return _load(fi, fe, intri, extri)
+    except cv2.error as e:  # any other malformed structure OpenCV asserts on
+        msg = str(e).strip().splitlines()[-1][:80] if str(e).strip() else type(e).__name__
+        raise CalibrationError(f"{intri.parent}: malformed EasyMocap calibration ({msg})") from None
+
+
+def _load(fi, fe, intri: Path, extri: Path) -> Rig:
     names_node = fi.getNode("names")
     if names_node.empty() or names_node.isNone():
         names_node = fe.getNode("names")

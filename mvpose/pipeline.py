@@ -333,11 +333,9 @@ def _gt_joints_2d(gt_joints: np.ndarray, camera) -> dict[str, np.ndarray]:
     return {n: uv[i] for i, n in enumerate(JOINTS)}
 
 
-class _End:
-    """Marks the end of the prefetched frames (or carries the exception that ended them)."""
-
-    def __init__(self, exc: BaseException | None = None):
-        self.exc = exc
+def view_pool(threads: int, n_views: int) -> ThreadPoolExecutor | None:
+    """The threads extracting a frame's views side by side (None: one after the other)."""
+    return ThreadPoolExecutor(max(1, min(threads, n_views)), thread_name_prefix="mvpose-view") if threads > 1 else None
 
 
 def make_extractor(backgrounds: dict | None, skin_model) -> Callable:
@@ -389,38 +387,15 @@ def _prefetch(source, rig, pool, extract, stop: threading.Event, depth: int = 2)
     (``features.relabel``). OpenCV and numpy release the GIL, so on two cores the stages overlap.
     At most ``depth`` frames wait in the queue, so memory stays flat however long the sequence.
     """
+    from .workers import produce, put_until_stopped, until_end
+
     q: queue.Queue = queue.Queue(maxsize=depth)
-
-    def put(item) -> bool:
-        while not stop.is_set():
-            try:
-                q.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def work():
-        try:
-            for fr in source.frames():
-                if stop.is_set():
-                    return
-                if not put(extract_frame(fr, rig, pool, extract)):
-                    return
-            put(_End())
-        except BaseException as e:  # noqa: BLE001 - handed to the consumer
-            put(_End(e))
-
-    th = threading.Thread(target=work, name="mvpose-prefetch", daemon=True)
+    th = threading.Thread(target=produce, name="mvpose-prefetch", daemon=True,
+                          args=(source.frames(), lambda fr: extract_frame(fr, rig, pool, extract),
+                                lambda item: put_until_stopped(q, item, stop), stop))
     th.start()
     try:
-        while True:
-            item = q.get()
-            if isinstance(item, _End):
-                if item.exc is not None:
-                    raise item.exc
-                return
-            yield item
+        yield from until_end(q.get)
     finally:
         stop.set()
         th.join(timeout=30)
@@ -478,8 +453,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     rec_pool = ThreadPoolExecutor(1, thread_name_prefix="mvpose-record")  # every recorder call, in order
     rec_futures: collections.deque = collections.deque()
     rec_pool.submit(recorder.log_setup, rig, source.backgrounds).result()
-    pool = (ThreadPoolExecutor(max(1, min(options.threads, len(rig))), thread_name_prefix="mvpose-view")
-            if options.threads > 1 and options.parallel and not in_child else None)
+    pool = view_pool(options.threads, len(rig)) if options.parallel and not in_child else None
     extract = None if in_child else make_extractor(source.backgrounds, load_skin_model())
 
     stage_seconds: dict[str, list[float]] = {}

@@ -32,7 +32,6 @@ import queue
 import signal
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from typing import Iterator
 
@@ -137,6 +136,46 @@ def _portable(exc: BaseException) -> BaseException:
         return RuntimeError(f"{type(exc).__name__}: {exc}")
 
 
+# ------------------------------------------------------------------------------------------
+# Handing frames over a bounded queue (the feature process, and the prefetch thread of
+# mvpose.pipeline, speak the same protocol)
+# ------------------------------------------------------------------------------------------
+def put_until_stopped(q, item, stop, gone=lambda: False) -> bool:
+    """Put ``item`` on the bounded queue ``q``, waiting while it is full, until ``stop`` is set
+    or ``gone()`` (the reader has disappeared); returns whether it was put."""
+    while not stop.is_set() and not gone():
+        try:
+            q.put(item, timeout=0.1)
+            return True
+        except queue.Full:
+            continue
+    return False
+
+
+def produce(frames, prepare, put, stop, portable: bool = False) -> None:
+    """``put(prepare(frame))`` for every frame while ``put`` succeeds and ``stop`` is not set,
+    then an :class:`_End`, carrying the exception that ended the frames if one did
+    (``portable``: made picklable, for another process)."""
+    try:
+        for fr in frames:
+            if stop.is_set() or not put(prepare(fr)):
+                return
+        put(_End())
+    except BaseException as e:  # noqa: BLE001 - handed to the consumer
+        put(_End(_portable(e) if portable else e))
+
+
+def until_end(get) -> Iterator:
+    """The items ``get()`` returns up to the :class:`_End`; raises the exception it carries."""
+    while True:
+        item = get()
+        if isinstance(item, _End):
+            if item.exc is not None:
+                raise item.exc
+            return
+        yield item
+
+
 def _encode_images(images: dict | None, mode: str, pool) -> tuple[dict | None, float]:
     """Images as they travel: JPEG (``mode="jpeg"``), raw arrays (``"raw"``) or not at all
     (``"none"``); returns them and the CPU seconds the encoding took."""
@@ -169,42 +208,36 @@ def _child(options, q, stop, image_mode: str, threads: int) -> None:
     parent = os.getppid()
 
     def put(item) -> bool:
-        while not stop.is_set() and not _orphaned(parent):
-            try:
-                q.put(item, timeout=0.1)
-                return True
-            except queue.Full:
-                continue
+        if put_until_stopped(q, item, stop, gone=lambda: _orphaned(parent)):
+            return True
         q.cancel_join_thread()
         return False
+
+    def prepare(fr):
+        fr = extract_frame(fr, rig, pool, extract)
+        if fr.views:  # the skin likelihood stays here: nothing after skin.detect reads it
+            fr.views = [pack_view(v, likelihood=False) for v in fr.views]
+        fr.images, enc = _encode_images(fr.images, image_mode, pool)
+        if enc:
+            fr.seconds["record"] = enc  # JPEG encoding is part of the logging
+        fr.cpu = []
+        return fr
 
     source = pool = None
     try:
         from .features.skin import load_default
-        from .pipeline import extract_frame, make_extractor, open_source
+        from .pipeline import extract_frame, make_extractor, open_source, view_pool
 
         source = open_source(options)
         rig = source.rig
-        pool = ThreadPoolExecutor(max(1, min(threads, len(rig))), thread_name_prefix="mvpose-view") if threads > 1 else None
+        pool = view_pool(threads, len(rig))
         backgrounds, _ = _encode_images(source.backgrounds, image_mode, pool)
         if not put(_Header(source.kind, rig, list(source.frame_ids), backgrounds, list(source.warnings),
                            source.description())):
             return
         extract = make_extractor(source.backgrounds, load_default())
-        for fr in source.frames():
-            if stop.is_set():
-                return
-            fr = extract_frame(fr, rig, pool, extract)
-            if fr.views:  # the skin likelihood stays here: nothing after skin.detect reads it
-                fr.views = [pack_view(v, likelihood=False) for v in fr.views]
-            fr.images, enc = _encode_images(fr.images, image_mode, pool)
-            if enc:
-                fr.seconds["record"] = enc  # JPEG encoding is part of the logging
-            fr.cpu = []
-            if not put(fr):
-                return
-        put(_End())
-    except BaseException as e:  # noqa: BLE001 - handed to the main process
+        produce(source.frames(), prepare, put, stop, portable=True)
+    except BaseException as e:  # noqa: BLE001 - opening the source failed: handed to the main process
         put(_End(_portable(e)))
     finally:
         if stop.is_set():
@@ -266,12 +299,7 @@ class ProcessSource:
                     raise MvposeError(f"the feature process died (exit code {self._proc.exitcode})") from None
 
     def frames(self) -> Iterator:
-        while True:
-            item = self._get()
-            if isinstance(item, _End):
-                if item.exc is not None:
-                    raise item.exc
-                return
+        for item in until_end(self._get):
             if item.views:
                 item.views = [unpack_view(v) for v in item.views]
             yield item

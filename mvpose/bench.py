@@ -57,10 +57,8 @@ def sample():
         peak[0] = max(peak[0], tree_rss_mb(os.getpid()))
 threading.Thread(target=sample, daemon=True).start()
 t0 = time.perf_counter()
-opts = RunOptions(data=Path(data), save=out / "bench.rrd", summary=out / "summary.json")
-if reference:
-    opts = RunOptions(data=Path(data), save=out / "reference.rrd", parallel=False, threads=1)
-s = run(opts)
+s = run(RunOptions(data=Path(data), save=out / "reference.rrd", parallel=False, threads=1) if reference
+        else RunOptions(data=Path(data), save=out / "bench.rrd", summary=out / "summary.json"))
 s["wall_seconds"] = time.perf_counter() - t0
 done.set()
 s["peak_rss_mb"] = max(peak[0], tree_rss_mb(os.getpid()))

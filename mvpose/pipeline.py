@@ -406,10 +406,10 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     """Run the whole pipeline; returns the summary (the ``--summary`` JSON, see README).
 
     Three things overlap on the machine's cores: reading, prior-free feature extraction and
-    JPEG encoding of the next frames (a child process, :mod:`mvpose.workers`; or, with
-    ``feature_process=False``, a prefetch thread), labelling and fitting of the current frame
-    (this thread), and logging of the previous frame (a recorder thread). ``parallel=False``
-    does everything in turn on this thread (the same results).
+    JPEG encoding of the next frames, labelling and fitting of the current frame (this thread),
+    and logging of the previous frames. The first and the last run in child processes
+    (:mod:`mvpose.workers`); with ``feature_process=False`` in a prefetch thread and a recorder
+    thread of this process; ``parallel=False`` does everything in turn (the same results).
     """
     from . import evaluate, workers
     from .features import relabel
@@ -582,16 +582,17 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
         raise
 
     total = time.perf_counter() - t_start
+    def rounded(raw):  # Table 2 figures to 0.1 mm, for the summary
+        return {k: {kk: (round(vv, 1) if isinstance(vv, float) else vv) for kk, vv in v.items()} for k, v in raw.items()}
+
     table2 = table2_text = None
     if gts:
-        est = np.stack([e for _, e in estimates][-len(gts):])
-        raw = evaluate.table2(est, np.stack(gts))
+        raw = evaluate.table2(np.stack([e for _, e in estimates][-len(gts):]), np.stack(gts))
         table2_text = evaluate.format_table(raw)
-        table2 = {k: {kk: (round(vv, 1) if isinstance(vv, float) else vv) for kk, vv in v.items()} for k, v in raw.items()}
+        table2 = rounded(raw)
     init_table2 = None
     if init_pairs:
-        raw = evaluate.table2(np.stack([b for b, _ in init_pairs]), np.stack([g for _, g in init_pairs]))
-        init_table2 = {k: {kk: (round(vv, 1) if isinstance(vv, float) else vv) for kk, vv in v.items()} for k, v in raw.items()}
+        init_table2 = rounded(evaluate.table2(np.stack([b for b, _ in init_pairs]), np.stack([g for _, g in init_pairs])))
     summary = build_summary(rig, source, n_done, stage_seconds, total, quality, errors, init_errors, failed,
                             warnings, interrupted, table2, init_table2)
 

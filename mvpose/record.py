@@ -603,9 +603,7 @@ class Recorder:
         return [rr.EncodedImage(contents=b, media_type=rr.MediaType.JPEG) for b in self._pool.map(_jpeg, imgs)]
 
     def _image(self, img):
-        if isinstance(img, JpegImage):
-            return rr.EncodedImage(contents=img.data, media_type=rr.MediaType.JPEG)
-        if self.raw_images:
+        if self.raw_images and not isinstance(img, JpegImage):
             return rr.Image(np.ascontiguousarray(img), color_model="RGB" if np.ndim(img) == 3 else "L")
         return rr.EncodedImage(contents=_jpeg(img), media_type=rr.MediaType.JPEG)
 

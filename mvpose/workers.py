@@ -380,8 +380,6 @@ class RemoteRecorder:
     in the child.
     """
 
-    enabled = True
-
     def __init__(self, *, depth: int = 3):
         ctx = mp.get_context("spawn")
         self._q = ctx.Queue(maxsize=max(1, depth))
@@ -390,7 +388,6 @@ class RemoteRecorder:
                                  name="mvpose-record", daemon=True)
         self._proc.start()
         self._finished = False
-        self.cpu_seconds = 0.0
 
     def open(self, rig, **kwargs) -> "RemoteRecorder":
         """Create the child's Recorder (``Recorder(rig, **kwargs)``); returns self at once (the
@@ -458,8 +455,7 @@ class RemoteRecorder:
     def sync(self) -> float:
         """Wait until everything queued is logged; the child's logging CPU seconds so far."""
         self._send("sync")
-        self.cpu_seconds = float(self._expect("sync"))
-        return self.cpu_seconds
+        return float(self._expect("sync"))
 
     def _fail(self) -> None:
         """The child reported an error and ends: release it and the queue (whose feeder thread
@@ -474,7 +470,7 @@ class RemoteRecorder:
             return
         try:
             self._send(name, *args)
-            self.cpu_seconds = float(self._expect("done"))
+            self._expect("done")
         finally:
             self._finished = True
             self._proc.join(timeout=30)

@@ -1,9 +1,13 @@
 """Contour labelling with a graph (paper section 3-3, Fig. 5).
 
-The silhouette's contour pixels are the vertices of a graph; 8-connected contour pixels are
-joined by edges weighted by their Euclidean distance (1 or sqrt 2). The shortest path (eq. 2,
-``scipy.sparse.csgraph.dijkstra``) between a source and a destination contour keypoint labels the
-contour pixels between them as one body part. Hands are labelled from the skin regions.
+The silhouette's contour pixels are the vertices of a graph (:func:`contour_graph`); 8-connected
+contour pixels are joined by edges weighted by their Euclidean distance (1 or sqrt 2). The
+shortest path (eq. 2, :func:`shortest_path`, ``scipy.sparse.csgraph.dijkstra``) between a source
+and a destination contour keypoint, restricted to the arc of the contour between them, labels
+the contour pixels between them as one body part. On a contour (a simple closed curve) that path
+is the arc itself plus the corner pixels it cuts, so the labelling takes the arc's positions
+directly; ``tests/test_features.py`` checks the equivalence with :func:`shortest_path` on rendered
+silhouettes. Hands are labelled from the skin regions.
 
 Keypoints (found along the two head-top-to-sole arcs, see
 :func:`mvpose.features.silhouette.walk_side`): head top, neck_a/b, shoulder_a/b, hand_a/b

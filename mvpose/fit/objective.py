@@ -767,25 +767,6 @@ class StageObjective:
             J[jb] = J[ja] + R @ off
         return J
 
-    def _joints_reference(self, x) -> np.ndarray:
-        p = self.params(x)
-        J = self.base_joints.copy()
-        frames = dict(self.base_frames)
-        if self.stage == "torso":
-            J[0] = p[0:3]
-        for b in self.order:
-            if b.name not in self.moving:
-                continue
-            a = [0.0, 0.0, 0.0]
-            for axis, i in zip(b.axes, b.params):
-                a[_AXIS[axis]] = p[i]
-            R = _rot(*a) if b.axes else np.eye(3)
-            if b.parent_bone is not None:
-                R = frames[b.parent_bone] @ R
-            frames[b.name] = R
-            J[JOINT_INDEX[b.child]] = J[JOINT_INDEX[b.parent]] + R @ self.offsets[b.name]
-        return J
-
     def sample_points(self, J: np.ndarray) -> np.ndarray:
         """(B, N, 3) sample points on the fitted bones."""
         A = np.array([J[JOINT_INDEX[BONES[BONE_INDEX[b]].parent]] for b in self.fitted])

@@ -17,7 +17,7 @@ app = typer.Typer(
     add_completion=False,
 )
 skin_app = typer.Typer(help="Skin colour model (the 32x32x32 RGB histograms of eq. 1).", no_args_is_help=True)
-calib_app = typer.Typer(help="Calibration files: anipose / Pose2Sim TOML and EasyMocap YAML.", no_args_is_help=True)
+calib_app = typer.Typer(help="Calibration files: anipose / Pose2Sim TOML, EasyMocap YAML, Qualisys QCA (read).", no_args_is_help=True)
 app.add_typer(skin_app, name="skin")
 app.add_typer(calib_app, name="calib")
 
@@ -133,6 +133,8 @@ def run(
     feature_process: bool = typer.Option(True, "--feature-process/--no-feature-process",
                                          help="Read frames and extract features in a second process while this one fits (same results)."),
     height: Optional[float] = typer.Option(None, "--height", min=0.9, max=2.5, help="The subject's standing height in metres (default: estimated from the silhouettes)."),
+    masks: Optional[Path] = typer.Option(None, "--masks", help="Folder of person masks <cam>/<frame>.png (any non-zero pixel = person), used instead of background subtraction; default: DIR/masks when present."),
+    reference: Optional[Path] = typer.Option(None, "--reference", help="Joints to score against (CSV frame,joint,x,y,z or a TRC), instead of DIR/ground_truth/joints.csv."),
     seed: int = typer.Option(0, "--seed", help="Seed of the synthetic default sequence."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ):
@@ -158,7 +160,7 @@ def run(
     opts = RunOptions(data=data, calibration=calibration, cameras=cams, frames=frames_t,
                       background_frames=background_frames, save=save, connect=url if connect else None, spawn=spawn, summary=summary,
                       csv=csv, trc=trc, raw_images=raw_images, fit=not no_fit, objective=objective, threads=threads,
-                      feature_process=feature_process, seed=seed, height=height)
+                      feature_process=feature_process, seed=seed, height=height, masks=masks, reference=reference)
     if quiet:
         result = run_pipeline(opts)
     else:
@@ -262,11 +264,13 @@ def skin_train(
 @calib_app.command("convert")
 @friendly
 def calib_convert(
-    src: Path = typer.Argument(..., help="Input calibration: .toml, or an EasyMocap folder / intri.yml."),
+    src: Path = typer.Argument(..., help="Input calibration: .toml, a Qualisys .qca.txt, or an EasyMocap folder / intri.yml."),
     dst: Path = typer.Argument(..., help="Output: a .toml file, or a folder for intri.yml + extri.yml."),
 ):
-    """Convert a calibration between anipose / Pose2Sim TOML and EasyMocap YAML."""
-    from .cameras import load_calibration, save_toml
+    """Convert a calibration between anipose / Pose2Sim TOML and EasyMocap YAML (a Qualisys
+    .qca.txt reads as Pose2Sim converts it)."""
+    from .cameras import save_toml
+    from .io.calibration import load_calibration
     from .io.easymocap import save_easymocap
 
     rig = load_calibration(src)

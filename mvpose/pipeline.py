@@ -57,6 +57,8 @@ class RunOptions:
     parallel: bool = True  # False: the unoptimised sequential path (same results, slower)
     feature_process: bool = True  # with parallel: read and extract features in a child process
     height: float | None = None  # the subject's standing height (m); None: estimated from the first frames
+    masks: Path | None = None  # person masks <cam>/<frame>.png instead of DIR/masks (see io.footage.MaskFolders)
+    reference: Path | None = None  # joints to score against instead of DIR/ground_truth/joints.csv (CSV or TRC)
 
 
     def describe(self) -> dict:
@@ -82,6 +84,7 @@ class Frame:
     views: list | None = None  # prior-free ViewFeatures, filled by the prefetch thread
     cpu: list = field(default_factory=list)  # CPU seconds of each view's feature extraction
     pre_quality: dict | None = None  # cam -> prior_free_quality(...) when ground-truth maps exist
+    masks: dict[str, np.ndarray] | None = None  # cam -> given person mask (bool), dropped after extraction
 
 
 class SyntheticSource:
@@ -135,7 +138,7 @@ class DiskSource:
         from .io.footage import open_footage
 
         self.footage = open_footage(options.data, options.calibration, options.cameras, options.frames,
-                                    options.background_frames)
+                                    options.background_frames, masks=options.masks, reference=options.reference)
         self.rig = self.footage.rig
         self.frame_ids = self.footage.frame_ids
         self.backgrounds = self.footage.backgrounds
@@ -159,7 +162,12 @@ class DiskSource:
                 self._first[c.name] = img
 
     def description(self) -> str:
-        return f"footage {self.footage.root} ({len(self.frame_ids)} frames, cameras {', '.join(self.rig.names)}; calibration {self.footage.calibration_path})"
+        from .io.footage import silhouette_source
+
+        fo = self.footage
+        ref = f"; reference joints {fo.reference_path}" if fo.reference_path is not None else ""
+        return (f"footage {fo.root} ({len(self.frame_ids)} frames, cameras {', '.join(self.rig.names)}; calibration "
+                f"{fo.calibration_path}; silhouettes: {silhouette_source(fo)}{ref})")
 
     def frames(self) -> Iterator[Frame]:
         gt = self.footage.gt_joints
@@ -170,6 +178,8 @@ class DiskSource:
             readers.shutdown(wait=True)
 
     def _frames(self, gt, readers) -> Iterator[Frame]:
+        from .io.footage import MaskSizeError
+
         for fid in self.frame_ids:
             t0 = time.perf_counter()
             try:
@@ -178,12 +188,16 @@ class DiskSource:
                 else:
                     images = self.footage.read(fid, readers)
                 self._first = {}
+                masks = self.footage.read_masks(fid, images)
+            except MaskSizeError:
+                raise
             except InputError as e:
                 yield Frame(fid, {}, None, None, {"read": time.perf_counter() - t0}, error=str(e))
                 continue
             dt = time.perf_counter() - t0
             gj = gt.get(fid) if gt else None
-            yield Frame(fid, images, gj, self.footage.ground_truth_maps(fid) if gt is not None else None, {"read": dt})
+            yield Frame(fid, images, gj, self.footage.ground_truth_maps(fid) if gt is not None else None, {"read": dt},
+                        masks=masks or None)
 
     def close(self):
         self.footage.close()
@@ -348,7 +362,7 @@ def make_extractor(backgrounds: dict | None, skin_model) -> Callable:
     def extract(fr, cam):
         t0 = time.thread_time()
         vf = extract_view(fr.images[cam.name], cam.name, background=backgrounds.get(cam.name),
-                          skin_model=skin_model, prior=None)
+                          skin_model=skin_model, prior=None, mask=(fr.masks or {}).get(cam.name))
         fr.cpu.append(time.thread_time() - t0)  # list.append is atomic across the view threads
         return vf
 
@@ -364,6 +378,7 @@ def extract_frame(fr: Frame, rig, pool, extract) -> Frame:
     try:
         fr.views = list(pool.map(lambda cam: extract(fr, cam), rig)) if pool else [extract(fr, c) for c in rig]
         fr.pre_quality = _frame_quality(fr, rig)
+        fr.masks = None
     except MvposeError as e:
         fr.error = str(e)
     except Exception as e:  # noqa: BLE001 - a frame that fails is logged and the run goes on
@@ -474,7 +489,8 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     # initialises on its first frame (the default skeleton scaled to the standing height, refined
     # whenever a frame shows the person taller), then tracks
     tracker = Tracker(rig, config=fit_config, relabel=relabel,
-                      skeleton=Skeleton.default(options.height) if options.height else None)
+                      skeleton=Skeleton.default(options.height) if options.height else None,
+                      fps=getattr(source, "fps", None) or 25.0)
     skeleton = None
     init_yaw = 0.0
     n_done = 0

@@ -104,18 +104,26 @@ class FeatureConfig:
 
 def extract_view(image: np.ndarray, camera_name: str, *, background: np.ndarray | None = None,
                  skin_model: _skin.SkinModel | None = None, prior: dict | None = None,
-                 config: FeatureConfig | None = None) -> ViewFeatures:
+                 config: FeatureConfig | None = None, mask: np.ndarray | None = None) -> ViewFeatures:
     """All features of one RGB uint8 view: silhouette, skin, labelled contour.
 
     ``prior``: joint name -> (2,) predicted pixel in this view (e.g. the previous pose
     projected), used to name hands and limb sides left / right; without it the naming falls
     back to the heuristics of :func:`mvpose.features.skin.assign_hands` and
-    :mod:`mvpose.features.contour`. ``seconds`` holds the time of each sub-stage.
+    :mod:`mvpose.features.contour`. ``mask``: a given person mask (H, W), any non-zero pixel is
+    the person; it replaces the background subtraction (the clean-up, keypoints and contour are
+    the same). ``seconds`` holds the time of each sub-stage.
     """
     cfg = config or FeatureConfig()
     warnings: list[str] = []
     t0 = time.perf_counter()
-    sil = _silhouette.extract(image, background, **cfg.silhouette_kwargs())
+    if mask is not None:
+        kw = cfg.silhouette_kwargs()
+        for k in ("plate_chroma", "plate_dark", "plate_bright", "chroma_sigma", "dark_fraction", "border"):
+            kw.pop(k)
+        sil = _silhouette.from_given_mask(mask, **kw)
+    else:
+        sil = _silhouette.extract(image, background, **cfg.silhouette_kwargs())
     t1 = time.perf_counter()
     if sil.area == 0:
         warnings.append("no silhouette found")

@@ -222,6 +222,34 @@ def extract(image: np.ndarray, background: np.ndarray | None = None, *, working_
                            knee_height=knee_height, knee_band=knee_band, full=full)
 
 
+def from_given_mask(mask: np.ndarray, *, working_scale: float = 0.5, open_px: int = 3, close_px: int = 3,
+                    max_hole_fraction: float = 0.004, reattach_gap: float = 0.04, reattach_min_fraction: float = 0.002,
+                    min_area_fraction: float = 0.0005, foot_band: float = 0.10, knee_height: float = 0.27,
+                    knee_band: float = 0.04) -> Silhouette:
+    """The silhouette of a given person mask (any non-zero pixel is the person), through the same
+    clean-up, keypoints and contour as :func:`extract`: the mask takes the place of the raw
+    foreground test. Edges stay the mask's own at full resolution (within the coarse clean-up's
+    band; the coarse mask's interior, holes filled, is kept)."""
+    full_raw = np.asarray(mask) > 0
+    if full_raw.ndim != 2:
+        raise ValueError(f"expected a 2D mask, got shape {np.shape(mask)}")
+    Hf, Wf = full_raw.shape
+    s = float(working_scale)
+    wh = (max(1, int(round(Wf * s))), max(1, int(round(Hf * s))))
+    small = _resize(full_raw.astype(np.uint8) * 255, wh) > 127
+    m = clean(small, open_px=open_px, close_px=close_px, max_hole_fraction=max_hole_fraction,
+              reattach_gap=reattach_gap, reattach_min_fraction=reattach_min_fraction)
+    full = None
+    if s != 1.0 and m.any():
+        up = cv2.resize(m * 255, (Wf, Hf), interpolation=cv2.INTER_LINEAR) > 127
+        r = int(np.ceil(3 * Wf / wh[0]))
+        ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        u8 = up.astype(np.uint8)
+        full = (full_raw & cv2.dilate(u8, ker).astype(bool)) | cv2.erode(u8, ker).astype(bool)
+    return from_mask_small(m, (Hf, Wf), min_area_fraction=min_area_fraction, foot_band=foot_band,
+                           knee_height=knee_height, knee_band=knee_band, full=full)
+
+
 def _refine_full(img, background, m, *, small, **kw) -> np.ndarray:
     """Full-resolution mask: the raw foreground test at full resolution inside the bounding box
     of the cleaned working-resolution mask, kept within a band around the coarse boundary; the

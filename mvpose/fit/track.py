@@ -26,6 +26,23 @@ from .stages import FitConfig, _legs_close, fit_frame, predicted_joints_2d, swap
 from .types import FrameFit
 
 
+#: the frame rate the temporal prior's tolerances are set for
+REFERENCE_FPS = 25.0
+
+
+def at_frame_rate(config: FitConfig, fps: float) -> FitConfig:
+    """``config`` with the temporal prior's per-frame tolerances scaled from 25 fps to ``fps``."""
+    from dataclasses import replace
+
+    k = REFERENCE_FPS / float(fps)
+    if abs(k - 1.0) < 1e-9:
+        return config
+    o = config.objective
+    legs = o.temporal_scale_legs * k if o.temporal_scale_legs else o.temporal_scale_legs
+    return replace(config, objective=replace(o, temporal_scale=tuple(float(x) * k for x in o.temporal_scale),
+                                             temporal_scale_legs=legs))
+
+
 class Tracker:
     """Initialise on the first :meth:`step`, then track.
 
@@ -37,6 +54,10 @@ class Tracker:
         used in the first frame to relabel the views with each initial hypothesis and with the
         chosen initial pose.
     skeleton : fixed bone lengths (default: estimated at initialisation).
+    fps : the footage's frame rate. The motion model is per frame (the prediction extrapolates
+        the last frame-to-frame change), and the temporal prior's tolerances
+        (``ObjectiveConfig.temporal_scale``, set for 25 fps) are scaled by 25 / fps, so that they
+        allow the same speed in metres and radians per second at any frame rate.
     refine_height : with no ``skeleton`` given, rescale the default skeleton whenever a frame's
         triangulated silhouette top shows the person taller than so far (mid-stride crowns are
         ~4 % low, so the first frame's estimate is usually short). Equivalent to the pipeline's
@@ -44,9 +65,10 @@ class Tracker:
     """
 
     def __init__(self, rig: Rig, config: FitConfig = FitConfig(), relabel: Callable | None = None,
-                 skeleton: Skeleton | None = None, refine_height: bool = True):
+                 skeleton: Skeleton | None = None, refine_height: bool = True, fps: float = 25.0):
         self.rig = rig
-        self.config = config
+        self.fps = float(fps) if fps and np.isfinite(fps) and fps > 0 else 25.0
+        self.config = at_frame_rate(config, self.fps)
         self.relabel = relabel
         self.skeleton: Skeleton | None = skeleton
         self.refine_height = bool(refine_height) and skeleton is None

@@ -8,8 +8,16 @@ Layout read by ``mvpose run --data DIR`` (the same that ``mvpose synth`` writes)
       or DIR/videos/<cam>.mp4     one video per camera (any extension OpenCV reads)
       or DIR/<cam>.mp4
     DIR/background/<cam>.png      optional empty-studio plate per camera
+    DIR/masks/<cam>/<frame>.png   optional person masks (any non-zero pixel = person), used instead
+                                  of background subtraction: for image folders the images' file
+                                  names (as .png), for videos the frame index as 6 digits
     DIR/ground_truth/joints.csv   optional ground truth, long form frame,joint,x,y,z (metres)
     DIR/ground_truth/{silhouettes,parts,skin}/<cam>/<frame>.png   optional ground-truth maps
+
+A Pose2Sim project folder works as it is: the calibration may be ``DIR/calibration/*.toml`` or a
+Qualisys ``DIR/calibration/*.qca.txt``. A video or image a few pixels smaller than the
+calibration's sensor window (a 1080-wide video of a 1088-wide Qualisys sensor) gives its own size
+to the camera, with a warning.
 
 Camera names in the calibration map to the folder or file names. Frame ids are taken from the
 digits of the image file names (``000012.png`` is frame 12), or are 0.. for videos.
@@ -25,7 +33,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from ..cameras import Rig, load_calibration
+from ..cameras import Rig
 from ..errors import InputError
 from ..skeleton import JOINT_INDEX, N_JOINTS
 
@@ -70,15 +78,22 @@ def frame_id_of(path: Path) -> int | None:
 
 
 def find_calibration(root: Path) -> Path:
-    for n in CALIBRATION_NAMES:
-        if (root / n).is_file():
-            return root / n
-    tomls = sorted(root.glob("*.toml"))
-    if tomls:
-        return tomls[0]
-    if (root / "intri.yml").is_file() and (root / "extri.yml").is_file():
-        return root
-    raise InputError(f"{root}: no calibration found (expected calibration.toml, or intri.yml and extri.yml)")
+    for folder in (root, root / "calibration"):  # the second: a Pose2Sim project
+        if not folder.is_dir():
+            continue
+        for n in CALIBRATION_NAMES:
+            if (folder / n).is_file():
+                return folder / n
+        tomls = sorted(folder.glob("*.toml"))
+        if tomls:
+            return tomls[0]
+        qcas = sorted(folder.glob("*.qca.txt")) + sorted(folder.glob("*.qca"))
+        if qcas:
+            return qcas[0]
+        if (folder / "intri.yml").is_file() and (folder / "extri.yml").is_file():
+            return folder
+    raise InputError(f"{root}: no calibration found (expected calibration.toml, calibration/*.toml, "
+                     "calibration/*.qca.txt, or intri.yml and extri.yml)")
 
 
 @dataclass
@@ -98,6 +113,20 @@ class CameraStream:
 
     def frame_ids(self) -> list[int]:
         return sorted(self.files) if self.files is not None else list(range(self.video_frames))
+
+    def image_size(self) -> tuple[int, int] | None:
+        """(width, height) of the frames (a video's header, or the first image), None if unknown."""
+        if self.files is None:
+            cap = cv2.VideoCapture(str(self.path))
+            try:
+                w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+            finally:
+                cap.release()
+            return (w, h) if w > 0 and h > 0 else None
+        for f in (self.files[k] for k in sorted(self.files)):
+            img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
+            return (img.shape[1], img.shape[0]) if img is not None else None
+        return None
 
     def read(self, frame: int, size: tuple[int, int]) -> np.ndarray:
         if self.files is not None:
@@ -189,6 +218,8 @@ class Footage:
     gt_joints: dict[int, np.ndarray] | None
     calibration_path: Path
     warnings: list[str] = field(default_factory=list)
+    masks: "MaskFolders | None" = None
+    reference_path: Path | None = None
 
     def read(self, frame: int, pool=None) -> dict[str, np.ndarray]:
         """RGB images of one frame, camera name -> (H, W, 3); decoded in parallel on ``pool``
@@ -197,6 +228,11 @@ class Footage:
             return {c.name: self.streams[c.name].read(frame, c.size) for c in self.rig}
         futs = [(c.name, pool.submit(self.streams[c.name].read, frame, c.size)) for c in self.rig]
         return {n: f.result() for n, f in futs}
+
+    def read_masks(self, frame: int, images: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The person masks of one frame for the cameras that have a mask folder (bool, the
+        images' size); see :class:`MaskFolders`."""
+        return self.masks.read(frame, images) if self.masks is not None else {}
 
     def ground_truth_maps(self, frame: int) -> dict[str, dict[str, np.ndarray]] | None:
         gt_root = self.root / "ground_truth"
@@ -224,8 +260,17 @@ def open_footage(
     cameras: Sequence[str] | None = None,
     frames: tuple[int, int, int] | None = None,
     background_frames: int = 0,
+    masks: str | Path | None = None,
+    reference: str | Path | None = None,
 ) -> Footage:
-    """Open a capture folder; every problem that makes the run impossible raises InputError."""
+    """Open a capture folder; every problem that makes the run impossible raises InputError.
+
+    ``masks``: a folder of person masks (``<cam>/<frame>.png``) instead of ``DIR/masks``;
+    ``reference``: joints to score against (CSV ``frame,joint,x,y,z`` or a TRC) instead of
+    ``DIR/ground_truth/joints.csv``.
+    """
+    from .calibration import load_calibration
+
     root = Path(root)
     if not root.is_dir():
         raise InputError(f"{root}: data folder not found")
@@ -237,6 +282,7 @@ def open_footage(
         raise InputError(f"{calib_path}: at least 2 cameras are needed, got {len(rig)}")
     streams = {c.name: _open_stream(root, c.name) for c in rig}
     warnings: list[str] = []
+    rig = adopt_image_sizes(rig, streams, warnings)
     # frames: the union over cameras; a frame missing from one camera fails only that frame
     all_ids = sorted(set().union(*[set(s.frame_ids()) for s in streams.values()]))
     common = set.intersection(*[set(s.frame_ids()) for s in streams.values()])
@@ -268,9 +314,156 @@ def open_footage(
     if not all_ids:
         raise InputError(f"{root}: no frames to process (check --frames)")
     gt = None
-    gt_csv = root / "ground_truth" / "joints.csv"
+    gt_csv = Path(reference) if reference is not None else root / "ground_truth" / "joints.csv"
+    if reference is not None and not gt_csv.is_file():
+        raise InputError(f"{gt_csv}: reference file not found")
     if gt_csv.is_file():
-        ids, arr = read_joints_csv(gt_csv)
+        ids, arr = read_reference(gt_csv)
         gt = {i: a for i, a in zip(ids, arr)}
+    mask_root = Path(masks) if masks is not None else root / "masks"
+    if masks is not None and not mask_root.is_dir():
+        raise InputError(f"{mask_root}: masks folder not found")
+    mask_folders = MaskFolders.find(mask_root, rig, streams) if mask_root.is_dir() else None
+    if masks is not None and mask_folders is None:
+        raise InputError(f"{mask_root}: no mask folder for any camera (expected {mask_root}/<cam>/)")
     # the first frame must match the calibration's image size: checked on read per frame
-    return Footage(root, rig, streams, all_ids, backgrounds, gt, calib_path, warnings)
+    return Footage(root, rig, streams, all_ids, backgrounds, gt, calib_path, warnings, mask_folders,
+                   gt_csv if gt is not None else None)
+
+
+#: how much smaller than the calibration's sensor window a video may be and still be that camera
+#: (a sensor window rounded up to a multiple of 16 or 32 pixels, or a few cropped columns)
+SENSOR_WINDOW_SLACK_PX = 32
+
+
+def adopt_image_sizes(rig: Rig, streams: dict[str, CameraStream], warnings: list[str]) -> Rig:
+    """The rig with each camera's size taken from its footage when the footage is at most
+    :data:`SENSOR_WINDOW_SLACK_PX` pixels smaller than the calibration says in each direction
+    (the calibration gave its sensor window; the principal point, counted from the window's top
+    left corner, is unchanged). Larger differences are left for the size check to report."""
+    from dataclasses import replace
+
+    cams = []
+    for c in rig:
+        size = streams[c.name].image_size()
+        if size is not None and size != tuple(c.size) and all(0 <= a - b <= SENSOR_WINDOW_SLACK_PX for a, b in zip(c.size, size)):
+            warnings.append(f"{c.name}: the footage is {size[0]}x{size[1]}, the calibration's sensor window "
+                            f"{c.size[0]}x{c.size[1]}: using the footage's size")
+            c = replace(c, size=size)
+        cams.append(c)
+    return Rig(tuple(cams), dict(rig.metadata))
+
+
+class MaskFolders:
+    """Person masks given with the footage: ``ROOT/<cam>/<frame>.png`` per camera that has a folder.
+
+    File names: for an image folder, the image's file name (its own extension, else ``.png``);
+    for a video, the frame index as 6 digits (``000042.png``). Any non-zero pixel is the person.
+    A missing or unreadable mask fails its frame (InputError from :meth:`read`, which the source
+    turns into a failed frame); a mask whose size differs from its image is a
+    :class:`MaskSizeError`, which ends the run with one line naming the file.
+    """
+
+    def __init__(self, root: Path, folders: dict[str, Path], streams: dict[str, CameraStream]):
+        self.root = root
+        self.folders = folders
+        self.streams = streams
+
+    @classmethod
+    def find(cls, root: Path, rig: Rig, streams: dict[str, CameraStream]) -> "MaskFolders | None":
+        folders = {c.name: root / c.name for c in rig if (root / c.name).is_dir()}
+        return cls(root, folders, streams) if folders else None
+
+    @property
+    def cameras(self) -> list[str]:
+        return list(self.folders)
+
+    def path(self, cam: str, frame: int) -> Path:
+        folder, s = self.folders[cam], self.streams[cam]
+        if s.files is not None and frame in s.files:
+            name = s.files[frame].name
+            if (folder / name).is_file():
+                return folder / name
+            return folder / (s.files[frame].stem + ".png")
+        return folder / f"{frame:06d}.png"
+
+    def read(self, frame: int, images: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        out = {}
+        for cam in self.folders:
+            p = self.path(cam, frame)
+            if not p.is_file():
+                raise InputError(f"{p}: mask missing for camera {cam}, frame {frame}")
+            m = read_mask(p)
+            if m is None:
+                raise InputError(f"{p}: not a readable mask image")
+            img = images.get(cam)
+            if img is not None and m.shape[:2] != img.shape[:2]:
+                raise MaskSizeError(f"{p}: mask is {m.shape[1]}x{m.shape[0]} but the image is {img.shape[1]}x{img.shape[0]}")
+            out[cam] = m > 0
+        return out
+
+
+def silhouette_source(footage: "Footage") -> str:
+    """Where the silhouettes of a run come from, in words (for the run's description)."""
+    cams = footage.rig.names
+    given = footage.masks.cameras if footage.masks is not None else []
+    rest = [c for c in cams if c not in given]
+    parts = []
+    if given:
+        parts.append(f"masks from {footage.masks.root} ({', '.join(given)})")
+    if rest:
+        bg = footage.backgrounds or {}
+        plated = [c for c in rest if c in bg]
+        kind = getattr(footage, "plate_kind", "a background plate")
+        if plated:
+            parts.append(f"background subtraction against {kind} ({', '.join(plated)})")
+        bare = [c for c in rest if c not in bg]
+        if bare:
+            parts.append(f"background subtraction against a chroma model of the image border ({', '.join(bare)})")
+    return "; ".join(parts)
+
+
+class MaskSizeError(InputError):
+    """A mask whose size differs from its image: the run cannot use that camera's masks."""
+
+
+#: joint names of other systems (OpenPose / Pose2Sim markers) read as ours in a reference TRC
+_MARKER_ALIASES = {
+    "RHip": "right_hip", "RKnee": "right_knee", "RAnkle": "right_ankle", "LHip": "left_hip", "LKnee": "left_knee",
+    "LAnkle": "left_ankle", "Neck": "neck", "Head": "head", "RShoulder": "right_shoulder", "RElbow": "right_elbow",
+    "RWrist": "right_hand", "LShoulder": "left_shoulder", "LElbow": "left_elbow", "LWrist": "left_hand",
+    "Hip": "pelvis", "MidHip": "pelvis",
+}
+
+
+def read_reference(path: Path) -> tuple[list[int], np.ndarray]:
+    """Reference joints as frame ids and (T, 15, 3) metres: a long CSV (:func:`read_joints_csv`)
+    or a TRC (marker names ours or OpenPose-style; a Y-up TRC such as OpenSim's / Pose2Sim's,
+    whose (X, Y, Z) are the world's (y, z, x), is turned back to Z up). TRC ``Frame#`` k is
+    frame k."""
+    if path.suffix.lower() != ".trc":
+        return read_joints_csv(path)
+    from ..fit.export import read_trc
+
+    try:
+        names, frames, data, _ = read_trc(path)
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, IndexError) as e:
+        raise InputError(f"{path}: cannot read TRC ({e})") from None
+    cols = {}
+    for k, n in enumerate(names):
+        j = JOINT_INDEX.get(n, JOINT_INDEX.get(_MARKER_ALIASES.get(n, ""), None))
+        if j is not None and j not in cols:
+            cols[j] = k
+    if not cols:
+        raise InputError(f"{path}: no marker of the TRC names a joint")
+    J = np.full((len(frames), N_JOINTS, 3), np.nan)
+    for j, k in cols.items():
+        J[:, j] = data[:, k]
+    # the up axis: along which the head (or neck) lies farthest from the ankles
+    top = [JOINT_INDEX[n] for n in ("head", "neck") if JOINT_INDEX[n] in cols]
+    low = [JOINT_INDEX[n] for n in ("left_ankle", "right_ankle") if JOINT_INDEX[n] in cols]
+    if top and low:
+        d = np.nanmean(np.abs(np.nanmean(J[:, top], 1) - np.nanmean(J[:, low], 1)), 0)
+        if int(np.nanargmax(d)) == 1:  # Y up: (X, Y, Z) = world (y, z, x)
+            J = J[..., [2, 0, 1]]
+    return [int(f) for f in frames], J

@@ -482,12 +482,19 @@ def interpret(skin: Skin, silhouette: Silhouette | None, *, hand_inset: float = 
     kp = silhouette.keypoints if silhouette is not None else {}
     height = _sil_height(silhouette)
     face_i = None
+    # a region bigger than a face (+ neck) or than a forearm + hand cannot be one: bare skin of
+    # the torso or the legs (alone, or merged with the face or the arms) is no joint evidence
+    fits_face = [height <= 0 or (e.area <= FACE_MAX_AREA * height ** 2 and e.axes[0] <= FACE_MAX_LENGTH * height)
+                 for e in ells]
+    fits_hand = [height <= 0 or (e.area <= ARM_MAX_AREA * height ** 2 and e.axes[0] <= ARM_MAX_LENGTH * height)
+                 for e in ells]
     if "head_top" in kp and height > 0:
         top = kp["head_top"]
         cands = []
         for i, e in enumerate(ells):
             e_top = e.center[1] - _half_extent_y(e)
-            if e_top - top[1] <= face_max_drop * height and abs(e.center[0] - top[0]) < 0.25 * height:
+            if (fits_face[i] and e_top - top[1] <= face_max_drop * height and abs(e.center[0] - top[0]) < 0.25 * height
+                    and e.center[1] - top[1] <= FACE_MAX_CENTRE_DROP * height):
                 cands.append((e.center[1], i))
         if cands:
             face_i = min(cands)[1]
@@ -519,7 +526,8 @@ def interpret(skin: Skin, silhouette: Silhouette | None, *, hand_inset: float = 
         ref = np.asarray(kp["head_top"], float) + np.array([0.0, 0.17 * height])
     else:
         ref = root
-    others = [i for i in range(len(ells)) if i != face_i][:2]
+    others = [i for i in range(len(ells)) if i != face_i and fits_hand[i]
+              and not (face_i is None and "head_top" in kp and height > 0 and _near_top(ells[i], kp["head_top"], height))][:2]
     hands = []
     for i in others:
         e = ells[i]
@@ -536,6 +544,22 @@ def interpret(skin: Skin, silhouette: Silhouette | None, *, hand_inset: float = 
             joints[f"elbow_{tag}"] = elbow
     ells = [replace(e, role=r) for e, r in zip(ells, roles)]
     return replace(skin, ellipses=tuple(ells), joints=joints, hand_visible={}, candidates=tuple(h[3] for h in hands))
+
+
+#: the largest skin region that can be a face with its neck: area (fraction of the silhouette
+#: height squared; a face + neck is ~0.012) and major axis (fraction of the height; ~0.2)
+FACE_MAX_AREA = 0.03
+FACE_MAX_LENGTH = 0.3
+#: a face's centre is at most this far (fraction of the height) below the silhouette top (~0.09)
+FACE_MAX_CENTRE_DROP = 0.16
+#: the largest skin region that can be a forearm + hand (~0.007 of the height squared, ~0.2 long)
+ARM_MAX_AREA = 0.025
+ARM_MAX_LENGTH = 0.4
+
+
+def _near_top(e: Ellipse, top, height: float) -> bool:
+    """A region centred where the face is (no face found): not to be taken for a hand."""
+    return bool(e.center[1] - top[1] <= 0.1 * height and abs(e.center[0] - top[0]) < 0.1 * height)
 
 
 def _crown(mask: np.ndarray, c: np.ndarray, u: np.ndarray, height: float) -> np.ndarray:

@@ -537,13 +537,39 @@ def interpret(skin: Skin, silhouette: Silhouette | None, *, hand_inset: float = 
             opts = opts[::-1]
         roles[i] = "arm" if opts[0][1] is not None else "hand"
         hands.append((opts[0][0], opts[0][1], i, tuple(opts)))
+    bare = height > 0 and any(not (a or b) for a, b in zip(fits_face, fits_hand))
+    if bare and len(hands) < 2:
+        hands.extend(_contour_hands(kp, height, hand_back, [h[0] for h in hands])[: 2 - len(hands)])
     hands.sort(key=lambda t: t[0][0])  # image-left first
     for tag, (hand, elbow, _, _) in zip("ab", hands):
         joints[f"hand_{tag}"] = hand
         if elbow is not None:
             joints[f"elbow_{tag}"] = elbow
     ells = [replace(e, role=r) for e, r in zip(ells, roles)]
-    return replace(skin, ellipses=tuple(ells), joints=joints, hand_visible={}, candidates=tuple(h[3] for h in hands))
+    return replace(skin, ellipses=tuple(ells), joints=joints, hand_visible={}, candidates=tuple(h[3] for h in hands),
+                   bare_skin=bool(bare))
+
+
+def _contour_hands(kp: dict, height: float, hand_back: float, taken) -> list:
+    """Hand candidates at the silhouette's arm extremities (``contour_hand_a/b``, found where an
+    armpit separates the arm from the torso), moved back ``hand_back`` of the height towards
+    the shoulder (the extremity is the fingertips); one already within 0.06 of the height of a
+    skin hand is left out. Entries as :func:`interpret`'s ``hands``."""
+    out = []
+    for tag in "ab":
+        tip = kp.get(f"contour_hand_{tag}")
+        sh = kp.get(f"shoulder_{tag}")
+        if tip is None:
+            continue
+        tip = np.asarray(tip, float)
+        if any(np.linalg.norm(tip - np.asarray(t, float)) < 0.06 * height for t in taken):
+            continue
+        d = (np.asarray(sh, float) - tip) if sh is not None else np.array([0.0, -1.0])
+        n = float(np.linalg.norm(d))
+        back = min(hand_back * height, 0.3 * n) if n > 1e-6 else 0.0
+        hand = tip + (d / n if n > 1e-6 else d) * back
+        out.append((hand, None, -1, ((hand, None),)))
+    return out
 
 
 #: the largest skin region that can be a face with its neck: area (fraction of the silhouette
@@ -621,7 +647,8 @@ def assign_hands(skin: Skin, prior: dict | None) -> Skin:
             out[f"hand_{tag}"] = hnd
             if elb is not None:
                 out[f"elbow_{tag}"] = elb
-        vis = {"left_hand": len(cands) >= 2, "right_hand": len(cands) >= 2} if cands else {"left_hand": False, "right_hand": False}
+        seen = len(cands) >= 2 or skin.bare_skin
+        vis = {"left_hand": seen, "right_hand": seen}
         return replace(skin, joints=out, hand_visible=vis)
 
     def cost1(opt, side):
@@ -658,7 +685,7 @@ def assign_hands(skin: Skin, prior: dict | None) -> Skin:
         if c_tot < best_cost:
             best, best_cost = opt, c_tot
     out = dict(j)
-    vis = {"left_hand": False, "right_hand": False}
+    vis = {"left_hand": skin.bare_skin, "right_hand": skin.bare_skin}
     for i, s in best.items():
         hnd, elb = pick(cands[i], s)
         out[f"{s}_hand"] = hnd

@@ -59,6 +59,9 @@ class Skin:
     candidates: the hand candidates in ``hand_a``, ``hand_b`` order, each a tuple of its
     interpretations ``(hand (2,), elbow (2,) or None)``, the preferred one first (the other puts
     the hand at the region's other end); the prior-based assignment may pick either.
+    bare_skin: some skin region is too big for a face or a hand (a bare torso or bare legs); a
+    hand then need not show as a region of its own, so no hand counts as hidden for lack of one,
+    and the silhouette's arm extremities are hand candidates too.
     """
 
     likelihood: np.ndarray
@@ -68,6 +71,7 @@ class Skin:
     joints: dict[str, np.ndarray]
     hand_visible: dict[str, bool]
     candidates: tuple = ()
+    bare_skin: bool = False  # a skin region too big for a face or hand (bare torso / legs): no hand visibility from skin
 
 
 @dataclass(frozen=True, eq=False)

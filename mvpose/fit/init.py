@@ -27,6 +27,10 @@ from ..cameras import Rig
 from ..features.types import ViewFeatures
 from ..skeleton import (BONES, DEFAULT_PROPORTIONS, HIP_DROP, JOINT_INDEX, Skeleton, forward_kinematics, standing_params)
 from .stages import FitConfig, fit_frame, predicted_joints_2d
+from ..skeleton import stage_params
+
+_STAGE_INDEX = {name: set(stage_params(name)) for name in ("left_arm", "right_arm", "left_leg", "right_leg")}
+N_ARM_LEG_FIRST = 6  # the limb parameters follow the torso's six
 
 #: Height of the head joint (crown) in the default skeleton's rest pose, as a fraction of height.
 _CROWN = (DEFAULT_PROPORTIONS["left_shin"] + DEFAULT_PROPORTIONS["left_thigh"] + HIP_DROP + 0.04
@@ -220,6 +224,46 @@ def facing_from_face(features: Sequence[ViewFeatures], rig: Rig, head: np.ndarra
     return float(np.arctan2(-u[0], u[1]))  # rest faces +Y: facing (-sin yaw, cos yaw)
 
 
+#: alternative starts of the limb stages at initialisation (parameter index -> value): arms
+#: raised sideways either way or forwards, either leg forward with the knee bent
+LIMB_STARTS = {
+    "left_arm": ({20: 0.9, 22: 0.3}, {20: -0.9, 22: 0.3}, {20: 1.5}, {20: -1.5}, {19: 0.8, 22: 0.5}),
+    "right_arm": ({26: 0.9, 28: 0.3}, {26: -0.9, 28: 0.3}, {26: 1.5}, {26: -1.5}, {25: 0.8, 28: 0.5}),
+    "left_leg": ({6: 0.45, 9: -0.3}, {6: -0.35, 9: -0.5}, {6: 0.2, 9: -0.9}),
+    "right_leg": ({10: 0.45, 13: -0.3}, {10: -0.35, 13: -0.5}, {10: 0.2, 13: -0.9}),
+}
+
+
+def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, ff, config: FitConfig):
+    """The frame fit ``ff`` with each limb stage also searched from the :data:`LIMB_STARTS`
+    (everything else held at ``ff``'s result); a start is kept when its stage costs less. Returns
+    a FrameFit of the improved pose (refitted once in full from it)."""
+    from .objective import prepare_frame
+    from .stages import fit_stage
+
+    p = np.asarray(ff.params, float).copy()
+    pose_2d = {vf.camera: predicted_joints_2d(p, skeleton, rig[vf.camera]) for vf in features}
+    prepared = prepare_frame(features, rig, config.objective, pose_2d=pose_2d)
+    stage_cost = {s.name: s.search.cost for s in ff.stages}
+    changed = False
+    for stage, starts in LIMB_STARTS.items():
+        if stage not in stage_cost or stage not in config.stages:
+            continue
+        for st in starts:
+            q = p.copy()
+            idx = [i for i in range(N_ARM_LEG_FIRST, len(q)) if i in _STAGE_INDEX[stage]]
+            for i in idx:
+                q[i] = 0.0
+            for i, v in st.items():
+                q[i] = v
+            q2, sf = fit_stage(prepared, skeleton, q, stage, config, want_samples=False)
+            if sf.search.cost < stage_cost[stage]:
+                stage_cost[stage], p, changed = sf.search.cost, q2, True
+    if not changed:
+        return ff
+    return fit_frame(features, rig, skeleton, p, config=config, frame=ff.frame, want_samples=False)
+
+
 # --------------------------------------------------------------------------------------------
 def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig = FitConfig(),
                yaws: Sequence[float] | None = None, skeleton: Skeleton | None = None,
@@ -289,6 +333,26 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
             ff = fit_frame(feats, rig, sk, p0, config=config, frame=0, want_samples=False)
             hyps.append((ff.cost, yaw, p0, ff))
     info["hypotheses"] = [(float(np.rad2deg(y)), c) for c, y, _, _ in hyps]
+    if config.init_limb_starts:
+        # a real first frame is mid-motion: the limbs searched from other starts too (arms
+        # raised either way, either leg forward), best hypotheses first
+        best = sorted(hyps, key=lambda h: h[0])[: max(1, config.init_keep)]
+        # ... and each one's reflection (facing the other way): front / back is what a
+        # standing start gets wrong most easily
+        near = lambda a, b: abs((a - b + np.pi) % (2 * np.pi) - np.pi) < 0.3  # noqa: E731
+        for c, yaw, p0, ff in list(best):
+            back = [h for h in hyps if near(h[1], yaw + np.pi)]
+            if back and not any(near(b[1], back[0][1]) for b in best):
+                best.append(back[0])
+        redo = []
+        for c, yaw, p0, ff in best:
+            feats = features
+            if relabel is not None:
+                feats = [relabel(vf, predicted_joints_2d(p0, sk, rig[vf.camera])) for vf in features]
+            ff2 = limb_multistart(feats, rig, sk, ff, config)
+            redo.append((ff2.cost, yaw, p0, ff2))
+        hyps = hyps + redo
+        info["limb_multistart"] = [(float(np.rad2deg(y)), c) for c, y, _, _ in redo]
     cost, yaw, p0, ff = min(hyps, key=lambda h: h[0])
     info["yaw"] = yaw
     info["fit"] = ff

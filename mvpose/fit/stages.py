@@ -44,7 +44,9 @@ class FitConfig:
     ``init_face_spread`` (degrees) around it (the 8 directions if the face cannot tell).
     relabel_swap: in :class:`mvpose.fit.track.Tracker` (which has the relabelling), when the legs
     are close (``swap_legs_within``), also try the legs exchanged with the views relabelled for
-    that pose, and keep it if its leg costs are lower.
+    that pose, and keep it if its leg costs are lower. init_limb_starts: at initialisation, search
+    each limb of the best hypotheses from other starts too (:data:`mvpose.fit.init.LIMB_STARTS`:
+    a first frame caught mid-motion, arms raised, a leg forward).
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -65,6 +67,7 @@ class FitConfig:
     init_face: bool = False
     relabel_swap: bool = False
     init_face_spread: tuple[float, ...] = (-45.0, -15.0, 0.0, 15.0, 45.0)
+    init_limb_starts: bool = False
 
     #: Named presets (filled below the class): ``FitConfig.named(name)``.
     NAMED: ClassVar[dict[str, "FitConfig"]] = {}
@@ -244,5 +247,5 @@ FitConfig.NAMED.update({
                                   temporal=0.5, resplit=True, outline=1.0, outline_points=120, lookup="dt",
                                   rest_prior=CLAVICLE_PRIOR, rest_weight=1.0),
         xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2,
-        init_face=True),
+        init_face=True, init_limb_starts=True),
 })

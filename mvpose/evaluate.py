@@ -23,6 +23,19 @@ PAPER_TABLE2: dict = {
 }
 
 
+#: The 12 limb joints: defined alike by most systems (a landmark at the joint centre), unlike the
+#: pelvis, neck and head, whose definitions differ between systems (hip midpoint or root,
+#: shoulder midpoint or lower neck, ears or crown). ``error_mm.limb_mean`` averages these only.
+LIMB_JOINTS: tuple[str, ...] = tuple(f"{s}_{j}" for s in ("left", "right")
+                                     for j in ("shoulder", "elbow", "hand", "hip", "knee", "ankle"))
+LIMB_INDEX = tuple(JOINTS.index(j) for j in LIMB_JOINTS)
+
+
+def limb_mean(errors_mm: np.ndarray) -> float:
+    """Mean error (mm) over the 12 :data:`LIMB_JOINTS` of per-joint errors (..., 15), NaN ignored."""
+    return float(np.nanmean(np.asarray(errors_mm, float)[..., list(LIMB_INDEX)]))
+
+
 def joint_errors(est: np.ndarray, gt: np.ndarray) -> np.ndarray:
     """Euclidean error per joint, mm: (..., 15) from est, gt (..., 15, 3) metres. NaN stays NaN."""
     return 1000.0 * np.linalg.norm(np.asarray(est, float) - np.asarray(gt, float), axis=-1)

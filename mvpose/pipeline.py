@@ -647,11 +647,14 @@ def build_summary(rig, source, n_done, stage_seconds, total, quality, errors, in
     main = {k: per_stage[k] for k in ("render", "read", "features", "init", "fit", "record") if k in per_stage}
     main["total"] = round(total / n, 4)
     detail = {k: v for k, v in per_stage.items() if k not in main}
-    err = {"mean": None, "per_joint": {}, "init_mean": None}
+    from .evaluate import limb_mean
+
+    err = {"mean": None, "limb_mean": None, "per_joint": {}, "init_mean": None}
     if errors:
         E = np.stack(errors)
         err = {
             "mean": round(float(E.mean()), 2),
+            "limb_mean": round(limb_mean(E), 2),  # the 12 limb joints (evaluate.LIMB_JOINTS)
             "per_joint": {j: round(float(E[:, i].mean()), 2) for i, j in enumerate(JOINTS)},
             "init_mean": round(float(np.stack(init_errors).mean()), 2) if init_errors else None,
             "per_frame": [round(float(x), 2) for x in E.mean(axis=1)],

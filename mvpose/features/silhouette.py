@@ -222,6 +222,47 @@ def extract(image: np.ndarray, background: np.ndarray | None = None, *, working_
                            knee_height=knee_height, knee_band=knee_band, full=full)
 
 
+def temporal_median_plate(frames, *, tolerance: float = 0.12, min_support: float = 0.7):
+    """A background plate from the footage itself: the per-pixel temporal median of ``frames``
+    (a sequence of same-sized RGB uint8 images sampled over the sequence).
+
+    Returns ``(plate, lingering)``: ``lingering`` (H, W) bool marks pixels where fewer than
+    ``min_support`` of the frames agree with the median (chroma distortion below ``tolerance``,
+    as the plate test measures it): something stood there a good part of the time, so the
+    plate may hold it (a person who stays put is part of such a plate).
+    """
+    stack = np.stack([np.asarray(f) for f in frames])
+    plate = np.median(stack, axis=0).astype(np.uint8)
+    H, W = plate.shape[:2]
+    wh = (max(1, W // 2), max(1, H // 2))  # the agreement at half size (it only names regions)
+    small = _resize(plate, wh)
+    B = small.astype(np.float32) + 1.0
+    bb = cv2.transform(B * B, np.ones((1, 3), np.float32))
+    agree = np.zeros((wh[1], wh[0]), np.float32)
+    for f in stack:
+        agree += ~foreground_plate(_resize(f, wh), small, plate_chroma=tolerance, terms=(B, bb))
+    agree /= len(stack)
+    lingering = cv2.resize((agree < min_support).astype(np.uint8), (W, H), interpolation=cv2.INTER_NEAREST).astype(bool)
+    return plate, lingering
+
+
+def region_words(mask: np.ndarray, min_fraction: float = 0.002) -> str | None:
+    """The bounding box of a mask's largest blob (after an opening that drops noise specks) in
+    words, as percentages of the image; None when the blob is smaller than ``min_fraction``."""
+    m = np.asarray(mask, np.uint8)
+    H, W = m.shape
+    k = max(1, int(round(min(H, W) / 270)))  # ~ 4 px at 1080: sensor and compression noise is finer
+    m = cv2.morphologyEx(m, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * k + 1, 2 * k + 1)))
+    n, lab, st, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    if n <= 1:
+        return None
+    i = 1 + int(np.argmax(st[1:, cv2.CC_STAT_AREA]))
+    if st[i, cv2.CC_STAT_AREA] < min_fraction * m.size:
+        return None
+    x, y, w, h = st[i, :4]
+    return (f"x {100 * x / W:.0f}-{100 * (x + w) / W:.0f} %, y {100 * y / H:.0f}-{100 * (y + h) / H:.0f} % of the image")
+
+
 def from_given_mask(mask: np.ndarray, *, working_scale: float = 0.5, open_px: int = 3, close_px: int = 3,
                     max_hole_fraction: float = 0.004, reattach_gap: float = 0.04, reattach_min_fraction: float = 0.002,
                     min_area_fraction: float = 0.0005, foot_band: float = 0.10, knee_height: float = 0.27,

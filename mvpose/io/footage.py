@@ -220,6 +220,7 @@ class Footage:
     warnings: list[str] = field(default_factory=list)
     masks: "MaskFolders | None" = None
     reference_path: Path | None = None
+    plate_kind: str = "a background plate"  # where the plates came from, in words
 
     def read(self, frame: int, pool=None) -> dict[str, np.ndarray]:
         """RGB images of one frame, camera name -> (H, W, 3); decoded in parallel on ``pool``
@@ -326,9 +327,48 @@ def open_footage(
     mask_folders = MaskFolders.find(mask_root, rig, streams) if mask_root.is_dir() else None
     if masks is not None and mask_folders is None:
         raise InputError(f"{mask_root}: no mask folder for any camera (expected {mask_root}/<cam>/)")
+    plate_kind = "a background plate"
+    if background_frames > 0:
+        plate_kind = f"the median of the first {background_frames} frames"
+    elif backgrounds is None:
+        need = [c for c in rig if mask_folders is None or c.name not in mask_folders.folders]
+        if need:
+            backgrounds, n = plates_from_footage(need, streams, warnings)
+            plate_kind = f"a plate from the footage (the temporal median of {n} frames)"
     # the first frame must match the calibration's image size: checked on read per frame
     return Footage(root, rig, streams, all_ids, backgrounds, gt, calib_path, warnings, mask_folders,
-                   gt_csv if gt is not None else None)
+                   gt_csv if gt is not None else None, plate_kind)
+
+
+#: a plate from the footage needs at least this many frames to sample (fewer: the border model)
+PLATE_MIN_FRAMES = 12
+PLATE_SAMPLES = 19
+
+
+def plates_from_footage(cameras, streams: dict[str, CameraStream], warnings: list[str]):
+    """Per camera, the temporal median of :data:`PLATE_SAMPLES` frames spread over its whole
+    footage (:func:`mvpose.features.silhouette.temporal_median_plate`), with a warning naming
+    the image region where something stayed too long for the plate to hold. Cameras with fewer
+    than :data:`PLATE_MIN_FRAMES` frames get none. Returns (plates or None, frames sampled)."""
+    from ..features.silhouette import region_words, temporal_median_plate
+
+    plates, used = {}, 0
+    for c in cameras:
+        s = streams[c.name]
+        ids = s.frame_ids()
+        if len(ids) < PLATE_MIN_FRAMES:
+            continue
+        pick = sorted(set(ids[int(round(i))] for i in np.linspace(0, len(ids) - 1, min(PLATE_SAMPLES, len(ids)))))
+        frames = [s.read(f, c.size) for f in pick]
+        s.close()  # rewind for the run
+        plate, lingering = temporal_median_plate(frames)
+        plates[c.name] = plate
+        used = max(used, len(pick))
+        where = region_words(lingering)
+        if where is not None:
+            warnings.append(f"{c.name}: the plate made from the footage may hold the person where they stay long: {where}; "
+                            "give masks (DIR/masks) or an empty-scene plate (DIR/background) if the silhouettes are poor there")
+    return (plates or None), used
 
 
 #: how much smaller than the calibration's sensor window a video may be and still be that camera

@@ -264,6 +264,86 @@ def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skelet
     return fit_frame(features, rig, skeleton, p, config=config, frame=ff.frame, want_samples=False)
 
 
+#: the feet test (:func:`feet_score`) picks among hypotheses within this fraction of the best cost
+FEET_COST_MARGIN = 0.05
+
+
+def feet_score(joints: np.ndarray, features: Sequence[ViewFeatures], rig: Rig, *, toe=(0.06, 0.18),
+               heel=(-0.15, -0.07), n: int = 5) -> float:
+    """How well a pose's facing agrees with the silhouettes' feet: feet point forwards, so in
+    every view the silhouette should cover the floor just ahead of each ankle (``toe``, metres
+    along the facing) and not behind it (``heel``). Sum over views and feet of the inside
+    fraction of ``n`` points ahead less that behind (near the floor, under the ankle)."""
+    J = np.asarray(joints, float)
+    f = np.append(facing(J), 0.0)
+    ts = np.linspace(*toe, n)
+    hs = np.linspace(*heel, n)
+    total = 0.0
+    for vf in features:
+        cam = rig[vf.camera]
+        m = vf.silhouette.mask
+        if m is None or not np.any(m):
+            continue
+        H, W = m.shape
+        for a in ("left_ankle", "right_ankle"):
+            A = J[JOINT_INDEX[a]].copy()
+            A[2] = max(A[2] - 0.03, 0.02)
+            for t, w in ((ts, 1.0), (hs, -1.0)):
+                uv = cam.project(A[None] + t[:, None] * f[None])
+                x, y = np.rint(uv[:, 0]).astype(int), np.rint(uv[:, 1]).astype(int)
+                ok = (x >= 0) & (x < W) & (y >= 0) & (y < H)
+                inside = np.zeros(len(t), bool)
+                inside[ok] = m[y[ok], x[ok]]
+                total += w * float(inside.mean())
+    return total
+
+
+_LR = {j: (j.replace("left_", "right_") if j.startswith("left_") else j.replace("right_", "left_")) for j in JOINT_INDEX}
+
+
+def facing(joints: np.ndarray) -> np.ndarray:
+    """The person's horizontal facing direction (unit (2,)) from 3D joints: the hips' and
+    shoulders' left-to-right axis turned by 90 degrees (the rest pose faces +Y, its left is -X)."""
+    J = np.asarray(joints, float)
+    lat = (J[JOINT_INDEX["left_hip"]] - J[JOINT_INDEX["right_hip"]]
+           + J[JOINT_INDEX["left_shoulder"]] - J[JOINT_INDEX["right_shoulder"]])[:2]
+    f = np.array([lat[1], -lat[0]])
+    n = float(np.linalg.norm(f))
+    return f / n if n > 1e-9 else np.array([0.0, 1.0])
+
+
+def reflected_params(params: np.ndarray, skeleton: Skeleton) -> np.ndarray:
+    """The pose turned to face the other way with its silhouettes kept as far as can be: the
+    joints mirrored through the person's coronal plane (front <-> back, through the pelvis),
+    left and right exchanged so that the mirror image is a body again, then inverse kinematics.
+    The front / back ambiguity of silhouettes: both explain nearly the same outlines."""
+    J = forward_kinematics(np.asarray(params, float), skeleton)
+    f = np.append(facing(J), 0.0)
+    c = J[JOINT_INDEX["pelvis"]]
+    M = J - 2.0 * ((J - c) @ f)[:, None] * f[None]
+    R = np.stack([M[JOINT_INDEX[_LR[n]]] for n in sorted(JOINT_INDEX, key=JOINT_INDEX.get)])
+    return params_from_joints(R, skeleton)
+
+
+#: the walking-direction test: decided once the pelvis has moved this far (m) within
+#: ``FACING_WINDOW_S`` seconds of the first frame; backwards means the dot product of the
+#: displacement's direction and the facing is below ``-FACING_COS``
+FACING_MIN_TRAVEL = 0.1
+FACING_WINDOW_S = 1.0
+FACING_COS = 0.5
+
+
+def walks_backwards(first: np.ndarray, now: np.ndarray) -> bool | None:
+    """True when the person went from ``first`` to ``now`` (joints (15, 3)) backwards, False
+    forwards or sideways, None while they have not moved :data:`FACING_MIN_TRAVEL`. People walk
+    forwards: a fit that walks backwards has front and back exchanged."""
+    d = (np.asarray(now, float)[JOINT_INDEX["pelvis"]] - np.asarray(first, float)[JOINT_INDEX["pelvis"]])[:2]
+    n = float(np.linalg.norm(d))
+    if n < FACING_MIN_TRAVEL:
+        return None
+    return bool(np.dot(d / n, 0.5 * (facing(first) + facing(now))) < -FACING_COS)
+
+
 # --------------------------------------------------------------------------------------------
 def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig = FitConfig(),
                yaws: Sequence[float] | None = None, skeleton: Skeleton | None = None,
@@ -354,6 +434,13 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
         hyps = hyps + redo
         info["limb_multistart"] = [(float(np.rad2deg(y)), c) for c, y, _, _ in redo]
     cost, yaw, p0, ff = min(hyps, key=lambda h: h[0])
+    if config.init_feet:
+        # silhouettes hardly tell front from back: among the hypotheses that explain them about
+        # as well as the best, the one whose feet point where the silhouettes' feet do
+        close = [h for h in hyps if h[0] <= cost * (1.0 + FEET_COST_MARGIN)]
+        scores = [(feet_score(h[3].joints, features, rig), -h[0], k) for k, h in enumerate(close)]
+        info["feet"] = [(float(np.rad2deg(close[k][1])), close[k][0], sc) for sc, _, k in scores]
+        cost, yaw, p0, ff = close[max(scores)[2]]
     info["yaw"] = yaw
     info["fit"] = ff
     info["start_params"] = p0

@@ -46,7 +46,13 @@ class FitConfig:
     are close (``swap_legs_within``), also try the legs exchanged with the views relabelled for
     that pose, and keep it if its leg costs are lower. init_limb_starts: at initialisation, search
     each limb of the best hypotheses from other starts too (:data:`mvpose.fit.init.LIMB_STARTS`:
-    a first frame caught mid-motion, arms raised, a leg forward).
+    a first frame caught mid-motion, arms raised, a leg forward). facing_from_motion: in
+    :class:`mvpose.fit.track.Tracker`, once the person has walked 15 cm within the first second,
+    a fit that walks backwards is refitted from its reflection (front and back exchanged,
+    :func:`mvpose.fit.init.reflected_params`): silhouettes hardly tell front from back, the
+    direction of walking does. init_feet: at initialisation, among the hypotheses within 5 %
+    of the best cost, keep the one whose feet point where the silhouettes' feet do
+    (:func:`mvpose.fit.init.feet_score`).
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -68,6 +74,8 @@ class FitConfig:
     relabel_swap: bool = False
     init_face_spread: tuple[float, ...] = (-45.0, -15.0, 0.0, 15.0, 45.0)
     init_limb_starts: bool = False
+    facing_from_motion: bool = False
+    init_feet: bool = False
 
     #: Named presets (filled below the class): ``FitConfig.named(name)``.
     NAMED: ClassVar[dict[str, "FitConfig"]] = {}
@@ -247,5 +255,6 @@ FitConfig.NAMED.update({
                                   temporal=0.5, resplit=True, outline=1.0, outline_points=120, lookup="dt",
                                   rest_prior=CLAVICLE_PRIOR, rest_weight=1.0),
         xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2,
-        init_face=True, init_limb_starts=True),
+        init_face=True, init_limb_starts=True, facing_from_motion=True,
+        init_feet=True),
 })

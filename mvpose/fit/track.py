@@ -15,6 +15,7 @@ pose (the previous pose, or a damped constant-velocity extrapolation when
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Callable, Sequence
 
 import numpy as np
@@ -28,6 +29,13 @@ from .types import FrameFit
 
 #: the frame rate the temporal prior's tolerances are set for
 REFERENCE_FPS = 25.0
+
+
+def init_window_frames(fps: float) -> int:
+    """Frames in :data:`mvpose.fit.init.FACING_WINDOW_S` at ``fps``."""
+    from .init import FACING_WINDOW_S
+
+    return int(round(FACING_WINDOW_S * fps))
 
 
 def at_frame_rate(config: FitConfig, fps: float) -> FitConfig:
@@ -74,6 +82,9 @@ class Tracker:
         self.refine_height = bool(refine_height) and skeleton is None
         self.history: list[np.ndarray] = []  # fitted params, most recent last
         self.init = None  # the Initialisation of the first frame
+        self._first_joints = None  # the facing-from-motion test (FitConfig.facing_from_motion)
+        self._first_frame = 0
+        self._facing_decided = False
 
     # ------------------------------------------------------------------------------------------
     def predicted_params(self) -> np.ndarray | None:
@@ -117,9 +128,41 @@ class Tracker:
                            reference=start)
             if self.relabel is not None and self.config.relabel_swap and _legs_close(ff.params, self.skeleton, self.config):
                 ff = self._relabelled_leg_swap(views, ff, start, frame)
+        if self.config.facing_from_motion:
+            ff = self._check_facing(views, ff, frame)
         self.history.append(ff.params.copy())
         del self.history[:-3]
         return ff
+
+    def _check_facing(self, views, ff: FrameFit, frame: int) -> FrameFit:
+        """Front / back from the motion (:func:`mvpose.fit.init.walks_backwards`), decided once
+        in the first second: a fit walking backwards is refitted from its reflection."""
+        from .init import reflected_params, walks_backwards
+
+        if self._facing_decided:
+            return ff
+        if self._first_joints is None:
+            self._first_joints, self._first_frame = ff.joints.copy(), frame
+            return ff
+        if frame - self._first_frame > init_window_frames(self.fps):
+            self._facing_decided = True
+            return ff
+        back = walks_backwards(self._first_joints, ff.joints)
+        if back is None:
+            return ff
+        self._facing_decided = True
+        if not back:
+            return ff
+        q = reflected_params(ff.params, self.skeleton)
+        if self.relabel is not None:
+            views = [self.relabel(v, predicted_joints_2d(q, self.skeleton, self.rig[v.camera])) for v in views]
+        alt = fit_frame(views, self.rig, self.skeleton, q, config=self.config, frame=frame)
+        if self.config.init_limb_starts:  # the limbs of a reflection need a wider search, as at initialisation
+            from .init import limb_multistart
+
+            alt = limb_multistart(views, self.rig, self.skeleton, alt, self.config)
+        self.history = [alt.params.copy()]  # the velocity of the old facing means nothing now
+        return replace(alt, warnings=alt.warnings + ("front and back exchanged: the fit walked backwards",))
 
     def _relabelled_leg_swap(self, views, ff: FrameFit, start, frame: int) -> FrameFit:
         """The legs exchanged, the views relabelled with that pose, the legs refitted: kept if

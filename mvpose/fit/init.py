@@ -234,7 +234,8 @@ LIMB_STARTS = {
 }
 
 
-def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, ff, config: FitConfig):
+def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, ff, config: FitConfig,
+                    stages: Sequence[str] = tuple(LIMB_STARTS), reference=None):
     """The frame fit ``ff`` with each limb stage also searched from the :data:`LIMB_STARTS`
     (everything else held at ``ff``'s result); a start is kept when its stage costs less. Returns
     a FrameFit of the improved pose (refitted once in full from it)."""
@@ -247,7 +248,7 @@ def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skelet
     stage_cost = {s.name: s.search.cost for s in ff.stages}
     changed = False
     for stage, starts in LIMB_STARTS.items():
-        if stage not in stage_cost or stage not in config.stages:
+        if stage not in stages or stage not in stage_cost or stage not in config.stages:
             continue
         for st in starts:
             q = p.copy()
@@ -256,12 +257,12 @@ def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skelet
                 q[i] = 0.0
             for i, v in st.items():
                 q[i] = v
-            q2, sf = fit_stage(prepared, skeleton, q, stage, config, want_samples=False)
+            q2, sf = fit_stage(prepared, skeleton, q, stage, config, want_samples=False, reference=reference)
             if sf.search.cost < stage_cost[stage]:
                 stage_cost[stage], p, changed = sf.search.cost, q2, True
     if not changed:
         return ff
-    return fit_frame(features, rig, skeleton, p, config=config, frame=ff.frame, want_samples=False)
+    return fit_frame(features, rig, skeleton, p, config=config, frame=ff.frame, want_samples=False, reference=reference)
 
 
 #: the feet test (:func:`feet_score`) picks among hypotheses within this fraction of the best cost

@@ -52,7 +52,10 @@ class FitConfig:
     :func:`mvpose.fit.init.reflected_params`): silhouettes hardly tell front from back, the
     direction of walking does. init_feet: at initialisation, among the hypotheses within 5 %
     of the best cost, keep the one whose feet point where the silhouettes' feet do
-    (:func:`mvpose.fit.init.feet_score`).
+    (:func:`mvpose.fit.init.feet_score`). arm_search_every_s: every so many seconds of
+    footage, :class:`mvpose.fit.track.Tracker` searches the arms again from the starts of the
+    initialisation (kept when they explain the views better): a lost arm comes back; the limbs
+    so searched are ``research_stages``.
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -76,6 +79,8 @@ class FitConfig:
     init_limb_starts: bool = False
     facing_from_motion: bool = False
     init_feet: bool = False
+    arm_search_every_s: float | None = None
+    research_stages: tuple[str, ...] = ("left_arm", "right_arm", "left_leg", "right_leg")
 
     #: Named presets (filled below the class): ``FitConfig.named(name)``.
     NAMED: ClassVar[dict[str, "FitConfig"]] = {}
@@ -256,5 +261,5 @@ FitConfig.NAMED.update({
                                   rest_prior=CLAVICLE_PRIOR, rest_weight=1.0),
         xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2,
         init_face=True, init_limb_starts=True, facing_from_motion=True,
-        init_feet=True),
+        init_feet=True, arm_search_every_s=0.1),
 })

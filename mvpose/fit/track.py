@@ -85,6 +85,7 @@ class Tracker:
         self._first_joints = None  # the facing-from-motion test (FitConfig.facing_from_motion)
         self._first_frame = 0
         self._facing_decided = False
+        self._steps = 0
 
     # ------------------------------------------------------------------------------------------
     def predicted_params(self) -> np.ndarray | None:
@@ -130,6 +131,15 @@ class Tracker:
                 ff = self._relabelled_leg_swap(views, ff, start, frame)
         if self.config.facing_from_motion:
             ff = self._check_facing(views, ff, frame)
+        self._steps += 1
+        every = int(round(self.config.arm_search_every_s * self.fps)) if self.config.arm_search_every_s else 0
+        if every and self._steps % every == 0 and len(self.history) > 0:
+            # the arms searched again from the wider starts now and then: an arm lost (a hand
+            # far from its prediction is matched to nothing) comes back
+            from .init import limb_multistart
+
+            ff = limb_multistart(views, self.rig, self.skeleton, ff, self.config, stages=self.config.research_stages,
+                                 reference=self.predicted_params())
         self.history.append(ff.params.copy())
         del self.history[:-3]
         return ff

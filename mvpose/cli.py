@@ -125,7 +125,10 @@ def run(
     spawn: bool = typer.Option(False, "--spawn", help="Start a Rerun viewer and stream into it."),
     summary: Optional[Path] = typer.Option(None, "--summary", help="Write the run summary as JSON."),
     csv: Optional[Path] = typer.Option(None, "--csv", help="Write the estimated joints as long-form CSV (frame,joint,x,y,z; metres)."),
-    trc: Optional[Path] = typer.Option(None, "--trc", help="Write the estimated joints as a TRC marker file (OpenSim, Pose2Sim)."),
+    trc: Optional[Path] = typer.Option(None, "--trc", help="Write the estimated joints as a TRC marker file (OpenSim, Pose2Sim; Y up)."),
+    c3d: Optional[Path] = typer.Option(None, "--c3d", help="Write the estimated joints as C3D points named as the joints (mm, Z up)."),
+    bvh: Optional[Path] = typer.Option(None, "--bvh", help="Write the fitted skeleton as an animated BVH (Blender, MotionBuilder; Y up, metres)."),
+    fps: Optional[float] = typer.Option(None, "--fps", min=0.1, max=10000.0, help="The capture's frame rate (default: the data's capture.json or videos, else 25)."),
     raw_images: bool = typer.Option(False, "--raw-images", help="Log images uncompressed (default: JPEG quality 85)."),
     no_fit: bool = typer.Option(False, "--no-fit", help="Stop after feature extraction."),
     objective: str = typer.Option("robust", "--objective", help="Fitting preset: 'robust' (eq. 4 per bone plus keypoint anchors, silhouette terms, tracking prior; the default) or 'paper' (eqs. 3-4 exactly). See README."),
@@ -151,13 +154,18 @@ def run(
         typer.echo(f"no --save/--connect/--spawn given: writing {save}", err=True)
     if save is not None and save.suffix != ".rrd":
         _fail(f"{save}: the recording must end in .rrd")
+    if no_fit and (c3d or bvh):
+        _fail(f"{c3d or bvh}: C3D and BVH hold fitted joints; drop --no-fit")
+    from .export import check_writable
+
+    check_writable([summary, csv, trc, c3d, bvh])  # before minutes of frames, not after
     from .fit.stages import FitConfig
 
     if hasattr(FitConfig, "NAMED") and objective not in FitConfig.NAMED:
         raise typer.BadParameter(f"{objective!r}: choose one of {', '.join(FitConfig.NAMED)}", param_hint="--objective")
     opts = RunOptions(data=data, calibration=calibration, cameras=cams, frames=frames_t,
                       background_frames=background_frames, save=save, connect=url if connect else None, spawn=spawn, summary=summary,
-                      csv=csv, trc=trc, raw_images=raw_images, fit=not no_fit, objective=objective, threads=threads,
+                      csv=csv, trc=trc, c3d=c3d, bvh=bvh, fps=fps, raw_images=raw_images, fit=not no_fit, objective=objective, threads=threads,
                       feature_process=feature_process, seed=seed, height=height)
     if quiet:
         result = run_pipeline(opts)
@@ -171,6 +179,33 @@ def run(
                + (f", mean joint error {e} mm" if e is not None else "")
                + (f", {len(result['failed_frames'])} failed frames" if result["failed_frames"] else "")
                + (f"; recording {save}" if save else ""))
+    if result.get("frame_rate_source") == "default":
+        typer.echo(f"note: no frame rate in the data; assumed {result['frame_rate']:g} fps (set --fps)", err=True)
+
+
+@app.command()
+@friendly
+def export(
+    recording: Path = typer.Argument(..., help="An .rrd recording written by mvpose run (with the fit)."),
+    csv: Optional[Path] = typer.Option(None, "--csv", help="Long-form CSV (frame,joint,x,y,z; metres, Z up)."),
+    trc: Optional[Path] = typer.Option(None, "--trc", help="TRC marker file (OpenSim, Pose2Sim; metres, Y up)."),
+    c3d: Optional[Path] = typer.Option(None, "--c3d", help="C3D points named as the joints (mm, Z up)."),
+    bvh: Optional[Path] = typer.Option(None, "--bvh", help="Animated BVH skeleton (metres, Y up)."),
+    fps: Optional[float] = typer.Option(None, "--fps", min=0.1, max=10000.0, help="Override the frame rate (default: the recording's)."),
+):
+    """Write the fitted joints of a saved recording as CSV, TRC, C3D or BVH (no rerun of the pipeline)."""
+    from .export import check_writable, motion_from_recording, write
+
+    targets = {"csv": csv, "trc": trc, "c3d": c3d, "bvh": bvh}
+    if not any(targets.values()):
+        _fail("name at least one output: --csv, --trc, --c3d or --bvh")
+    check_writable(targets.values())
+    motion, rate_from = motion_from_recording(recording, fps)
+    notes = write(targets, motion)
+    for n in notes:
+        typer.echo(f"warning: {n}", err=True)
+    written = ", ".join(str(p) for p in targets.values() if p is not None)
+    typer.echo(f"{len(motion)} frames at {motion.fps:g} fps ({rate_from}) -> {written}")
 
 
 @app.command()

@@ -46,6 +46,9 @@ class RunOptions:
     summary: Path | None = None
     csv: Path | None = None
     trc: Path | None = None
+    c3d: Path | None = None
+    bvh: Path | None = None
+    fps: float | None = None  # the capture's frame rate; None: from the data (capture.json, the videos, else 25)
     raw_images: bool = False
     fit: bool = True
     objective: str = "robust"
@@ -62,7 +65,7 @@ class RunOptions:
     def describe(self) -> dict:
         """The options that shape the result (not where it goes: sinks and output paths are left
         out, so that the same run saved under two names gives equal recordings)."""
-        sinks = {"save", "connect", "spawn", "summary", "csv", "trc", "synth", "threads", "parallel", "feature_process"}
+        sinks = {"save", "connect", "spawn", "summary", "csv", "trc", "c3d", "bvh", "synth", "threads", "parallel", "feature_process"}
         d = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items() if k not in sinks}
         d["cameras"] = list(self.cameras) if self.cameras else None
         return d
@@ -107,11 +110,13 @@ class SyntheticSource:
         self.frame_ids: list[int] = list(self.seq.frame_ids)
         self.backgrounds = dict(self.seq.backgrounds)
         self.warnings: list[str] = []
+        self.fps = float(opts.fps)
+        self.fps_source = "synthetic"
 
     def description(self) -> str:
         o = self.options
         return (f"embedded synthetic studio: CMU walking clip 07_06, frames {o.frames[0]}:{o.frames[1]}:{o.frames[2]} "
-                f"at 25 fps, cameras {', '.join(self.rig.names)}, {o.size[0]}x{o.size[1]}")
+                f"at {float(o.fps):g} fps, cameras {', '.join(self.rig.names)}, {o.size[0]}x{o.size[1]}")
 
     def frames(self) -> Iterator[Frame]:
         for i, fid in enumerate(self.frame_ids):
@@ -140,6 +145,7 @@ class DiskSource:
         self.frame_ids = self.footage.frame_ids
         self.backgrounds = self.footage.backgrounds
         self.warnings = list(self.footage.warnings)
+        self.fps, self.fps_source = self.footage.fps, self.footage.fps_source
         from .io.check import ensure_rig_usable
 
         ensure_rig_usable(self.rig, str(self.footage.calibration_path))
@@ -190,9 +196,17 @@ class DiskSource:
 
 
 def open_source(options: RunOptions):
+    """The run's frame source; its ``fps`` is ``options.fps`` when given, else the data's own."""
     if options.data is None:
-        return SyntheticSource(options.cameras, options.frames, options.seed, options.synth)
-    return DiskSource(options)
+        source = SyntheticSource(options.cameras, options.frames, options.seed, options.synth)
+    else:
+        source = DiskSource(options)
+    if options.fps:
+        source.fps, source.fps_source = float(options.fps), "--fps"
+    elif source.fps_source == "default":
+        source.warnings.append(f"no frame rate in {options.data} (no capture.json, no video): "
+                               f"assuming {source.fps:g} fps (set it with --fps)")
+    return source
 
 
 # ------------------------------------------------------------------------------------------
@@ -440,7 +454,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     try:
         kw = dict(save=options.save, connect=options.connect, spawn=options.spawn, raw_images=options.raw_images,
                   recording_id=options.recording_id, description_md=_description(source, options),
-                  log_search=options.log_search)
+                  log_search=options.log_search, fps=source.fps)
         if remote is not None:
             recorder = remote.open(rig, **kw)
         else:  # rerun is imported only where it is needed
@@ -607,13 +621,9 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
         raise
     finally:
         rec_pool.shutdown()
-    if options.csv or options.trc:
-        from .fit import export
+    from .export import write_requested
 
-        if options.csv:
-            export.write_csv(options.csv, [j for _, j in estimates], frames=[f for f, _ in estimates])
-        if options.trc:
-            export.write_trc(options.trc, [j for _, j in estimates], rate=25.0, frames=[f for f, _ in estimates])
+    summary["warnings"] += write_requested(options, estimates, source.fps)  # CSV, TRC, C3D, BVH
     if options.summary:
         from .io.atomic import write_text
 
@@ -649,6 +659,8 @@ def build_summary(rig, source, n_done, stage_seconds, total, quality, errors, in
         "frames": n_done,
         "cameras": rig.names,
         "source": source.description(),
+        "frame_rate": float(source.fps),
+        "frame_rate_source": source.fps_source,
         "seconds_per_frame": main,
         "seconds_per_frame_detail": detail,
         "quality": quality.figures(),

@@ -9,9 +9,10 @@ the run description).
 
 Timelines
 ---------
-``frame`` (sequence): the frame number. ``iteration`` (sequence): a counter of Nelder-Mead
+``frame`` (sequence): the frame number. ``time`` (duration): the frame's time in the capture,
+``frame / fps`` seconds (given the recorder's ``fps``). ``iteration`` (sequence): a counter of Nelder-Mead
 iterations that increases monotonically over the whole run (frame ``f``'s searches occupy a
-contiguous range after frame ``f - 1``'s). Per-frame data carry both timelines: the inputs and
+contiguous range after frame ``f - 1``'s). Per-frame data carry all three timelines: the inputs and
 features at the first iteration of their frame, the results (3D skeletons, errors, samples) one
 tick after its last iteration; the per-iteration traces carry only ``iteration``. Everything in
 ``world`` that does not change (cameras, annotation context, floor) is static.
@@ -442,12 +443,15 @@ class Recorder:
     lines); off by default because it makes recordings differ between identical runs.
     log_search: draw the Nelder-Mead simplex / best bones per iteration in every view (the cost
     per iteration, the stage statistics and the final samples are logged either way).
+    fps: the capture's frame rate: frames also carry the ``time`` timeline (``frame / fps`` s).
     """
 
     def __init__(self, rig, *, save: str | os.PathLike | None = None, connect: str | None = None, spawn: bool = False,
                  raw_images: bool = False, recording_id: str = "mvpose", description_md: str = "",
-                 app_id: str = "mvpose", record_timing: bool = False, log_search: bool = True):
+                 app_id: str = "mvpose", record_timing: bool = False, log_search: bool = True,
+                 fps: float | None = None):
         self.rig = rig
+        self.fps = float(fps) if fps else None
         self.cameras = [c.name for c in rig]
         self.raw_images = raw_images
         self.record_timing = record_timing
@@ -584,7 +588,7 @@ class Recorder:
         md = self.description_md or f"# mvpose run\n\nCameras: {', '.join(self.cameras)}\n"
         if summary_md:
             md = md.rstrip() + "\n\n## Summary\n\n" + summary_md.strip() + "\n"
-        md += ("\n\n## Reading this recording\n\nTimelines: `frame` (per frame) and `iteration` (every Nelder-Mead "
+        md += ("\n\n## Reading this recording\n\nTimelines: `frame` (per frame), `time` (its seconds in the capture) and `iteration` (every Nelder-Mead "
                "iteration of the run, monotonic). Switch to `iteration` to replay the searches: the simplex (faint) "
                "and the best vertex (magenta) of the current stage in every view, and the cost per stage. "
                "Wall-clock timings are not in the recording (they would make identical runs differ); see the "
@@ -623,7 +627,7 @@ class Recorder:
         self._iteration = it_end + 1
         self._frames += 1
 
-        rec.set_time("frame", sequence=int(frame))
+        self._set_frame_time(frame)
         rec.set_time("iteration", sequence=it0)
         imgs = [(c, im) for c, im in (images or {}).items() if im is not None]
         for cam_name, arch in zip([c for c, _ in imgs], self._images([im for _, im in imgs])):
@@ -635,7 +639,7 @@ class Recorder:
         if fit is not None and skeleton is not None and self.log_search:
             self._log_search(fit, skeleton, it0)
 
-        rec.set_time("frame", sequence=int(frame))
+        self._set_frame_time(frame)
         rec.set_time("iteration", sequence=it_end)
         if fit is not None:
             self._log_fit_results(fit, skeleton)
@@ -672,6 +676,11 @@ class Recorder:
             rec.log("log", rr.TextLog(f"frame {frame}: " + ", ".join(parts), level=rr.TextLogLevel.INFO))
         for w in warnings:
             rec.log("log", rr.TextLog(f"frame {frame}: {w}", level=rr.TextLogLevel.WARN))
+
+    def _set_frame_time(self, frame: int) -> None:
+        self.rec.set_time("frame", sequence=int(frame))
+        if self.fps:
+            self.rec.set_time("time", duration=int(frame) / self.fps)
 
     def _log_features(self, path: str, vf) -> None:
         rec = self.rec
@@ -735,6 +744,7 @@ class Recorder:
         """The Nelder-Mead traces: cost per iteration, and the simplex / best bones per view."""
         rec = self.rec
         rec.disable_timeline("frame")
+        rec.disable_timeline("time")
         bases = stage_base_params(fit)
         it = it0
         simplex_cols: dict[str, list] = {c: [] for c in self.cameras}

@@ -118,6 +118,8 @@ class _Header:
     backgrounds: dict | None
     warnings: list
     description: str
+    fps: float = 25.0
+    fps_source: str = "default"
 
 
 @dataclass
@@ -233,7 +235,7 @@ def _child(options, q, stop, image_mode: str, threads: int) -> None:
         pool = view_pool(threads, len(rig))
         backgrounds, _ = _encode_images(source.backgrounds, image_mode, pool)
         if not put(_Header(source.kind, rig, list(source.frame_ids), backgrounds, list(source.warnings),
-                           source.description())):
+                           source.description(), source.fps, source.fps_source)):
             return
         extract = make_extractor(source.backgrounds, load_default())
         produce(source.frames(), prepare, put, stop, portable=True)
@@ -261,7 +263,8 @@ class ProcessSource:
     """A frame source whose frames arrive with their prior-free features, from a child process.
 
     Has the attributes of the sources in :mod:`mvpose.pipeline` (``kind``, ``rig``,
-    ``frame_ids``, ``backgrounds``, ``warnings``, ``description()``, ``frames()``, ``close()``).
+    ``frame_ids``, ``backgrounds``, ``warnings``, ``fps``, ``fps_source``, ``description()``,
+    ``frames()``, ``close()``).
     ``image_mode``: ``"jpeg"`` (images arrive as :class:`mvpose.io.images.JpegImage`),
     ``"raw"`` or ``"none"`` (no images: nothing is recorded).
     """
@@ -286,6 +289,8 @@ class ProcessSource:
         self.backgrounds = head.backgrounds
         self.warnings = head.warnings
         self._description = head.description
+        self.fps = head.fps
+        self.fps_source = head.fps_source
 
     def description(self) -> str:
         return self._description

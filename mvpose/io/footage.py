@@ -8,15 +8,21 @@ Layout read by ``mvpose run --data DIR`` (the same that ``mvpose synth`` writes)
       or DIR/videos/<cam>.mp4     one video per camera (any extension OpenCV reads)
       or DIR/<cam>.mp4
     DIR/background/<cam>.png      optional empty-studio plate per camera
+    DIR/capture.json              optional: {"fps": 50} the frame rate of the capture (mvpose synth writes it)
     DIR/ground_truth/joints.csv   optional ground truth, long form frame,joint,x,y,z (metres)
     DIR/ground_truth/{silhouettes,parts,skin}/<cam>/<frame>.png   optional ground-truth maps
 
 Camera names in the calibration map to the folder or file names. Frame ids are taken from the
 digits of the image file names (``000012.png`` is frame 12), or are 0.. for videos.
+
+The frame rate (:attr:`Footage.fps`, frame ``f`` is at ``f / fps`` seconds): ``capture.json``'s
+``fps`` when the file exists, else the videos' own rate (OpenCV's ``CAP_PROP_FPS``), else 25 (the
+run's summary says so); ``mvpose run --fps`` overrides all three.
 """
 from __future__ import annotations
 
 import csv
+import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +38,10 @@ from ..skeleton import JOINT_INDEX, N_JOINTS
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 VIDEO_EXTS = (".mp4", ".avi", ".mov", ".mkv", ".m4v", ".webm", ".mpg", ".mpeg")
 CALIBRATION_NAMES = ("calibration.toml", "Calib.toml", "calib.toml", "camera_calibration.toml")
+#: the capture's metadata file (the frame rate), beside the calibration
+CAPTURE_FILE = "capture.json"
+#: the rate assumed for image folders that say nothing
+DEFAULT_FPS = 25.0
 
 
 def read_image(path: Path, expected_size: tuple[int, int] | None = None) -> np.ndarray:
@@ -89,6 +99,7 @@ class CameraStream:
     path: Path
     files: dict[int, Path] | None = None  # frame id -> image path (folders)
     video_frames: int = 0
+    video_fps: float | None = None  # the video's own frame rate (CAP_PROP_FPS), when it has one
     _cap: object = None
     _next: int = 0
 
@@ -145,10 +156,11 @@ def _open_stream(root: Path, name: str) -> CameraStream:
                 if cand.is_file():
                     cap = cv2.VideoCapture(str(cand))
                     n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0
+                    fps = float(cap.get(cv2.CAP_PROP_FPS)) if cap.isOpened() else 0.0
                     cap.release()
                     if n <= 0:
                         raise InputError(f"{cand}: not a readable video")
-                    return CameraStream(name, cand, None, n)
+                    return CameraStream(name, cand, None, n, fps if 0.5 < fps < 10000 else None)
     raise InputError(f"{root}: no image folder or video for camera {name} (looked for images/{name}/, {name}/, videos/{name}.mp4)")
 
 
@@ -189,6 +201,8 @@ class Footage:
     gt_joints: dict[int, np.ndarray] | None
     calibration_path: Path
     warnings: list[str] = field(default_factory=list)
+    fps: float = DEFAULT_FPS  # frames per second (see the module docstring)
+    fps_source: str = "default"  # "capture.json", "video" or "default"
 
     def read(self, frame: int, pool=None) -> dict[str, np.ndarray]:
         """RGB images of one frame, camera name -> (H, W, 3); decoded in parallel on ``pool``
@@ -272,5 +286,38 @@ def open_footage(
     if gt_csv.is_file():
         ids, arr = read_joints_csv(gt_csv)
         gt = {i: a for i, a in zip(ids, arr)}
+    fps, fps_source = capture_rate(root, streams, warnings)
     # the first frame must match the calibration's image size: checked on read per frame
-    return Footage(root, rig, streams, all_ids, backgrounds, gt, calib_path, warnings)
+    return Footage(root, rig, streams, all_ids, backgrounds, gt, calib_path, warnings, fps, fps_source)
+
+
+def read_capture_file(path: Path) -> dict:
+    """``capture.json``: a JSON object; ``fps`` (when present) a positive number."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise InputError(f"{path}: not a readable JSON file ({str(e).splitlines()[0]})") from None
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a JSON object such as {{\"fps\": 50}}")
+    fps = doc.get("fps")
+    if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps < 10000):
+        raise InputError(f"{path}: fps must be a positive number, got {fps!r}")
+    return doc
+
+
+def capture_rate(root: Path, streams: dict[str, CameraStream], warnings: list[str]) -> tuple[float, str]:
+    """The frame rate of a capture folder and where it came from (module docstring)."""
+    meta = root / CAPTURE_FILE
+    if meta.is_file():
+        fps = read_capture_file(meta).get("fps")
+        if fps is not None:
+            return float(fps), CAPTURE_FILE
+    rates = {n: s.video_fps for n, s in streams.items() if s.video_fps}
+    if rates:
+        vals = sorted(rates.values())
+        fps = vals[len(vals) // 2]
+        odd = [n for n, r in rates.items() if abs(r - fps) > 0.01 * fps]
+        if odd:
+            warnings.append(f"the videos' frame rates differ ({', '.join(f'{n} {rates[n]:g}' for n in sorted(rates))} fps); using {fps:g}")
+        return float(fps), "video"
+    return DEFAULT_FPS, "default"  # (the run's summary notes the assumption)

@@ -3,6 +3,7 @@
 Layout written by :func:`write_sequence` (read by ``mvpose run --data DIR``)::
 
     OUT/calibration.toml                            anipose / Pose2Sim schema (mvpose.cameras.save_toml)
+    OUT/capture.json                                {"fps": 25.0, ...}: the frame rate (mvpose.io.footage reads it)
     OUT/images/<cam>/000000.png ...                 RGB frames, 6-digit frame ids (25 fps clip frames)
     OUT/background/<cam>.png                        the empty studio plate of each camera
     OUT/ground_truth/joints.csv                     frame,joint,x,y,z (metres, world, Z up)
@@ -14,6 +15,7 @@ Layout written by :func:`write_sequence` (read by ``mvpose run --data DIR``)::
 from __future__ import annotations
 
 import csv
+import json
 import zlib
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
@@ -25,7 +27,7 @@ import numpy as np
 
 from ..cameras import Rig, save_toml
 from ..errors import InputError
-from ..fit.export import csv_text
+from ..export.csv import csv_text
 from ..io.atomic import write_bytes, write_text
 from ..skeleton import JOINTS, N_JOINTS
 from .bvh import load_bvh
@@ -246,7 +248,8 @@ def _readme(seq: SyntheticSequence) -> str:
         "",
         "```",
         "calibration.toml                         cameras (anipose / Pose2Sim TOML; metres, OpenCV conventions)",
-        "images/<cam>/NNNNNN.png                  RGB frames; NNNNNN = frame number of the clip at 25 fps",
+        f"capture.json                             the frame rate ({float(o.fps):g} fps) as {{\"fps\": ...}}",
+        f"images/<cam>/NNNNNN.png                  RGB frames; NNNNNN = frame number of the clip at {float(o.fps):g} fps",
         "background/<cam>.png                     the empty studio of each camera",
         "ground_truth/joints.csv                  frame,joint,x,y,z  (metres, world frame, Z up, floor z = 0)",
         "ground_truth/silhouettes/<cam>/NNNNNN.png  0/255 exact silhouette",
@@ -278,6 +281,14 @@ def _readme(seq: SyntheticSequence) -> str:
     return "\n".join(lines)
 
 
+def capture_metadata(seq: SyntheticSequence) -> dict:
+    """What ``capture.json`` holds: the frame rate (``fps``, read back by
+    :mod:`mvpose.io.footage`), and for information the frames and cameras."""
+    return {"fps": float(seq.options.fps), "frames": [int(seq.frame_ids[0]), int(seq.frame_ids[-1]) + 1,
+                                                      int(seq.options.frames[2])],
+            "cameras": list(seq.rig.names), "source": "mvpose synth"}
+
+
 def write_sequence(seq: SyntheticSequence, out_dir, progress: Callable[[int, int], None] | None = None,
                    workers: int = 2) -> Path:
     """Render every frame of ``seq`` and write the data folder ``out_dir`` (layout in the module doc).
@@ -296,6 +307,7 @@ def write_sequence(seq: SyntheticSequence, out_dir, progress: Callable[[int, int
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     save_toml(seq.rig, out / "calibration.toml")
+    write_text(out / "capture.json", json.dumps(capture_metadata(seq), indent=2) + "\n")
     for name, plate in seq.backgrounds.items():
         _write_png(out / "background" / f"{name}.png", cv2.cvtColor(plate, cv2.COLOR_RGB2BGR))
     write_text(out / "ground_truth" / "joints.csv", csv_text(seq.joints, seq.frame_ids))

@@ -1,0 +1,155 @@
+"""Files other people's tools open: the fitted joints as CSV, TRC, C3D and BVH.
+
+One module per format, each a pure function over a :class:`~mvpose.export.motion.Motion`
+(frame ids, (T, 15, 3) world joints in metres, the capture's frame rate) that writes its file
+atomically (:mod:`mvpose.io.atomic`):
+
+=======  ==========================  =============================================================
+format   module                      conventions
+=======  ==========================  =============================================================
+CSV      :mod:`mvpose.export.csv`    ``frame,joint,x,y,z``; metres; world frame, Z up
+TRC      :mod:`mvpose.export.trc`    OpenSim / Pose2Sim markers; metres; Y up (X, Y, Z) = (y, z, x)
+C3D      :mod:`mvpose.export.c3d`    points named as the joints; millimetres; Z up (ezc3d)
+BVH      :mod:`mvpose.export.bvh`    animated hierarchy; metres; Y up (x, y, z) = (x, z, -y)
+=======  ==========================  =============================================================
+
+:func:`write_requested` writes the files a run asked for; :func:`motion_from_recording` reads the
+fitted joints and the rate back from a saved ``.rrd`` (``mvpose export``).
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+
+from ..errors import InputError, MvposeError
+from ..skeleton import JOINTS, N_JOINTS
+from .motion import DEFAULT_FPS, Motion
+
+FORMATS = ("csv", "trc", "c3d", "bvh")
+#: a BVH whose joints differ from the fit by more than this (metres) gets a warning
+BVH_TOLERANCE = 1e-3
+
+
+def check_writable(paths) -> None:
+    """Raise a one-line InputError for an output path that cannot be written (before a run
+    spends minutes on frames): its folder cannot be created, or is not writable, or the path is
+    a folder."""
+    for p in paths:
+        if p is None:
+            continue
+        p = Path(p)
+        if p.is_dir():
+            raise InputError(f"{p}: is a folder, not a file")
+        parent = p.parent
+        existing = parent
+        while not existing.exists() and existing != existing.parent:
+            existing = existing.parent
+        if not existing.is_dir():
+            raise InputError(f"{p}: cannot write there ({existing} is not a folder)")
+        if not os.access(existing, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
+            raise InputError(f"{p}: cannot write there (permission denied)")
+
+
+def write(targets: Mapping[str, str | os.PathLike | None], motion: Motion) -> list[str]:
+    """Write ``motion`` to each ``{format: path}`` given (formats of :data:`FORMATS`); returns
+    notes for the run's warnings. A path that cannot be written raises a one-line InputError."""
+    from . import bvh, c3d, csv, trc
+
+    notes: list[str] = []
+    for fmt, path in targets.items():
+        if path is None:
+            continue
+        if fmt not in FORMATS:
+            raise ValueError(f"unknown export format {fmt!r}")
+        try:
+            if fmt == "csv":
+                csv.write_csv(path, motion.joints, motion.frames)
+            elif fmt == "trc":
+                trc.write_motion_trc(path, motion)
+            elif not motion.valid().any():
+                notes.append(f"{path}: not written (no fitted frames)")
+            elif fmt == "c3d":
+                c3d.write_c3d(path, motion)
+            else:
+                err = bvh.write_bvh(path, motion)
+                if err > BVH_TOLERANCE:
+                    notes.append(f"{path}: joint positions differ from the fit by up to {err * 1000:.1f} mm "
+                                 "(the bone lengths changed during the run; the BVH has one skeleton)")
+        except OSError as e:
+            raise InputError(f"{path}: cannot write the {fmt.upper()} file ({e.strerror or e})") from None
+    return notes
+
+
+def write_requested(options, estimates, fps: float) -> list[str]:
+    """The exports a run's options ask for (``csv``, ``trc``, ``c3d``, ``bvh`` attributes), of its
+    ``(frame, joints)`` estimates at ``fps``; returns notes for the summary's warnings."""
+    targets = {f: getattr(options, f, None) for f in FORMATS}
+    if not any(targets.values()):
+        return []
+    return write(targets, Motion.of(estimates, fps))
+
+
+# ------------------------------------------------------------------------------------------
+# From a saved recording
+# ------------------------------------------------------------------------------------------
+def motion_from_recording(path: str | os.PathLike, fps: float | None = None) -> tuple[Motion, str]:
+    """The fitted joints of a recording (``world/skeleton/estimate``, per ``frame``) and its
+    frame rate: ``fps`` if given, else the summary's ``frame_rate``, else the ``time``
+    timeline, else 25. Returns (motion, where the rate came from)."""
+    from ..record import RecordingReadError, entity_arrays, entity_rows, read_recording
+
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"{p}: recording not found")
+    try:
+        _, chunks = read_recording(p)
+    except RecordingReadError as e:
+        raise InputError(f"{p}: {e}") from None
+    pos = entity_arrays(chunks, "world/skeleton/estimate", "Points3D:positions")
+    ids = {t: v for t, v in entity_arrays(chunks, "world/skeleton/estimate", "Points3D:keypoint_ids")}
+    frames, joints = [], []
+    for f, v in pos:
+        if f is None:
+            continue
+        xyz = np.asarray(v, float).reshape(-1, 3)
+        J = np.full((N_JOINTS, 3), np.nan)
+        k = np.asarray(ids.get(f, np.arange(len(xyz))), int)
+        if len(k) != len(xyz):
+            k = np.arange(len(xyz))
+        J[k[k < N_JOINTS]] = xyz[k < N_JOINTS]
+        frames.append(int(f))
+        joints.append(J)
+    if not frames:
+        raise InputError(f"{p}: the recording holds no fitted joints (world/skeleton/estimate; was it run with --no-fit?)")
+    source = "--fps"
+    if fps is None:
+        fps, source = _recorded_rate(chunks, entity_rows)
+    return Motion(np.array(frames), np.stack(joints), float(fps)), source
+
+
+def _recorded_rate(chunks, entity_rows) -> tuple[float, str]:
+    for _, text in entity_rows(chunks, "summary", "TextDocument:text"):
+        if isinstance(text, list):  # one text per row
+            text = text[0] if text else ""
+        try:
+            rate = json.loads(str(text)).get("frame_rate")
+        except (ValueError, AttributeError):
+            rate = None
+        if isinstance(rate, (int, float)) and rate > 0:
+            return float(rate), "the recording's summary"
+    # the time timeline: seconds = frame / fps
+    for ch in chunks:
+        f, t = ch.times.get("frame"), ch.times.get("time")
+        if f is None or t is None:
+            continue
+        ok = f > 0
+        if ok.any():
+            return float(np.median(f[ok] / (t[ok] * 1e-9))), "the recording's time timeline"
+    return DEFAULT_FPS, f"no rate in the recording: assumed {DEFAULT_FPS:g} fps"
+
+
+__all__ = ["FORMATS", "Motion", "check_writable", "motion_from_recording", "write", "write_requested", "JOINTS"]

@@ -4,7 +4,8 @@ A manifest (TOML) lists sessions as ``[[session]]`` tables with ``name`` and ``d
 and any ``run`` option besides (``calibration``, ``frames``, ``cameras``, ``background_frames``,
 ``objective``, ``seed``, ``raw_images``, ``fit``); relative paths resolve against the manifest's
 folder. Each session writes ``DIR/<name>/recording.rrd``, ``summary.json``, ``joints.csv`` and
-``joints.trc``; the batch writes ``DIR/batch.json`` and ``DIR/batch.md``.
+``joints.trc``, and when it fits (the default) ``joints.c3d`` and ``joints.bvh``; the batch writes
+``DIR/batch.json`` and ``DIR/batch.md``.
 
 Sessions are independent, frames within one are not: a session is the unit of work. Locally
 they run in worker processes (``--workers N``); with ``--scheduler ADDRESS`` they run on an
@@ -32,6 +33,8 @@ except ModuleNotFoundError:  # pragma: no cover
     import tomli as _toml  # type: ignore[no-redef]
 
 OUTPUTS = ("recording.rrd", "summary.json", "joints.csv", "joints.trc")
+#: written besides by sessions that fit (not needed for a session to count as complete)
+FIT_OUTPUTS = ("joints.c3d", "joints.bvh")
 _RUN_KEYS = {"calibration", "frames", "cameras", "background_frames", "objective", "seed", "raw_images", "fit",
              "threads", "height"}
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
@@ -88,6 +91,7 @@ def run_options(session: Session, out_dir: Path):
     o = session.options
     d = out_dir / session.name
     frames = o.get("frames")
+    fit = bool(o.get("fit", True))
     return RunOptions(
         data=session.data,
         calibration=Path(o["calibration"]) if o.get("calibration") else None,
@@ -95,7 +99,8 @@ def run_options(session: Session, out_dir: Path):
         frames=parse_frames(str(frames)) if frames is not None else None,
         background_frames=int(o.get("background_frames", 0)),
         save=d / "recording.rrd", summary=d / "summary.json", csv=d / "joints.csv", trc=d / "joints.trc",
-        raw_images=bool(o.get("raw_images", False)), fit=bool(o.get("fit", True)),
+        c3d=d / "joints.c3d" if fit else None, bvh=d / "joints.bvh" if fit else None,
+        raw_images=bool(o.get("raw_images", False)), fit=fit,
         objective=str(o.get("objective", "robust")), threads=int(o.get("threads", 1)), seed=int(o.get("seed", 0)),
         height=float(o["height"]) if o.get("height") is not None else None,
         feature_process=False,  # the sessions already run side by side, one process each

@@ -149,13 +149,13 @@ def run(
         _fail(f"{data}: data folder not found")
     if data is not None and not data.is_dir():
         _fail(f"{data}: not a folder")
+    if no_fit and (c3d or bvh):
+        _fail(f"{c3d or bvh}: C3D and BVH hold fitted joints; drop --no-fit")
     if save is None and not connect and not spawn:
         save = Path("mvpose.rrd")
         typer.echo(f"no --save/--connect/--spawn given: writing {save}", err=True)
     if save is not None and save.suffix != ".rrd":
         _fail(f"{save}: the recording must end in .rrd")
-    if no_fit and (c3d or bvh):
-        _fail(f"{c3d or bvh}: C3D and BVH hold fitted joints; drop --no-fit")
     from .export import check_writable
 
     check_writable([summary, csv, trc, c3d, bvh])  # before minutes of frames, not after

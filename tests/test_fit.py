@@ -321,7 +321,7 @@ def test_csv_and_trc_round_trip(tmp_path):
     assert (tmp_path / "j.csv").read_text().splitlines()[1].startswith("10,pelvis,")
     write_trc(tmp_path / "j.trc", J, rate=25.0)
     names, fr, J3, rate = read_trc(tmp_path / "j.trc")
-    assert names == list(JOINTS) and rate == 25.0 and fr.tolist() == [1, 2, 3, 4]
+    assert names == list(JOINTS) and rate == 25.0 and fr.tolist() == [0, 1, 2, 3]  # Frame# = frame id
     np.testing.assert_allclose(J3, J, atol=1e-6)
     head = (tmp_path / "j.trc").read_text().splitlines()
     assert head[0].startswith("PathFileType\t4\t(X/Y/Z)")

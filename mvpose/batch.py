@@ -82,8 +82,7 @@ def load_manifest(path: str | Path) -> list[Session]:
 
 def run_options(session: Session, out_dir: Path):
     """The RunOptions of one session (the same as ``mvpose run`` with those options)."""
-    from .cli import parse_frames
-    from .pipeline import RunOptions
+    from .options import RunOptions, parse_frames
 
     o = session.options
     d = out_dir / session.name
@@ -92,7 +91,7 @@ def run_options(session: Session, out_dir: Path):
         data=session.data,
         calibration=Path(o["calibration"]) if o.get("calibration") else None,
         cameras=o.get("cameras"),
-        frames=parse_frames(str(frames)) if frames is not None else None,
+        frames=parse_frames(str(frames), option=f"{session.name}: frames") if frames is not None else None,
         background_frames=int(o.get("background_frames", 0)),
         save=d / "recording.rrd", summary=d / "summary.json", csv=d / "joints.csv", trc=d / "joints.trc",
         raw_images=bool(o.get("raw_images", False)), fit=bool(o.get("fit", True)),

@@ -1,31 +1,22 @@
-"""Cameras and rigs (OpenCV conventions, metres) and the calibration files they load from.
+"""Cameras and rigs (OpenCV conventions, metres).
 
 A :class:`Camera` maps world points to pixels: ``x_cam = R @ X + t`` (world to camera), then
 pinhole projection with OpenCV's distortion model (k1, k2, p1, p2[, k3[, k4, k5, k6]]) and the
 intrinsic matrix ``K``. Pixel coordinates follow OpenCV: (0, 0) is the centre of the top-left
 pixel, x right, y down. A :class:`Rig` carries all cameras of a capture and triangulates.
 
-Calibration files: the TOML schema that anipose and Pose2Sim share (one table per camera with
-``name``, ``size`` = [width, height], ``matrix``, ``distortions``, ``rotation`` (Rodrigues),
-``translation``; plus ``[metadata]``), and EasyMocap's ``intri.yml`` / ``extri.yml``.
+The calibration files they are read from and written to are :mod:`mvpose.io.calibration`'s.
 """
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 from typing import Sequence
 
 import cv2
 import numpy as np
 
 from .errors import CalibrationError
-
-try:  # Python 3.11+
-    import tomllib as _toml
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as _toml  # type: ignore[no-redef]
-
 
 @dataclass(frozen=True, eq=False)
 class Camera:
@@ -264,19 +255,6 @@ class Rig:
 # ------------------------------------------------------------------------------------------
 # Calibration files
 # ------------------------------------------------------------------------------------------
-def _num_array(value, shape, where: str) -> np.ndarray:
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise CalibrationError(f"{where}: not numeric ({value!r:.60})") from None
-    if shape is not None and a.shape != shape:
-        if not (shape == (-1,) and a.ndim == 1):
-            raise CalibrationError(f"{where}: expected shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise CalibrationError(f"{where}: holds a non-finite value")
-    return a
-
-
 def check_units(rig: Rig, path: str | os.PathLike = "calibration") -> None:
     """Reject rigs whose camera centres are implausibly far apart (millimetres read as metres)."""
     spread = rig.spread()
@@ -285,94 +263,3 @@ def check_units(rig: Rig, path: str | os.PathLike = "calibration") -> None:
             f"{path}: camera centres lie {spread:.0f} units apart; translations look like millimetres, "
             "but mvpose expects metres (divide them by 1000)"
         )
-
-
-def load_toml(path: str | os.PathLike) -> Rig:
-    """Read an anipose / Pose2Sim calibration TOML."""
-    p = Path(path)
-    if not p.is_file():
-        raise CalibrationError(f"{p}: calibration file not found")
-    try:
-        data = _toml.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, _toml.TOMLDecodeError) as e:
-        raise CalibrationError(f"{p}: not a valid TOML file ({str(e).splitlines()[0]})") from None
-    cams = []
-    for key, table in data.items():
-        if key == "metadata" or not isinstance(table, dict):
-            continue
-        where = f"{p} [{key}]"
-        for fld in ("size", "matrix", "distortions", "rotation", "translation"):
-            if fld not in table:
-                raise CalibrationError(f"{where}: missing field '{fld}'")
-        name = str(table.get("name", key))
-        size = _num_array(table["size"], (2,), f"{where} size")
-        K = _num_array(table["matrix"], (3, 3), f"{where} matrix")
-        dist = _num_array(table["distortions"], (-1,), f"{where} distortions")
-        rvec = _num_array(table["rotation"], (3,), f"{where} rotation")
-        tvec = _num_array(table["translation"], (3,), f"{where} translation")
-        if dist.size not in (0, 4, 5, 8):
-            raise CalibrationError(f"{where} distortions: expected 4, 5 or 8 coefficients, got {dist.size}")
-        if size.min() <= 0 or K[0, 0] <= 0 or K[1, 1] <= 0:
-            raise CalibrationError(f"{where}: image size and focal lengths must be positive")
-        R = cv2.Rodrigues(rvec.reshape(3, 1))[0]
-        cams.append(Camera(name, K, dist, R, tvec, (int(size[0]), int(size[1]))))
-    if not cams:
-        raise CalibrationError(f"{p}: no camera tables found")
-    rig = Rig(tuple(cams), dict(data.get("metadata", {})))
-    check_units(rig, p)
-    return rig
-
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        return repr(float(v))
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, np.ndarray):
-        v = v.tolist()
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v)} to TOML")
-
-
-def dumps_toml(rig: Rig) -> str:
-    """The rig as anipose / Pose2Sim calibration TOML text."""
-    lines = []
-    for i, c in enumerate(rig.cameras):
-        lines.append(f"[cam_{i}]")
-        lines.append(f"name = {_toml_value(c.name)}")
-        lines.append(f"size = {_toml_value([int(c.size[0]), int(c.size[1])])}")
-        lines.append(f"matrix = {_toml_value(c.K)}")
-        d = c.dist if c.dist.size else np.zeros(5)
-        lines.append(f"distortions = {_toml_value(d)}")
-        lines.append(f"rotation = {_toml_value(c.rvec)}")
-        lines.append(f"translation = {_toml_value(c.t)}")
-        lines.append("")
-    meta = {"adjusted": False, "error": 0.0}
-    meta.update({k: v for k, v in rig.metadata.items() if isinstance(v, (bool, int, float, str, list))})
-    lines.append("[metadata]")
-    for k, v in meta.items():
-        lines.append(f"{k} = {_toml_value(v)}")
-    return "\n".join(lines) + "\n"
-
-
-def save_toml(rig: Rig, path: str | os.PathLike) -> None:
-    """Write the rig as anipose / Pose2Sim calibration TOML (atomically)."""
-    from .io.atomic import write_text
-
-    write_text(path, dumps_toml(rig))
-
-
-def load_calibration(path: str | os.PathLike) -> Rig:
-    """Load a calibration by its file type: ``.toml`` (anipose / Pose2Sim), or an EasyMocap
-    folder / ``intri.yml`` / ``extri.yml``."""
-    p = Path(path)
-    if p.is_dir() or p.suffix.lower() in (".yml", ".yaml"):
-        from .io.easymocap import load_easymocap
-
-        return load_easymocap(p)
-    return load_toml(p)

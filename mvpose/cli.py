@@ -9,12 +9,14 @@ from typing import Optional
 import typer
 
 from .errors import MvposeError
+from .options import OptionError, parse_cameras, parse_frames, parse_size
 
 app = typer.Typer(
     help="Markerless multi-camera 3D human pose estimation; every intermediate recorded in Rerun.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    rich_markup_mode=None,  # plain usage errors: one "Error: Invalid value for '--frames': ..." line
 )
 skin_app = typer.Typer(help="Skin colour model (the 32x32x32 RGB histograms of eq. 1).", no_args_is_help=True)
 calib_app = typer.Typer(help="Calibration files: anipose / Pose2Sim TOML and EasyMocap YAML.", no_args_is_help=True)
@@ -34,7 +36,7 @@ def friendly(fn):
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
-        except typer.Exit:
+        except (typer.Exit, typer.BadParameter):  # a usage error: typer prints it, naming the option
             raise
         except MvposeError as e:
             _fail(str(e).splitlines()[0] if str(e) else type(e).__name__)
@@ -54,46 +56,19 @@ def friendly(fn):
     return wrapper
 
 
-def parse_frames(text: Optional[str]) -> Optional[tuple[int, int, int]]:
-    """``A:B`` or ``A:B:STEP`` (B exclusive; empty B = to the end) into (a, b, step)."""
-    if text is None:
-        return None
-    parts = text.split(":")
-    try:
-        if len(parts) == 1:
-            a = int(parts[0])
-            return (a, a + 1, 1)
-        if len(parts) not in (2, 3):
-            raise ValueError
-        a = int(parts[0]) if parts[0] else 0
-        b = int(parts[1]) if parts[1] else -1
-        step = int(parts[2]) if len(parts) == 3 and parts[2] else 1
-    except ValueError:
-        raise typer.BadParameter(f"{text!r}: expected A:B or A:B:STEP with whole numbers") from None
-    if a < 0 or step < 1 or (b != -1 and b <= a):
-        raise typer.BadParameter(f"{text!r}: need 0 <= A < B and STEP >= 1")
-    return (a, b, step)
+def _parsed(parse):
+    """A typer callback that parses an option's text with ``parse`` (from :mod:`mvpose.options`);
+    a bad value is a usage error naming the option."""
 
+    def callback(ctx: typer.Context, param: typer.CallbackParam, value):
+        if value is None or ctx.resilient_parsing:
+            return value
+        try:
+            return parse(value, option=param.opts[0])
+        except OptionError as e:
+            raise typer.BadParameter(e.message, ctx=ctx, param=param) from None
 
-def parse_cameras(text: Optional[str]) -> Optional[list[str]]:
-    if text is None:
-        return None
-    names = [n.strip() for n in text.split(",") if n.strip()]
-    if len(names) < 2:
-        raise typer.BadParameter(f"{text!r}: name at least 2 cameras, separated by commas")
-    if len(set(names)) != len(names):
-        raise typer.BadParameter(f"{text!r}: a camera is named twice")
-    return names
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise typer.BadParameter(f"{text!r}: expected WIDTHxHEIGHT, e.g. 1920x1080") from None
-    if not (32 <= w <= 8192 and 32 <= h <= 8192):
-        raise typer.BadParameter(f"{text!r}: width and height must lie in 32..8192")
-    return w, h
+    return callback
 
 
 def _progress(label: str):
@@ -116,8 +91,8 @@ def _progress(label: str):
 def run(
     data: Optional[Path] = typer.Option(None, "--data", help="Capture folder (image folders or videos per camera + calibration). Default: the embedded synthetic walking sequence."),
     calibration: Optional[Path] = typer.Option(None, "--calibration", "-c", help="Calibration file (TOML, or EasyMocap intri.yml/extri.yml folder); default: found in --data."),
-    cameras: Optional[str] = typer.Option(None, "--cameras", help="Cameras to use, e.g. cam3,cam5,cam7 (at least 2)."),
-    frames: Optional[str] = typer.Option(None, "--frames", help="Frames A:B or A:B:STEP (B exclusive)."),
+    cameras: Optional[str] = typer.Option(None, "--cameras", callback=_parsed(parse_cameras), help="Cameras to use, e.g. cam3,cam5,cam7 (at least 2)."),
+    frames: Optional[str] = typer.Option(None, "--frames", callback=_parsed(parse_frames), help="Frames A:B or A:B:STEP (B exclusive)."),
     background_frames: int = typer.Option(0, "--background-frames", min=0, help="Use the first K frames of each camera as the empty background plate."),
     save: Optional[Path] = typer.Option(None, "--save", help="Write the Rerun recording to this .rrd file."),
     connect: bool = typer.Option(False, "--connect", help="Stream into a running Rerun viewer (at --url)."),
@@ -137,11 +112,9 @@ def run(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
 ):
     """Run the whole pipeline and record every intermediate."""
-    from .pipeline import RunOptions
+    from .options import RunOptions
     from .pipeline import run as run_pipeline
 
-    frames_t = parse_frames(frames)
-    cams = parse_cameras(cameras)
     if data is not None and not data.exists():
         _fail(f"{data}: data folder not found")
     if data is not None and not data.is_dir():
@@ -155,7 +128,7 @@ def run(
 
     if hasattr(FitConfig, "NAMED") and objective not in FitConfig.NAMED:
         raise typer.BadParameter(f"{objective!r}: choose one of {', '.join(FitConfig.NAMED)}", param_hint="--objective")
-    opts = RunOptions(data=data, calibration=calibration, cameras=cams, frames=frames_t,
+    opts = RunOptions(data=data, calibration=calibration, cameras=cameras, frames=frames,
                       background_frames=background_frames, save=save, connect=url if connect else None, spawn=spawn, summary=summary,
                       csv=csv, trc=trc, raw_images=raw_images, fit=not no_fit, objective=objective, threads=threads,
                       feature_process=feature_process, seed=seed, height=height)
@@ -178,11 +151,11 @@ def run(
 def synth(
     out_dir: Path = typer.Argument(..., help="Folder to write the sequence into (created)."),
     motion: Optional[Path] = typer.Option(None, "--motion", help="BVH motion file (default: the shipped CMU walk 07_06)."),
-    frames: str = typer.Option("0:50", "--frames", help="Frames A:B[:STEP] of the motion at --fps (the default sequence is 0:50)."),
+    frames: str = typer.Option("0:50", "--frames", callback=_parsed(parse_frames), help="Frames A:B[:STEP] of the motion at --fps (the default sequence is 0:50)."),
     fps: float = typer.Option(25.0, "--fps", min=1.0, max=120.0, help="Frame rate the motion is resampled to."),
     proportions: str = typer.Option("standard", "--proportions", help="standard (retarget onto the default skeleton's proportions) or clip (the BVH's own)."),
     cameras: int = typer.Option(8, "--cameras", min=2, max=64, help="Number of cameras on the circle."),
-    size: str = typer.Option("1920x1080", "--size", help="Image size WxH."),
+    size: str = typer.Option("1920x1080", "--size", callback=_parsed(parse_size), help="Image size WxH."),
     radius: float = typer.Option(4.0, "--radius", min=1.0, max=50.0, help="Camera circle radius, metres."),
     camera_height: float = typer.Option(1.7, "--camera-height", min=0.2, max=10.0, help="Camera height, metres."),
     skin_tone: str = typer.Option("medium", "--skin-tone", help="light, medium, dark, or R,G,B."),
@@ -220,8 +193,7 @@ def synth(
         _fail(f"{out_dir}: exists and is not a folder")
     if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
         _fail(f"{out_dir}: folder is not empty (use --force to write into it)")
-    fr = parse_frames(frames)
-    kw = dict(motion=motion, frames=fr, cameras=cameras, size=parse_size(size), radius=radius,
+    kw = dict(motion=motion, frames=frames, cameras=cameras, size=size, radius=radius,
               camera_height=camera_height, skin_tone=tone, sleeves=sleeves, noise=noise, seed=seed, fps=fps,
               proportions=proportions)
     if dist is not None:
@@ -266,7 +238,7 @@ def calib_convert(
     dst: Path = typer.Argument(..., help="Output: a .toml file, or a folder for intri.yml + extri.yml."),
 ):
     """Convert a calibration between anipose / Pose2Sim TOML and EasyMocap YAML."""
-    from .cameras import load_calibration, save_toml
+    from .io.calibration import load_calibration, save_toml
     from .io.easymocap import save_easymocap
 
     rig = load_calibration(src)

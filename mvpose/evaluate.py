@@ -73,3 +73,71 @@ def format_table(tab: dict, paper: bool = True) -> str:
             s += f" {pv:7.1f}"
         lines.append(s)
     return "\n".join(lines)
+
+
+def _rounded(raw: dict) -> dict:
+    """Table 2 figures to 0.1 mm, for the summary."""
+    return {k: {kk: (round(vv, 1) if isinstance(vv, float) else vv) for kk, vv in v.items()} for k, v in raw.items()}
+
+
+class Evaluation:
+    """The run's errors against ground truth: a consumer of the frame results (:meth:`add`)
+    whose :meth:`figures` are the summary's ``error_mm``.
+
+    Beside the fit's errors it scores the "initialisation only" baseline of every frame (the
+    height-scaled default skeleton standing at the frame's triangulated silhouette centroid,
+    facing the first frame's initial direction), as the paper's comparison does.
+    """
+
+    def __init__(self, rig):
+        self.rig = rig
+        self.errors: list[np.ndarray] = []
+        self.estimates: list[np.ndarray] = []
+        self.truths: list[np.ndarray] = []
+        self.init_errors: list[np.ndarray] = []
+        self.init_pairs: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def add(self, result) -> None:
+        err = result.errors_mm
+        if err is None:
+            return
+        self.errors.append(err)
+        self.estimates.append(result.fit.joints)
+        self.truths.append(result.gt_joints)
+        base = self.init_only_joints(result)
+        if base is not None:
+            self.init_errors.append(joint_errors(base, result.gt_joints))
+            self.init_pairs.append((base, result.gt_joints))
+
+    def init_only_joints(self, result) -> np.ndarray | None:
+        """The initialisation-only baseline of a frame (None when the centroid is not seen)."""
+        from .fit.init import triangulate_keypoints
+        from .skeleton import forward_kinematics, standing_params
+
+        kp = triangulate_keypoints(list(result.features.values()), self.rig, ("root",), max_error=25.0)
+        if "root" not in kp:
+            return None
+        return forward_kinematics(standing_params(result.skeleton, xy=kp["root"][:2], yaw=result.init_yaw),
+                                  result.skeleton)
+
+    def table2_text(self) -> str:
+        """Table 2 as text ("" without ground truth)."""
+        return format_table(table2(np.stack(self.estimates), np.stack(self.truths))) if self.truths else ""
+
+    def figures(self) -> dict:
+        """The summary's ``error_mm`` (README, "The summary")."""
+        if not self.errors:
+            return {"mean": None, "per_joint": {}, "init_mean": None}
+        E = np.stack(self.errors)
+        init = np.stack(self.init_errors) if self.init_errors else None
+        return {
+            "mean": round(float(E.mean()), 2),
+            "per_joint": {j: round(float(E[:, i].mean()), 2) for i, j in enumerate(JOINTS)},
+            "init_mean": round(float(init.mean()), 2) if init is not None else None,
+            "per_frame": [round(float(x), 2) for x in E.mean(axis=1)],
+            "table2": _rounded(table2(np.stack(self.estimates), np.stack(self.truths))),
+            "init_per_joint": ({j: round(float(init[:, i].mean()), 2) for i, j in enumerate(JOINTS)}
+                               if init is not None else None),
+            "init_table2": (_rounded(table2(np.stack([b for b, _ in self.init_pairs]),
+                                            np.stack([g for _, g in self.init_pairs]))) if self.init_pairs else None),
+        }

@@ -1,5 +1,7 @@
-"""The two worker processes of a run: the frame source with the prior-free feature extraction,
-and the recorder.
+"""How a run's work is spread over processes and threads, behind two interfaces: a frame
+source (whose frames arrive with their prior-free features) and the recording (a consumer of
+frame results). :func:`start` opens both as the options ask; :mod:`mvpose.pipeline` only
+iterates the one and hands results to the other.
 
 On two cores a run has three parts: reading (or rendering) a frame, extracting its silhouettes
 and skin regions and encoding its images as JPEG (about half of the work); relabelling and
@@ -24,6 +26,7 @@ with its one-line message.
 """
 from __future__ import annotations
 
+import collections
 import contextlib
 import multiprocessing as mp
 import os
@@ -31,13 +34,16 @@ import pickle
 import queue
 import signal
 import sys
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
-from typing import Iterator
+from typing import Callable, Iterator
 
 import numpy as np
 
 from .errors import MvposeError
+from .sources import extract_frame, make_extractor, open_source, view_pool
 
 #: Frames the child may run ahead of the fit. Bounded, so memory stays flat; deep enough that
 #: the first frame's initialisation (several seconds) does not leave the child idle.
@@ -137,8 +143,8 @@ def _portable(exc: BaseException) -> BaseException:
 
 
 # ------------------------------------------------------------------------------------------
-# Handing frames over a bounded queue (the feature process, and the prefetch thread of
-# mvpose.pipeline, speak the same protocol)
+# Handing frames over a bounded queue (the feature process and the prefetch thread speak the
+# same protocol)
 # ------------------------------------------------------------------------------------------
 def put_until_stopped(q, item, stop, gone=lambda: False) -> bool:
     """Put ``item`` on the bounded queue ``q``, waiting while it is full, until ``stop`` is set
@@ -226,7 +232,6 @@ def _child(options, q, stop, image_mode: str, threads: int) -> None:
     source = pool = None
     try:
         from .features.skin import load_default
-        from .pipeline import extract_frame, make_extractor, open_source, view_pool
 
         source = open_source(options)
         rig = source.rig
@@ -260,7 +265,7 @@ def available() -> bool:
 class ProcessSource:
     """A frame source whose frames arrive with their prior-free features, from a child process.
 
-    Has the attributes of the sources in :mod:`mvpose.pipeline` (``kind``, ``rig``,
+    Has the attributes of the sources in :mod:`mvpose.sources` (``kind``, ``rig``,
     ``frame_ids``, ``backgrounds``, ``warnings``, ``description()``, ``frames()``, ``close()``).
     ``image_mode``: ``"jpeg"`` (images arrive as :class:`mvpose.io.images.JpegImage`),
     ``"raw"`` or ``"none"`` (no images: nothing is recorded).
@@ -490,3 +495,163 @@ class RemoteRecorder:
             self._proc.join(timeout=5)
         self._q.close()
         self._q.cancel_join_thread()
+
+
+# ------------------------------------------------------------------------------------------
+# The feature extraction in this process: a prefetch thread, or one thing after another
+# ------------------------------------------------------------------------------------------
+class LocalSource:
+    """A source of :mod:`mvpose.sources` whose frames arrive with their prior-free features,
+    extracted in this process: one frame ahead on a prefetch thread with the views side by side
+    (``prefetch=True``), or in turn on the caller's thread (the unoptimised path)."""
+
+    def __init__(self, options, *, prefetch: bool = True, depth: int = 2):
+        from .features.skin import load_default
+
+        self._source = open_source(options)
+        for name in ("kind", "rig", "frame_ids", "backgrounds", "warnings", "description"):
+            setattr(self, name, getattr(self._source, name))
+        self._prefetch, self._depth = prefetch, depth
+        self._pool = view_pool(options.threads, len(self.rig)) if prefetch else None
+        self._extract = make_extractor(self._source.backgrounds, load_default())
+        self._stop = threading.Event()
+
+    def frames(self) -> Iterator:
+        if not self._prefetch:
+            for fr in self._source.frames():
+                yield extract_frame(fr, self.rig, None, self._extract)
+            return
+        # OpenCV and numpy release the GIL: reading and extracting frame t+1 overlap the fit of t.
+        # At most ``depth`` frames wait in the queue, so memory stays flat.
+        q: queue.Queue = queue.Queue(maxsize=self._depth)
+        th = threading.Thread(target=produce, name="mvpose-prefetch", daemon=True,
+                              args=(self._source.frames(), lambda fr: extract_frame(fr, self.rig, self._pool, self._extract),
+                                    lambda item: put_until_stopped(q, item, self._stop), self._stop))
+        th.start()
+        try:
+            yield from until_end(q.get)
+        finally:
+            self._stop.set()
+            th.join(timeout=30)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+        self._source.close()
+
+
+# ------------------------------------------------------------------------------------------
+# The recording as a consumer of frame results
+# ------------------------------------------------------------------------------------------
+class Recording:
+    """The Rerun recording of a run, fed one frame result at a time (:meth:`add`).
+
+    Every call to the recorder (a :class:`mvpose.record.Recorder` here, or a
+    :class:`RemoteRecorder`) runs on one background thread, in order, at most two frames
+    behind, so that logging overlaps the fit; consumers given to :meth:`scores` run on that
+    thread just before each frame is logged (the feature-quality scoring, off the fit's path).
+    The CPU seconds spent logging are :meth:`wait`'s answer.
+    """
+
+    def __init__(self, recorder):
+        self.recorder = recorder
+        self.before: list = []
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="mvpose-record")
+        self._futures: collections.deque = collections.deque()
+        self._cpu = 0.0
+
+    def scores(self, consumer):
+        """Run ``consumer.add(result)`` on the recorder's thread before each frame is logged;
+        returns the consumer."""
+        self.before.append(consumer)
+        return consumer
+
+    def setup(self, rig, backgrounds) -> None:
+        self._pool.submit(self.recorder.log_setup, rig, backgrounds).result()
+
+    def _log(self, result) -> None:
+        for c in self.before:
+            c.add(result)
+        c0 = time.thread_time()
+        self.recorder.log_frame(result.frame, result.images, features=result.features, fit=result.fit,
+                                skeleton=result.skeleton, gt_joints=result.gt_joints, errors_mm=result.errors_mm,
+                                failed=result.error, warnings=result.warnings)
+        self._cpu += time.thread_time() - c0  # CPU seconds on the recorder's thread
+
+    def add(self, result) -> None:
+        self._futures.append(self._pool.submit(self._log, result))
+        while len(self._futures) > 2:  # bounded: memory stays flat
+            self._futures.popleft().result()
+
+    def wait(self) -> float:
+        """Wait until every frame is logged; the CPU seconds spent logging (with the recorder
+        process, all of its CPU seconds)."""
+        try:
+            while self._futures:
+                self._futures.popleft().result()
+            if isinstance(self.recorder, RemoteRecorder):  # and the recorder process's, once all is logged
+                return self._cpu + self._pool.submit(self.recorder.sync).result()
+            return self._cpu
+        except BaseException:
+            self.abort()
+            raise
+
+    def finish(self, summary: dict, table_text: str, interrupted: bool) -> None:
+        """Log the summary and close the file (as :meth:`abort` does, when interrupted)."""
+        def finish():
+            self.recorder.log_summary(summary, table_text)
+            self.recorder.abort() if interrupted else self.recorder.close()
+
+        try:
+            self._pool.submit(finish).result()
+        except BaseException:
+            self._pool.submit(self.recorder.abort).result()
+            raise
+        finally:
+            self._pool.shutdown()
+
+    def abort(self, keep: bool = True) -> None:
+        """The run cannot go on: the frames so far become a valid file (``keep``) or none is left."""
+        self._pool.submit(self.recorder.abort, keep=keep).result()
+        self._pool.shutdown()
+
+
+def start(options, description: Callable) -> tuple:
+    """Open a run's frame source and its recording, as ``options`` ask: returns
+    ``(source, recording)``, the recording set up (static data logged).
+
+    With ``parallel`` and ``feature_process`` (and a process that may start children), reading
+    and the prior-free features run in a child process (:class:`ProcessSource`) and so does the
+    recorder (:class:`RemoteRecorder`, started first: it imports rerun while the source opens);
+    with ``parallel`` alone on a prefetch thread; otherwise on this thread.
+    ``description(source)`` gives the recording's description document.
+    """
+    in_child = options.parallel and options.feature_process and available()
+    remote = RemoteRecorder() if in_child and options.recorded else None
+    try:
+        if in_child:
+            image_mode = ("raw" if options.raw_images else "jpeg") if options.recorded else "none"
+            source = ProcessSource(options, threads=options.threads, image_mode=image_mode)
+        else:
+            source = LocalSource(options, prefetch=options.parallel)
+    except BaseException:
+        if remote is not None:
+            remote.discard()
+        raise
+    try:
+        kw = dict(save=options.save, connect=options.connect, spawn=options.spawn, raw_images=options.raw_images,
+                  recording_id=options.recording_id, description_md=description(source),
+                  log_search=options.log_search)
+        if remote is not None:
+            recorder = remote.open(source.rig, **kw)
+        else:  # rerun is imported only where it is needed
+            from .record import Recorder
+
+            recorder = Recorder(source.rig, **kw)
+    except BaseException:
+        source.close()
+        raise
+    recording = Recording(recorder)
+    recording.setup(source.rig, source.backgrounds)
+    return source, recording

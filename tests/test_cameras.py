@@ -2,7 +2,8 @@
 import numpy as np
 import pytest
 
-from mvpose.cameras import Camera, Rig, dumps_toml, load_calibration, load_toml, save_toml
+from mvpose.cameras import Camera, Rig
+from mvpose.io.calibration import dumps_toml, load_calibration, load_toml, save_toml
 from mvpose.errors import CalibrationError
 from mvpose.io.easymocap import load_easymocap, save_easymocap
 from mvpose.io.check import capture_centre, check_rig

@@ -5,7 +5,8 @@ import cv2
 import numpy as np
 import pytest
 
-from mvpose.cameras import Camera, load_toml
+from mvpose.cameras import Camera
+from mvpose.io.calibration import load_toml
 from mvpose.errors import InputError
 from mvpose.parts import PART_ID
 from mvpose.skeleton import BONE_JOINT_PAIRS, JOINT_INDEX, JOINTS

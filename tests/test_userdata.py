@@ -76,7 +76,7 @@ def test_disk_joints_match_memory_within_1mm(seq_dir, tmp_path_factory):
 
 
 def test_easymocap_calibration_gives_the_same_joints(seq_dir, tmp_path):
-    from mvpose.cameras import load_toml
+    from mvpose.io.calibration import load_toml
     from mvpose.io.easymocap import save_easymocap
 
     em = tmp_path / "em"
@@ -95,7 +95,7 @@ def test_calib_convert_round_trip(seq_dir, tmp_path):
     assert p.returncode == 0, p.stderr
     p = _cli("calib", "convert", tmp_path / "yml", tmp_path / "back.toml")
     assert p.returncode == 0, p.stderr
-    from mvpose.cameras import load_toml
+    from mvpose.io.calibration import load_toml
 
     a, b = load_toml(seq_dir / "calibration.toml"), load_toml(tmp_path / "back.toml")
     assert a.names == b.names and all(np.allclose(x.P, y.P) for x, y in zip(a, b))
@@ -256,7 +256,7 @@ _garbage = st.one_of(st.binary(max_size=400), st.text(max_size=400).map(str.enco
 @example(data=b"")
 def test_readers_survive_garbage(tmp_path, data):
     from mvpose.batch import load_manifest
-    from mvpose.cameras import load_toml
+    from mvpose.io.calibration import load_toml
     from mvpose.io.easymocap import load_easymocap
     from mvpose.io.footage import read_image, read_joints_csv
     from mvpose.synth.bvh import load_bvh

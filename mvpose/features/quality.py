@@ -7,7 +7,9 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
+from ..errors import InputError
 from ..parts import LIMB_ID, PART_LIMB, PARTS, PART_ID
+from ..skeleton import JOINTS
 from .types import ContourLabels, Skin
 
 #: limb id of every part id (index = part id)
@@ -129,3 +131,112 @@ def legs_overlap(gt_parts: np.ndarray, gap_px: int = 1) -> bool:
             if np.sort(sizes)[-2] > 0.05 * sizes.sum():
                 return True
     return False
+
+
+# ------------------------------------------------------------------------------------------
+# Pooled over a run
+# ------------------------------------------------------------------------------------------
+def prior_free_quality(vf, gt: dict[str, np.ndarray]) -> dict:
+    """The quality figures of one view's prior-free features against its ground-truth maps
+    (``silhouettes``, ``skin``, ``parts``): see :class:`FeatureQuality`."""
+    out: dict = {}
+    for kind, m in gt.items():
+        if m is not None and np.shape(m) != vf.silhouette.mask.shape:
+            raise InputError(f"ground truth: the {kind} map of {vf.camera} is {np.shape(m)[1::-1]} pixels, "
+                             f"the image {vf.silhouette.mask.shape[::-1]}")
+    sil, skin = gt.get("silhouettes"), gt.get("skin")
+    # the counts on the box of every mask involved (outside it they are all empty)
+    box = _union_box([m for m in (vf.silhouette.mask, vf.skin.mask, sil, skin) if m is not None])
+    if sil is not None:
+        out["iou"] = silhouette_iou(vf.silhouette.mask[box], sil[box] > 0)
+    if skin is not None:
+        c = skin_precision_recall(vf.skin.mask[box], skin[box] > 0)
+        out["skin"] = {k: c[k] for k in ("tp", "fp", "fn")}
+    parts = gt.get("parts")
+    if parts is not None:
+        pts = np.asarray(vf.contour.points)
+        out["contour_points"] = pts
+        out["contour_gt"] = contour_gt_labels(pts, parts) if pts.size else np.zeros(0, np.uint8)
+        out["legs_overlap"] = bool(legs_overlap(parts))
+    return out
+
+
+def _union_box(masks) -> tuple[slice, slice]:
+    """The bounding box (slices) of the non-zero pixels of same-shaped 2D masks."""
+    rows = np.zeros(masks[0].shape[0], bool)
+    cols = np.zeros(masks[0].shape[1], bool)
+    for m in masks:
+        rows |= m.any(axis=1)
+        cols |= m.any(axis=0)
+    r, c = np.flatnonzero(rows), np.flatnonzero(cols)
+    if r.size == 0:
+        return slice(0, 0), slice(0, 0)
+    return slice(r[0], r[-1] + 1), slice(c[0], c[-1] + 1)
+
+
+class FeatureQuality:
+    """Pools feature-quality figures over views and frames: a consumer of the run's frame
+    results (:meth:`add`), read by the summary (:meth:`figures`).
+
+    Split in two so that the heavy part runs where the features are extracted (the feature
+    process): :func:`prior_free_quality` measures what the prior-dependent relabelling does not
+    change (silhouette IoU, skin precision / recall, the ground-truth limb of every contour
+    pixel); :meth:`add_view` then scores the relabelled view (skin ellipse end points, contour labels).
+    """
+
+    def __init__(self, rig=None):
+        self.rig = rig
+        self.iou: list[float] = []
+        self.skin_tp = self.skin_fp = self.skin_fn = 0
+        self.endpoint_px: list[float] = []
+        self.contour_ok = self.contour_n = 0
+        self.overlap_ok = self.overlap_n = 0
+
+    def add(self, result) -> None:
+        """Score one frame result (a :class:`mvpose.pipeline.FrameResult`) whose frame had
+        ground-truth maps."""
+        pre, feats, gt = result.pre_quality, result.features, result.gt_joints
+        if not pre or not feats or result.error is not None:
+            return
+        for cam in self.rig:
+            if cam.name in pre and cam.name in feats:
+                uv = cam.project(gt) if gt is not None else None
+                self.add_view(pre[cam.name], feats[cam.name],
+                              {n: uv[i] for i, n in enumerate(JOINTS)} if uv is not None else None)
+
+    def add_view(self, pre: dict, vf, gt_joints_2d: dict[str, np.ndarray] | None):
+        if "iou" in pre:
+            self.iou.append(pre["iou"])
+        if "skin" in pre:
+            c = pre["skin"]
+            self.skin_tp += c["tp"]
+            self.skin_fp += c["fp"]
+            self.skin_fn += c["fn"]
+        if gt_joints_2d is not None:
+            e = ellipse_endpoint_errors(vf.skin, gt_joints_2d)
+            self.endpoint_px.extend(v for k, v in e.items() if k != "median" and np.isfinite(v))
+        gt = pre.get("contour_gt")
+        # relabelling keeps the contour pixels (it renames them): the labels line up with them
+        if gt is not None and np.array_equal(np.asarray(vf.contour.points), pre["contour_points"]):
+            ok = int(np.count_nonzero(np.asarray(vf.contour.labels) == gt))
+            n = int(gt.size)
+            self.contour_ok += ok
+            self.contour_n += n
+            if pre["legs_overlap"]:
+                self.overlap_ok += ok
+                self.overlap_n += n
+
+    def figures(self) -> dict:
+        def r(x, nd=4):
+            return None if x is None else round(float(x), nd)
+
+        prec = self.skin_tp / (self.skin_tp + self.skin_fp) if (self.skin_tp + self.skin_fp) else None
+        rec = self.skin_tp / (self.skin_tp + self.skin_fn) if (self.skin_tp + self.skin_fn) else None
+        return {
+            "silhouette_iou": r(np.mean(self.iou)) if self.iou else None,
+            "skin_precision": r(prec),
+            "skin_recall": r(rec),
+            "ellipse_endpoint_px": r(np.median(self.endpoint_px), 2) if self.endpoint_px else None,
+            "contour_label_accuracy": r(self.contour_ok / self.contour_n) if self.contour_n else None,
+            "contour_label_accuracy_overlap": r(self.overlap_ok / self.overlap_n) if self.overlap_n else None,
+        }

@@ -104,3 +104,30 @@ def read_trc(path: str | os.PathLike) -> tuple[list[str], np.ndarray, np.ndarray
         v = [float(x) if x != "" else np.nan for x in parts[2:2 + 3 * m]]
         data.append(v)
     return names, np.asarray(frames), np.asarray(data, float).reshape(-1, m, 3), rate
+
+
+class JointsExport:
+    """The joint files a run was asked for (``--csv``, ``--trc``): a consumer of the frame
+    results that keeps every fitted frame's joints (:meth:`add`) and writes the files at the
+    end (:meth:`write`). ``rate``: the sequence's frames per second (the TRC's DataRate)."""
+
+    def __init__(self, csv: str | os.PathLike | None = None, trc: str | os.PathLike | None = None,
+                 rate: float = 25.0):
+        self.csv, self.trc, self.rate = csv, trc, float(rate)
+        self.frames: list[int] = []
+        self.joints: list[np.ndarray] = []
+
+    @property
+    def wanted(self) -> bool:
+        return bool(self.csv or self.trc)
+
+    def add(self, result) -> None:
+        if self.wanted and result.fit is not None:
+            self.frames.append(result.frame)
+            self.joints.append(result.fit.joints)
+
+    def write(self) -> None:
+        if self.csv:
+            write_csv(self.csv, self.joints, frames=self.frames)
+        if self.trc:
+            write_trc(self.trc, self.joints, rate=self.rate, frames=self.frames)

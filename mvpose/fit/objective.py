@@ -391,7 +391,7 @@ _LIMB_PROXIMAL = {"left_arm": "left_shoulder", "right_arm": "right_shoulder", "l
 def resplit_sides(vf: ViewFeatures, limb: str, proximal_xy, min_points: int = 8):
     """Two sides of a limb from its labelled contour pixels (see the ``resplit`` option), or None."""
     from ..parts import LIMB_ID
-    from .oracle import split_sides
+    from ..features.contour import split_sides
 
     pts = np.asarray(vf.contour.points).reshape(-1, 2)
     lab = np.asarray(vf.contour.labels)

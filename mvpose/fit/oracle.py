@@ -24,6 +24,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from ..features.contour import split_sides
 from ..features.types import ContourLabels, Ellipse, LimbSides, Silhouette, Skin, ViewFeatures
 from ..parts import LIMB_ID, PART_ID, PART_LIMB, PARTS
 from ..skeleton import JOINT_INDEX, JOINTS
@@ -72,38 +73,6 @@ def outer_contour(mask: np.ndarray) -> np.ndarray:
         return np.zeros((0, 2), int)
     c = max(cs, key=len)
     return c.reshape(-1, 2).astype(int)
-
-
-def split_sides(points: np.ndarray, labels: np.ndarray, limb_id: int, proximal_xy):
-    """Split one limb's contour pixels into two sides.
-
-    Parameters
-    ----------
-    points : (K, 2) contour pixels in order; labels : (K,) limb ids; limb_id : the limb;
-    proximal_xy : (2,) pixel of the limb's proximal joint (may be NaN: split in the middle).
-
-    The limb's pixels are taken in contour order starting after the largest gap (the rest of
-    the body) and cut at the pixel farthest from the proximal joint (the foot end of a leg, the
-    hand end of an arm).
-
-    Returns
-    -------
-    side1, side2 : (K1, 2), (K2, 2) float pixel arrays (possibly empty).
-    """
-    K = len(labels)
-    idx = np.flatnonzero(labels == limb_id)
-    if len(idx) < 2:
-        return np.zeros((0, 2)), np.zeros((0, 2))
-    gaps = np.diff(np.concatenate([idx, [idx[0] + K]]))  # gap after each element (circular)
-    start = (int(np.argmax(gaps)) + 1) % len(idx)
-    seq = np.roll(idx, -start)
-    pts = points[seq].astype(float)
-    if proximal_xy is not None and np.all(np.isfinite(proximal_xy)):
-        cut = int(np.argmax(np.hypot(*(pts - np.asarray(proximal_xy)).T)))
-    else:
-        cut = len(seq) // 2
-    cut = max(1, min(cut, len(seq) - 1))
-    return points[seq[:cut]].astype(float), points[seq[cut:]].astype(float)
 
 
 def split_by_axis(points: np.ndarray, labels: np.ndarray, limb_id: int, a, b):

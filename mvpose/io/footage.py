@@ -25,7 +25,8 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from ..cameras import Rig, load_calibration
+from ..cameras import Rig
+from .calibration import load_calibration
 from ..errors import InputError
 from ..skeleton import JOINT_INDEX, N_JOINTS
 

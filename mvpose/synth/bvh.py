@@ -92,6 +92,22 @@ def load_bvh(path: str | os.PathLike) -> Motion:
         If the file is missing, unreadable or not a well-formed BVH file.
     """
     p = Path(path)
+    items = _lines(p)
+    names, parents, offsets, channels, ends, k = _hierarchy(p, items)
+    frame_time, data = _motion(p, items, k, sum(len(c) for c in channels))
+    return Motion(
+        names=tuple(names),
+        parents=np.asarray(parents, int),
+        offsets=np.asarray(offsets, float),
+        channels=tuple(channels),
+        frames=data,
+        frame_time=frame_time,
+        is_end_site=np.asarray(ends, bool),
+    )
+
+
+def _lines(p: Path) -> list[tuple[int, str]]:
+    """The file's non-empty stripped lines with their line numbers (CRLF, CR or LF)."""
     if not p.is_file():
         raise InputError(f"{p}: BVH file not found")
     try:
@@ -113,6 +129,12 @@ def load_bvh(path: str | os.PathLike) -> Motion:
     if not items or items[0][1].split()[0].upper() != "HIERARCHY":
         _fail(p, "no HIERARCHY header")
 
+    return items
+
+
+def _hierarchy(p: Path, items) -> tuple:
+    """The HIERARCHY section: (names, parents, offsets, channels, end-site flags, index of the
+    MOTION line)."""
     names: list[str] = []
     parents: list[int] = []
     offsets: list[list[float]] = []
@@ -195,7 +217,11 @@ def load_bvh(path: str | os.PathLike) -> Motion:
         _fail(p, "hierarchy not closed before MOTION")
     if k >= len(items):
         _fail(p, "no MOTION section")
-    n_chan = sum(len(c) for c in channels)
+    return names, parents, offsets, channels, ends, k
+
+
+def _motion(p: Path, items, k: int, n_chan: int) -> tuple[float, np.ndarray]:
+    """The MOTION section from line index ``k``: (frame time, (frames, channels) values)."""
     k += 1
 
     def header(label: str) -> str:
@@ -236,15 +262,7 @@ def load_bvh(path: str | os.PathLike) -> Motion:
             _fail(p, f"line {lineno}: non-numeric motion value")
     if not np.all(np.isfinite(data)):
         _fail(p, "non-finite motion value")
-    return Motion(
-        names=tuple(names),
-        parents=np.asarray(parents, int),
-        offsets=np.asarray(offsets, float),
-        channels=tuple(channels),
-        frames=data,
-        frame_time=frame_time,
-        is_end_site=np.asarray(ends, bool),
-    )
+    return frame_time, data
 
 
 def _axis_rotation(axis: str, deg: np.ndarray) -> np.ndarray:

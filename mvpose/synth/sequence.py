@@ -2,7 +2,7 @@
 
 Layout written by :func:`write_sequence` (read by ``mvpose run --data DIR``)::
 
-    OUT/calibration.toml                            anipose / Pose2Sim schema (mvpose.cameras.save_toml)
+    OUT/calibration.toml                            anipose / Pose2Sim schema (mvpose.io.calibration.save_toml)
     OUT/images/<cam>/000000.png ...                 RGB frames, 6-digit frame ids (25 fps clip frames)
     OUT/background/<cam>.png                        the empty studio plate of each camera
     OUT/ground_truth/joints.csv                     frame,joint,x,y,z (metres, world, Z up)
@@ -23,7 +23,8 @@ from typing import Callable
 import cv2
 import numpy as np
 
-from ..cameras import Rig, save_toml
+from ..cameras import Rig
+from ..io.calibration import save_toml
 from ..errors import InputError
 from ..fit.export import csv_text
 from ..io.atomic import write_bytes, write_text

@@ -1,0 +1,115 @@
+"""What a run is asked to do: :class:`RunOptions`, and the parsers of option values.
+
+The parsers raise :class:`OptionError`, which names the option; the command line turns it into
+a usage error (``Invalid value for '--frames': ...``), the batch manifest reader into a one-line
+error naming the manifest. Nothing here imports the rest of the package.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Optional, Sequence
+
+from .errors import MvposeError
+
+
+class OptionError(MvposeError, ValueError):
+    """A bad option value; ``option`` is its name as the user typed it (``--frames``)."""
+
+    def __init__(self, option: str, message: str):
+        super().__init__(f"{option}: {message}")
+        self.option = option
+        self.message = message
+
+
+@dataclass
+class RunOptions:
+    """Everything ``mvpose run`` takes. ``data=None`` runs the embedded default sequence."""
+
+    data: Path | None = None
+    calibration: Path | None = None
+    cameras: Sequence[str] | None = None
+    frames: tuple[int, int, int] | None = None
+    background_frames: int = 0
+    save: Path | None = None
+    connect: str | None = None
+    spawn: bool = False
+    summary: Path | None = None
+    csv: Path | None = None
+    trc: Path | None = None
+    raw_images: bool = False
+    fit: bool = True
+    objective: str = "robust"
+    threads: int = 2
+    seed: int = 0
+    recording_id: str = "mvpose"
+    log_search: bool = True
+    synth: object = None  # SynthOptions for the embedded source (tests, benchmarks); None = the default
+    parallel: bool = True  # False: the unoptimised sequential path (same results, slower)
+    feature_process: bool = True  # with parallel: read and extract features in a child process
+    height: float | None = None  # the subject's standing height (m); None: estimated from the first frames
+
+    #: Fields that say where results go or how the work is spread, not what is computed.
+    SINKS = frozenset({"save", "connect", "spawn", "summary", "csv", "trc", "synth", "threads", "parallel",
+                       "feature_process"})
+
+    @property
+    def recorded(self) -> bool:
+        """Whether anything is recorded (a file, a viewer to connect to, or one to start)."""
+        return self.save is not None or self.connect is not None or self.spawn
+
+    def describe(self) -> dict:
+        """The options that shape the result (not where it goes: sinks and output paths are left
+        out, so that the same run saved under two names gives equal recordings)."""
+        d = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(self).items() if k not in self.SINKS}
+        d["cameras"] = list(self.cameras) if self.cameras else None
+        return d
+
+
+def parse_frames(text: Optional[str], option: str = "--frames") -> Optional[tuple[int, int, int]]:
+    """``A:B`` or ``A:B:STEP`` (B exclusive; empty B = to the end; ``A`` alone = one frame) into
+    ``(a, b, step)``, with ``b = -1`` for "to the end"."""
+    if text is None:
+        return None
+    parts = str(text).split(":")
+    try:
+        if len(parts) == 1:
+            a = int(parts[0])
+            if a < 0:
+                raise OptionError(option, f"{text!r}: need 0 <= A")
+            return (a, a + 1, 1)
+        if len(parts) not in (2, 3):
+            raise ValueError
+        a = int(parts[0]) if parts[0] else 0
+        b = int(parts[1]) if parts[1] else -1
+        step = int(parts[2]) if len(parts) == 3 and parts[2] else 1
+    except OptionError:
+        raise
+    except ValueError:
+        raise OptionError(option, f"{text!r}: expected A:B or A:B:STEP with whole numbers") from None
+    if a < 0 or step < 1 or (b != -1 and b <= a):
+        raise OptionError(option, f"{text!r}: need 0 <= A < B and STEP >= 1")
+    return (a, b, step)
+
+
+def parse_cameras(text: Optional[str], option: str = "--cameras") -> Optional[list[str]]:
+    """``cam3,cam5,cam7`` into a list of at least two distinct names."""
+    if text is None:
+        return None
+    names = [n.strip() for n in str(text).split(",") if n.strip()]
+    if len(names) < 2:
+        raise OptionError(option, f"{text!r}: name at least 2 cameras, separated by commas")
+    if len(set(names)) != len(names):
+        raise OptionError(option, f"{text!r}: a camera is named twice")
+    return names
+
+
+def parse_size(text: str, option: str = "--size") -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` into ``(w, h)``, each in 32..8192."""
+    try:
+        w, h = (int(v) for v in str(text).lower().split("x"))
+    except ValueError:
+        raise OptionError(option, f"{text!r}: expected WIDTHxHEIGHT, e.g. 1920x1080") from None
+    if not (32 <= w <= 8192 and 32 <= h <= 8192):
+        raise OptionError(option, f"{text!r}: width and height must lie in 32..8192")
+    return w, h

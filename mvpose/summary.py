@@ -1,0 +1,91 @@
+"""The run summary (``--summary out.json``, README "The summary") and the run's description
+document, built from the consumers that watched the frame results go by.
+
+:class:`Timings` sums each stage's seconds over the frames, :class:`RunLog` keeps the failed
+frames and the warnings; :func:`build_summary` puts them together with the feature quality
+(:class:`mvpose.features.quality.FeatureQuality`) and the evaluation
+(:class:`mvpose.evaluate.Evaluation`).
+"""
+from __future__ import annotations
+
+from collections import defaultdict
+
+from .options import RunOptions
+
+SUMMARY_SCHEMA_VERSION = 1
+
+#: The stages of ``seconds_per_frame``, in this order; the rest go to ``seconds_per_frame_detail``.
+MAIN_STAGES = ("render", "read", "features", "init", "fit", "record")
+
+
+class Timings:
+    """Seconds per stage, summed over the frames (``result.seconds``) and added by hand
+    (:meth:`add`: the recorder's CPU seconds, known at the end)."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = defaultdict(float)
+        self.frames = 0
+
+    def add(self, result) -> None:
+        self.frames += 1
+        for name, dt in result.seconds.items():
+            self.seconds[name] += dt
+
+    def add_seconds(self, name: str, dt: float) -> None:
+        self.seconds[name] += dt
+
+    def per_frame(self, total: float) -> tuple[dict, dict]:
+        """(``seconds_per_frame``, ``seconds_per_frame_detail``), ``total`` the run's wall seconds."""
+        n = max(self.frames, 1)
+        per_stage = {k: round(float(v) / n, 4) for k, v in self.seconds.items()}
+        main = {k: per_stage[k] for k in MAIN_STAGES if k in per_stage}
+        main["total"] = round(total / n, 4)
+        return main, {k: v for k, v in per_stage.items() if k not in main}
+
+
+class RunLog:
+    """The failed frames (``{frame, error}``) and every warning, the source's first."""
+
+    def __init__(self, warnings=()):
+        self.failed: list[dict] = []
+        self.warnings: list[str] = list(warnings)
+
+    def add(self, result) -> None:
+        if result.error is not None:
+            self.failed.append({"frame": result.frame, "error": result.error})
+        self.warnings.extend(f"frame {result.frame}: {w}" for w in result.warnings)
+
+
+def build_summary(rig, source_description: str, timings: Timings, total: float, quality, evaluation,
+                  log: RunLog, interrupted: bool) -> dict:
+    """The ``--summary`` JSON (schema :data:`SUMMARY_SCHEMA_VERSION`)."""
+    main, detail = timings.per_frame(total)
+    return {
+        "schema": SUMMARY_SCHEMA_VERSION,
+        "frames": timings.frames,
+        "cameras": rig.names,
+        "source": source_description,
+        "seconds_per_frame": main,
+        "seconds_per_frame_detail": detail,
+        "quality": quality.figures(),
+        "error_mm": evaluation.figures(),
+        "failed_frames": log.failed,
+        "warnings": log.warnings[:200],
+        "interrupted": interrupted,
+    }
+
+
+def description_markdown(source, options: RunOptions) -> str:
+    """The recording's ``description`` document: input, cameras and the options of the run."""
+    rows = "\n".join(f"| `{k}` | `{v}` |" for k, v in options.describe().items() if v not in (None, False, ""))
+    cams = "\n".join(
+        f"| {c.name} | {c.size[0]}x{c.size[1]} | {c.K[0, 0]:.0f} | {', '.join(f'{x:.2f}' for x in c.center)} |" for c in source.rig
+    )
+    return (
+        "# mvpose run\n\n"
+        f"**Input:** {source.description()}\n\n"
+        "Markerless pose estimation after Khademi & Ebrahimnezhad: silhouettes, skin ellipses, graph-labelled "
+        "contours, a 15-joint / 29-DOF skeleton fitted bone by bone with Nelder-Mead.\n\n"
+        "## Cameras\n\n| camera | size | focal (px) | centre (m) |\n|---|---|---|---|\n" + cams + "\n\n"
+        "## Options\n\n| option | value |\n|---|---|\n" + rows + "\n"
+    )

@@ -1,0 +1,86 @@
+"""The package's shape (docs/architecture.md): no import cycle between its modules, the test
+oracle used by no production module, rerun imported only where it is recorded, and a short
+``pipeline.run``."""
+import ast
+from pathlib import Path
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import connected_components
+
+PKG = Path(__file__).resolve().parents[1] / "mvpose"
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for p in PKG.rglob("*.py"):
+        parts = p.relative_to(PKG.parent).with_suffix("").parts
+        out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = p
+    return out
+
+
+def _imports(name: str, path: Path, mods: dict) -> set[str]:
+    """The package modules that ``name`` imports (anywhere in its body, also inside functions)."""
+    base = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+    deps = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            stem = ".".join(base[: len(base) - node.level + 1] + ([node.module] if node.module else [])) \
+                if node.level else (node.module or "")
+            targets = [stem] + [f"{stem}.{a.name}" for a in node.names]
+        else:
+            continue
+        for t in targets:
+            while t not in mods and "." in t:
+                t = t.rsplit(".", 1)[0]
+            if t in mods and t != name and t != "mvpose" and not name.startswith(t + "."):
+                deps.add(t)
+    return deps
+
+
+def _graph():
+    mods = _modules()
+    return mods, {m: _imports(m, p, mods) for m, p in mods.items()}
+
+
+def test_no_import_cycle():
+    mods, deps = _graph()
+    names = sorted(mods)
+    idx = {m: i for i, m in enumerate(names)}
+    rows = [idx[a] for a in names for b in deps[a]]
+    cols = [idx[b] for a in names for b in deps[a]]
+    g = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(names), len(names)))
+    n, labels = connected_components(g, directed=True, connection="strong")
+    cycles = [sorted(m for m in names if labels[idx[m]] == k) for k in range(n)
+              if np.count_nonzero(labels == k) > 1]
+    assert cycles == []
+
+
+def test_the_graph_sees_a_cycle_when_there_is_one(tmp_path):
+    """The detector itself: two modules importing each other form one strong component."""
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("from . import b\n")
+    b.write_text("from .a import x\n")
+    mods = {"pkg.a": a, "pkg.b": b}
+    assert _imports("pkg.a", a, mods) == {"pkg.b"} and _imports("pkg.b", b, mods) == {"pkg.a"}
+
+
+def test_rules_of_the_layers():
+    _, deps = _graph()
+    assert [m for m, d in deps.items() if "mvpose.fit.oracle" in d and m != "mvpose.fit.oracle"] == []
+    assert not any(d.startswith("mvpose.io") for d in deps["mvpose.cameras"])
+    assert "mvpose.pipeline" not in deps["mvpose.workers"]
+    assert "mvpose.cli" not in deps["mvpose.batch"]
+    stages = [m for m in deps if m.startswith(("mvpose.features", "mvpose.fit"))]
+    for m in stages:  # stages never import rerun, nor the run's machinery
+        src = _modules()[m].read_text()
+        assert "import rerun" not in src, m
+        assert not deps[m] & {"mvpose.pipeline", "mvpose.workers", "mvpose.record", "mvpose.cli"}, m
+
+
+def test_pipeline_run_is_short():
+    tree = ast.parse((PKG / "pipeline.py").read_text())
+    run = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "run")
+    assert run.end_lineno - run.lineno + 1 <= 60

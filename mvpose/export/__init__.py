@@ -84,13 +84,34 @@ def write(targets: Mapping[str, str | os.PathLike | None], motion: Motion) -> li
     return notes
 
 
+class JointsExport:
+    """The joint files a run was asked for (``options.csv``, ``.trc``, ``.c3d``, ``.bvh``): a
+    consumer of the frame results that keeps every fitted frame's joints (:meth:`add`) and writes
+    the files at the end (:meth:`write`, which returns notes for the summary's warnings).
+    ``fps``: the capture's frame rate."""
+
+    def __init__(self, options, fps: float):
+        self.targets = {f: getattr(options, f, None) for f in FORMATS}
+        self.fps = float(fps)
+        self.estimates: list[tuple[int, np.ndarray]] = []
+
+    @property
+    def wanted(self) -> bool:
+        return any(self.targets.values())
+
+    def add(self, result) -> None:
+        if self.wanted and result.fit is not None:
+            self.estimates.append((result.frame, result.fit.joints))
+
+    def write(self) -> list[str]:
+        return write(self.targets, Motion.of(self.estimates, self.fps)) if self.wanted else []
+
+
 def write_requested(options, estimates, fps: float) -> list[str]:
-    """The exports a run's options ask for (``csv``, ``trc``, ``c3d``, ``bvh`` attributes), of its
-    ``(frame, joints)`` estimates at ``fps``; returns notes for the summary's warnings."""
-    targets = {f: getattr(options, f, None) for f in FORMATS}
-    if not any(targets.values()):
-        return []
-    return write(targets, Motion.of(estimates, fps))
+    """The exports a run's options ask for, of its ``(frame, joints)`` estimates at ``fps``."""
+    e = JointsExport(options, fps)
+    e.estimates = list(estimates)
+    return e.write()
 
 
 # ------------------------------------------------------------------------------------------
@@ -152,4 +173,5 @@ def _recorded_rate(chunks, entity_rows) -> tuple[float, str]:
     return DEFAULT_FPS, f"no rate in the recording: assumed {DEFAULT_FPS:g} fps"
 
 
-__all__ = ["FORMATS", "Motion", "check_writable", "motion_from_recording", "write", "write_requested", "JOINTS"]
+__all__ = ["FORMATS", "JointsExport", "Motion", "check_writable", "motion_from_recording", "write", "write_requested",
+           "JOINTS"]

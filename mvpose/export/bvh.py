@@ -65,15 +65,17 @@ class BvhJoint:
     end_site: tuple[str, tuple[float, float, float]] | None = None
 
 
-_FOOT = ("left_shin", (0.0, 0.4, 0.0))  # forward (body +Y), 0.4 shin lengths
-_HAND = ("left_forearm", (0.0, 0.0, -0.35))  # on along the forearm
+#: End Sites, body frame, in lengths of a bone: the foot forward (body +Y), 0.4 shin lengths; the
+#: hand on along the forearm; a little above the crown
+_FOOT = (0.0, 0.4, 0.0)
+_HAND = (0.0, 0.0, -0.35)
 _CROWN = ("head", (0.0, 0.0, 0.15))
 
 
-def _side(side: str) -> tuple[BvhJoint, ...]:
-    s = side
-    foot = (f"{s}_shin", _FOOT[1])
-    hand = (f"{s}_forearm", _HAND[1])
+def _side(s: str) -> tuple[tuple[BvhJoint, ...], tuple[BvhJoint, ...]]:
+    """The leg and the arm chains of side ``s`` ("left" or "right")."""
+    foot = (f"{s}_shin", _FOOT)
+    hand = (f"{s}_forearm", _HAND)
     return (
         BvhJoint(f"{s}_hip", "pelvis", f"{s}_hip", f"{s}_thigh", f"{s}_hip"),
         BvhJoint(f"{s}_knee", f"{s}_hip", f"{s}_thigh", f"{s}_shin", f"{s}_knee"),

@@ -379,7 +379,22 @@ def label_segments(silhouette: Silhouette, skin: Skin | None = None, prior: dict
     hands = _hand_points(skin)
     walk = {tag: walk_side(c, arcs[f"arc_{tag}"], kp, height, neck_range=neck_range, min_armpit_depth=min_armpit_depth,
                            hip_offset=hip_offset, hand_points=hands) for tag in "ab"}
-    # keypoints (contour positions, pixels)
+    kpos, inner, crotch_j = _contour_keypoints(c, arcs, walk, kp)
+    seg = _arc_segments(arcs, walk, inner, crotch_j)
+    sides, arm_map = _label_sides(c, labels, seg, kp, kpos, prior, legs_merged=crotch_j is None)
+    prior_labels = _prior_labels(c, prior)
+    if prior_labels is not None:
+        _label_from_prior(c, labels, sides, prior, prior_labels)
+    if skin is not None and skin.mask is not None and skin.mask.any() and height > 0:
+        _label_hands(c, labels, skin, arm_map, hand_radius * height)
+    keypoints = {k: c[v].astype(float) for k, v in kpos.items()}
+    return ContourLabels(points=c.astype(np.int32), labels=labels, sides=sides, keypoints=keypoints)
+
+
+def _contour_keypoints(c: np.ndarray, arcs: dict, walk: dict, kp: dict) -> tuple[dict, np.ndarray, int | None]:
+    """The contour positions of the keypoints (head top, the walks' keypoints on both image
+    sides, soles, crotch), the inner arc between the feet, and the crotch's position on it
+    (None when the legs are not apart)."""
     kpos: dict[str, int] = {"head_top": int(arcs["top"])}
     for tag in "ab":
         for name, j in walk[tag].items():
@@ -399,52 +414,59 @@ def label_segments(silhouette: Silhouette, skin: Skin | None = None, prior: dict
             kpos["crotch"] = int(inner[crotch_j])
         else:
             crotch_j = None
+    return kpos, inner, crotch_j
 
-    def path_positions(arc_idx: np.ndarray, j0: int, j1: int) -> np.ndarray:
-        """Contour positions of the arc between arc positions j0 and j1: the shortest path (eq. 2)
-        between the two keypoints on the arc's sub-graph, with the positions whose pixel it
-        skips (diagonal corners cut by a sqrt(2) edge) kept. On a contour, a simple closed
-        curve, that path runs along the arc itself, so the arc's positions are taken directly
-        (``tests/test_features.py`` checks the equivalence with :func:`shortest_path` on
-        rendered silhouettes); running Dijkstra per segment cost ~20 ms per frame and view."""
-        if j1 < j0:
-            j0, j1 = j1, j0
-        return arc_idx[j0:j1 + 1]
 
-    # arcs per image side
+def _path_positions(arc_idx: np.ndarray, j0: int, j1: int) -> np.ndarray:
+    """Contour positions of the arc between arc positions j0 and j1: the shortest path (eq. 2)
+    between the two keypoints on the arc's sub-graph, with the positions whose pixel it
+    skips (diagonal corners cut by a sqrt(2) edge) kept. On a contour, a simple closed
+    curve, that path runs along the arc itself, so the arc's positions are taken directly
+    (``tests/test_features.py`` checks the equivalence with :func:`shortest_path` on
+    rendered silhouettes); running Dijkstra per segment cost ~20 ms per frame and view."""
+    if j1 < j0:
+        j0, j1 = j1, j0
+    return arc_idx[j0:j1 + 1]
+
+
+def _arc_segments(arcs: dict, walk: dict, inner: np.ndarray, crotch_j: int | None) -> dict[str, np.ndarray]:
+    """The contour segments between consecutive keypoints, by name (``head_a``, ``arm_outer_b``,
+    ``leg_inner_a``, ...), as contour positions."""
     seg: dict[str, np.ndarray] = {}
     for tag in "ab":
         arc = arcs[f"arc_{tag}"]
         w = walk[tag]
         n = len(arc) - 1
         if "neck" not in w:
-            seg[f"torso_{tag}"] = path_positions(arc, 0, n)
+            seg[f"torso_{tag}"] = _path_positions(arc, 0, n)
             continue
         neck, hip = w["neck"], w.get("hip", n)
-        seg[f"head_{tag}"] = path_positions(arc, 0, neck)
+        seg[f"head_{tag}"] = _path_positions(arc, 0, neck)
         if "armpit" in w and "hand" in w:
             sh, hd, ap = w["shoulder"], w["hand"], w["armpit"]
-            seg[f"torso_top_{tag}"] = path_positions(arc, neck, sh)
-            seg[f"arm_outer_{tag}"] = path_positions(arc, sh, hd)
-            seg[f"arm_inner_{tag}"] = path_positions(arc, hd, ap)
-            seg[f"torso_{tag}"] = path_positions(arc, ap, hip)
+            seg[f"torso_top_{tag}"] = _path_positions(arc, neck, sh)
+            seg[f"arm_outer_{tag}"] = _path_positions(arc, sh, hd)
+            seg[f"arm_inner_{tag}"] = _path_positions(arc, hd, ap)
+            seg[f"torso_{tag}"] = _path_positions(arc, ap, hip)
         else:
-            seg[f"torso_{tag}"] = path_positions(arc, neck, hip)
-        seg[f"leg_outer_{tag}"] = path_positions(arc, hip, n)
+            seg[f"torso_{tag}"] = _path_positions(arc, neck, hip)
+        seg[f"leg_outer_{tag}"] = _path_positions(arc, hip, n)
     if crotch_j is not None:
-        seg["leg_inner_a"] = path_positions(inner, 0, crotch_j)
-        seg["leg_inner_b"] = path_positions(inner, crotch_j, inner.size - 1)
+        seg["leg_inner_a"] = _path_positions(inner, 0, crotch_j)
+        seg["leg_inner_b"] = _path_positions(inner, crotch_j, inner.size - 1)
+    return seg
 
-    # naming
+
+def _label_sides(c: np.ndarray, labels: np.ndarray, seg: dict, kp: dict, kpos: dict, prior: dict | None,
+                 legs_merged: bool) -> tuple[dict, dict]:
+    """Name the segments' limbs (left / right from the prior), label their pixels in ``labels``
+    and build every limb's two sides; returns (sides, image side -> arm's body side)."""
     kp_ab = {k: c[v].astype(float) for k, v in kpos.items()}
     for tag in "ab":
-        if f"hand_{tag}" in kp_ab:
-            pass
         for src in (f"foot_{tag}", f"knee_{tag}"):
             if src in kp:
                 kp_ab[src] = kp[src]
     arm_map, _ = _name_sides(kp_ab, prior, "arm")
-    legs_merged = crotch_j is None
     leg_map, _ = _name_sides(kp_ab, prior, "leg")
 
     def put(positions, limb):
@@ -493,66 +515,69 @@ def label_segments(silhouette: Silhouette, skin: Skin | None = None, prior: dict
             put(allpos, f"{leg_map['a']}_leg")
         for nm in ("left_leg", "right_leg"):
             sides[nm] = LimbSides(nm, c[la].astype(float), c[lb].astype(float), False)
+    return sides, arm_map
 
-    # with a full prior: each contour pixel takes the limb whose predicted bones (as capsules)
-    # are nearest; a limb whose geometric sides are missing or not comparable (one side a
-    # sliver) gets its sides from its longest labelled run, split at the point farthest from
-    # the limb's root joint (the hand / foot end)
-    PR = _prior_labels(c, prior)
-    if PR is not None:
-        PC = _capsule_labels(c, prior)
-        if PC is None:
-            PC = PR
-        if LEGS_OLD:
-            legs = np.isin(PC, _LEG_IDS) | np.isin(PR, _LEG_IDS)
-            PR = np.where(legs, PC, PR)
-        labels[:] = PR
-        P = {k: np.asarray(v, float) for k, v in prior.items()}
-        for side in ("left", "right"):
-            other = "right" if side == "left" else "left"
-            for kind, root, mid, end in (("arm", "shoulder", "elbow", "hand"), ("leg", "hip", "knee", "ankle")):
-                nm = f"{side}_{kind}"
-                L = float(np.linalg.norm(P[f"{side}_{root}"] - P[f"{side}_{mid}"]) + np.linalg.norm(P[f"{side}_{mid}"] - P[f"{side}_{end}"]))
-                if _sides_ok(sides[nm], L):
-                    continue
-                if kind == "arm":  # side1 outer (away from the torso), side2 inner
-                    ref = [(P["pelvis"], P["neck"])]
-                    inner_first = False
-                else:  # side1 inner (towards the other leg), side2 outer
-                    ref = [(P[f"{other}_hip"], P[f"{other}_knee"]), (P[f"{other}_knee"], P[f"{other}_ankle"])]
-                    inner_first = True
-                rs = _run_sides(c, PC, LIMB_ID[nm], P[f"{side}_{root}"], ref, inner_first)
-                if rs is not None and min(len(rs[0]), len(rs[1])) >= _MIN_SIDE * L:
-                    sides[nm] = LimbSides(nm, rs[0], rs[1], True)
-                elif sides[nm].visible:  # a sliver side: the limb is not separable in this view
-                    sides[nm] = replace(sides[nm], visible=False)
 
-    # hands from skin
-    if skin is not None and skin.mask is not None and skin.mask.any() and height > 0:
-        hj = {}
-        for k, v in skin.joints.items():
-            if k in ("left_hand", "right_hand"):
-                hj[k] = v
-            elif k in ("hand_a", "hand_b"):
-                hj[f"{arm_map[k[-1]]}_hand"] = v
-        if hj:
-            m = skin.mask
-            Hm, Wm = m.shape
-            hit = np.zeros(K, bool)
-            xs, ys = c[:, 0], c[:, 1]
-            for dy in (-3, 0, 3):
-                for dx in (-3, 0, 3):
-                    hit |= m[np.clip(ys + dy, 0, Hm - 1), np.clip(xs + dx, 0, Wm - 1)]
-            r = hand_radius * height
-            best = np.full(K, np.inf)
-            for nm, p in hj.items():
-                d = np.linalg.norm(c - np.asarray(p, float)[None], axis=1)
-                sel = hit & (d < r) & (d < best)
-                labels[sel] = LIMB_ID[nm]
-                best[sel] = d[sel]
+def _label_from_prior(c: np.ndarray, labels: np.ndarray, sides: dict, prior: dict, PR: np.ndarray) -> None:
+    """Relabel ``labels`` and mend ``sides`` in place from a full prior (every joint predicted;
+    ``PR``: :func:`_prior_labels`).
 
-    keypoints = {k: c[v].astype(float) for k, v in kpos.items()}
-    return ContourLabels(points=c.astype(np.int32), labels=labels, sides=sides, keypoints=keypoints)
+    Each contour pixel takes the limb whose predicted bones (as capsules) are nearest; a limb whose geometric sides are missing or not comparable (one side a
+    sliver) gets its sides from its longest labelled run, split at the point farthest from
+    the limb's root joint (the hand / foot end).
+    """
+    PC = _capsule_labels(c, prior)
+    if PC is None:
+        PC = PR
+    if LEGS_OLD:
+        legs = np.isin(PC, _LEG_IDS) | np.isin(PR, _LEG_IDS)
+        PR = np.where(legs, PC, PR)
+    labels[:] = PR
+    P = {k: np.asarray(v, float) for k, v in prior.items()}
+    for side in ("left", "right"):
+        other = "right" if side == "left" else "left"
+        for kind, root, mid, end in (("arm", "shoulder", "elbow", "hand"), ("leg", "hip", "knee", "ankle")):
+            nm = f"{side}_{kind}"
+            L = float(np.linalg.norm(P[f"{side}_{root}"] - P[f"{side}_{mid}"]) + np.linalg.norm(P[f"{side}_{mid}"] - P[f"{side}_{end}"]))
+            if _sides_ok(sides[nm], L):
+                continue
+            if kind == "arm":  # side1 outer (away from the torso), side2 inner
+                ref = [(P["pelvis"], P["neck"])]
+                inner_first = False
+            else:  # side1 inner (towards the other leg), side2 outer
+                ref = [(P[f"{other}_hip"], P[f"{other}_knee"]), (P[f"{other}_knee"], P[f"{other}_ankle"])]
+                inner_first = True
+            rs = _run_sides(c, PC, LIMB_ID[nm], P[f"{side}_{root}"], ref, inner_first)
+            if rs is not None and min(len(rs[0]), len(rs[1])) >= _MIN_SIDE * L:
+                sides[nm] = LimbSides(nm, rs[0], rs[1], True)
+            elif sides[nm].visible:  # a sliver side: the limb is not separable in this view
+                sides[nm] = replace(sides[nm], visible=False)
+
+
+def _label_hands(c: np.ndarray, labels: np.ndarray, skin: Skin, arm_map: dict, r: float) -> None:
+    """Contour pixels on skin within ``r`` pixels of a skin hand estimate take that hand's label
+    (in place)."""
+    K = len(c)
+    hj = {}
+    for k, v in skin.joints.items():
+        if k in ("left_hand", "right_hand"):
+            hj[k] = v
+        elif k in ("hand_a", "hand_b"):
+            hj[f"{arm_map[k[-1]]}_hand"] = v
+    if hj:
+        m = skin.mask
+        Hm, Wm = m.shape
+        hit = np.zeros(K, bool)
+        xs, ys = c[:, 0], c[:, 1]
+        for dy in (-3, 0, 3):
+            for dx in (-3, 0, 3):
+                hit |= m[np.clip(ys + dy, 0, Hm - 1), np.clip(xs + dx, 0, Wm - 1)]
+        best = np.full(K, np.inf)
+        for nm, p in hj.items():
+            d = np.linalg.norm(c - np.asarray(p, float)[None], axis=1)
+            sel = hit & (d < r) & (d < best)
+            labels[sel] = LIMB_ID[nm]
+            best[sel] = d[sel]
 
 
 def split_sides(points: np.ndarray, labels: np.ndarray, limb_id: int, proximal_xy):

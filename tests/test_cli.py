@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from mvpose.cli import app, parse_frames
+from mvpose.cli import app
+from mvpose.options import OptionError, parse_frames
 
 runner = CliRunner()
 
@@ -40,9 +41,24 @@ def test_parse_frames():
     assert parse_frames("3:9") == (3, 9, 1)
     assert parse_frames("0:10:2") == (0, 10, 2)
     assert parse_frames("5:") == (5, -1, 1)
-    for bad in ("a:b", "5:2", "1:2:0", "1:2:3:4"):
-        with pytest.raises(Exception):
+    for bad in ("a:b", "5:2", "1:2:0", "1:2:3:4", "-1"):
+        with pytest.raises(OptionError, match="--frames"):
             parse_frames(bad)
+
+
+@pytest.mark.parametrize("args, option", [
+    (["run", "--frames", "a:b"], "--frames"),
+    (["run", "--cameras", "cam1"], "--cameras"),
+    (["run", "--objective", "nope"], "--objective"),
+    (["synth", "out", "--size", "10x10"], "--size"),
+])
+def test_a_bad_option_value_is_a_usage_error_naming_the_option(args, option, tmp_path):
+    p = cli(*args, cwd=tmp_path)
+    assert p.returncode == 2, p.stderr
+    assert "Traceback" not in p.stderr and "internal error" not in p.stderr
+    err = [l for l in p.stderr.splitlines() if l.startswith("Error:")]
+    assert len(err) == 1 and "Invalid value" in err[0] and option in err[0], p.stderr
+    assert not any(tmp_path.iterdir())  # nothing run, nothing written
 
 
 def test_synth_bad_inputs(tmp_path):

@@ -120,6 +120,8 @@ def _fmt_summary(summary: dict) -> list[str]:
         pj = err.get("per_joint") or {}
         if pj:
             lines.append("  per joint (mm): " + ", ".join(f"{k} {v}" for k, v in pj.items()))
+    if summary.get("frame_rate"):
+        lines.append(f"  frame rate: {summary['frame_rate']:g} fps (from {summary.get('frame_rate_source', '?')})")
     for k in ("frames", "cameras", "source", "interrupted"):
         if k in summary:
             lines.append(f"  {k}: {summary[k] if not isinstance(summary[k], list) else ', '.join(map(str, summary[k]))}")

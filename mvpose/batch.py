@@ -16,9 +16,13 @@ written atomically, so a killed batch leaves only complete sessions behind.
 from __future__ import annotations
 
 import json
+import os
 import re
+import socket
+import tempfile
 import time
 import traceback
+import uuid
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -113,22 +117,40 @@ def is_complete(session_dir: Path) -> bool:
     return isinstance(s, dict) and not s.get("interrupted", False) and "frames" in s
 
 
-def run_session(session: Session, out_dir: str | Path) -> dict:
-    """Run one session; never raises: returns {name, ok, summary | error, seconds}."""
-    out_dir = Path(out_dir)
+def run_session(session: Session, out_dir: str | Path, *, collect: bool = False, raise_unexpected: bool = False) -> dict:
+    """Run one session; returns {name, ok, summary | error, seconds, host}.
+
+    ``out_dir`` must be absolute when this runs on another machine (:func:`run_batch` makes it
+    so). With ``collect=True`` the outputs are written in a temporary folder of the machine that
+    runs the session and returned as bytes (``result["files"]``) for the client to write; the
+    temporary folder is removed. An input error (``MvposeError``) is returned as a failed
+    result; any other exception too, unless ``raise_unexpected`` (the Dask task raises it so
+    that Dask's ``retries`` can run the session again).
+    """
     t0 = time.perf_counter()
+    base = {"name": session.name, "host": socket.gethostname()}
     try:
         from .pipeline import run
 
-        opts = run_options(session, out_dir)
-        (out_dir / session.name).mkdir(parents=True, exist_ok=True)
-        summary = run(opts)
-        return {"name": session.name, "ok": True, "summary": summary, "seconds": time.perf_counter() - t0}
+        if collect:
+            with tempfile.TemporaryDirectory(prefix="mvpose-collect-") as tmp:
+                summary = _run_into(run, session, Path(tmp))
+                files = {f: (Path(tmp) / session.name / f).read_bytes() for f in OUTPUTS}
+            return {**base, "ok": True, "summary": summary, "files": files, "seconds": time.perf_counter() - t0}
+        summary = _run_into(run, session, Path(out_dir))
+        return {**base, "ok": True, "summary": summary, "seconds": time.perf_counter() - t0}
     except MvposeError as e:
-        return {"name": session.name, "ok": False, "error": str(e), "seconds": time.perf_counter() - t0}
+        return {**base, "ok": False, "error": str(e), "seconds": time.perf_counter() - t0}
     except Exception as e:  # noqa: BLE001 - a failing session must not stop the others
+        if raise_unexpected:
+            raise
         last = traceback.format_exception_only(type(e), e)[-1].strip()
-        return {"name": session.name, "ok": False, "error": last, "seconds": time.perf_counter() - t0}
+        return {**base, "ok": False, "error": last, "seconds": time.perf_counter() - t0}
+
+
+def _run_into(run, session: Session, out_dir: Path) -> dict:
+    (out_dir / session.name).mkdir(parents=True, exist_ok=True)
+    return run(run_options(session, out_dir))
 
 
 def _row(name: str, status: str, s: dict | None, error: str | None = None) -> dict:
@@ -140,11 +162,123 @@ def _row(name: str, status: str, s: dict | None, error: str | None = None) -> di
     return row
 
 
+NOT_SHARED_FIX = ("put --out (and the data) on storage that every worker mounts at the same path, "
+                  "or pass --collect to bring the outputs back through Dask")
+
+
+def settle(result: dict, out: Path, *, wait_s: float = 5.0) -> dict:
+    """On the client, after a session's task ended: write collected files, then check the outputs.
+
+    A session reported ok whose four outputs this machine cannot see (the worker wrote them on
+    its own filesystem) is turned into a failure naming the likely cause and the fix. The check
+    is repeated for up to ``wait_s`` seconds (a network filesystem may show new files late).
+    """
+    files = result.pop("files", None)
+    if not result.get("ok"):
+        return result
+    d = out / result["name"]
+    if files is not None:
+        from .io.atomic import write_bytes
+
+        for f in sorted(files, key=lambda f: f == "summary.json"):  # the summary last: it marks completion
+            write_bytes(d / f, files[f])
+    deadline = time.monotonic() + wait_s
+    while not is_complete(d):
+        if time.monotonic() >= deadline:
+            missing = [f for f in OUTPUTS if not (d / f).is_file()]
+            return {**result, "ok": False,
+                    "error": f"{d}: the session ran on {result.get('host', 'a worker')} but this machine cannot see "
+                             f"its outputs ({', '.join(missing) or 'incomplete summary'}): the Dask workers do not "
+                             f"share this machine's filesystem; {NOT_SHARED_FIX}"}
+        time.sleep(0.5)
+    return result
+
+
+def _task_error(e: BaseException) -> str:
+    """The failure of a Dask task that raised or whose worker died, in one line."""
+    name = type(e).__name__
+    text = str(e).splitlines()[0] if str(e) else ""
+    if name == "KilledWorker":
+        return (f"the worker running this session died ({text}); the rest of the batch went on, "
+                "a rerun of the batch redoes this session")
+    if name in ("CancelledError", "FutureCancelledError", "CommClosedError"):
+        return f"lost the Dask cluster while this session ran ({name}); a rerun of the batch redoes this session"
+    return f"{name}: {text}" if text else name
+
+
+def _visible(paths: list[str]) -> list[bool]:
+    """Run on each worker: which of these paths it can see."""
+    return [os.path.exists(p) for p in paths]
+
+
+def _check_workers(client, sessions: list[Session], out: Path, collect: bool) -> None:
+    """Before sending work: every connected worker must see each session's data and, unless
+    outputs are collected, the client's out folder. One-line InputError otherwise."""
+    probe = out / f".mvpose-probe-{uuid.uuid4().hex}"
+    probe.write_text("mvpose batch: can the workers see this folder?\n")
+    try:
+        datas = [str(s.data) for s in sessions if s.data.exists()]  # a session whose data is missing here fails as usual
+        seen = client.run(_visible, datas + [str(probe)])
+    finally:
+        probe.unlink(missing_ok=True)
+    for worker, flags in sorted(seen.items()):
+        if not flags[-1] and not collect:
+            raise InputError(f"{out}: the Dask worker {worker} cannot see this folder: the workers do not share "
+                             f"this machine's filesystem; {NOT_SHARED_FIX}")
+        blind = [p for p, ok in zip(datas, flags) if not ok]
+        if blind:
+            raise InputError(f"{blind[0]}: the Dask worker {worker} cannot see this data folder: every worker must "
+                             "see the data at the same path as this machine (shared or copied storage), "
+                             "also with --collect")
+
+
+def _run_on_dask(scheduler: str, todo: list[Session], out: Path, collect: bool, record: Callable[[dict], None]) -> None:
+    try:
+        from dask.distributed import Client, as_completed as dask_completed
+    except ImportError:
+        raise InputError("--scheduler needs Dask: pip install 'mvpose[dask]'") from None
+    try:
+        client = Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError) as e:
+        raise InputError(f"{scheduler}: cannot reach the Dask scheduler ({e})") from None
+    try:
+        try:
+            client.wait_for_workers(1, timeout=WAIT_FOR_WORKERS_S)
+        except (TimeoutError, OSError):
+            raise InputError(f"{scheduler}: no Dask worker connected within {WAIT_FOR_WORKERS_S:.0f} s "
+                             f"(start some with: dask worker {scheduler})") from None
+        _check_workers(client, todo, out, collect)
+        # retries=1: a session whose task raised runs once more; a task whose worker died is run
+        # again by the scheduler (its allowed-failures) and otherwise ends in KilledWorker
+        futs = {client.submit(run_session, s, str(out), collect=collect, raise_unexpected=True, retries=1,
+                              key=f"mvpose-{s.name}-{time.time_ns()}", pure=False): s for s in todo}
+        for f in dask_completed(futs):
+            s = futs.pop(f)
+            try:
+                res = f.result()
+            except Exception as e:  # noqa: BLE001 - one session's end must not stop the others
+                res = {"name": s.name, "ok": False, "error": _task_error(e)}
+            f.release()  # with --collect, the outputs' bytes leave the cluster's memory here
+            record(settle(res, out))
+    finally:
+        client.close()
+
+
+WAIT_FOR_WORKERS_S = 30.0
+
+
 def run_batch(manifest: str | Path, out_dir: str | Path, *, workers: int = 2, scheduler: str | None = None,
-              force: bool = False, progress: Callable[[int, int], None] | None = None) -> dict:
-    """Run every session of a manifest; returns the batch report (also written as JSON and Markdown)."""
+              force: bool = False, collect: bool = False, progress: Callable[[int, int], None] | None = None) -> dict:
+    """Run every session of a manifest; returns the batch report (also written as JSON and Markdown).
+
+    Every path a session needs is absolute before it is handed to a worker (a Dask worker runs
+    in its own folder, often on another machine). ``collect`` (with ``scheduler``) returns each
+    session's outputs through Dask and writes them here, for workers without a shared filesystem.
+    """
+    if collect and not scheduler:
+        raise InputError("--collect needs --scheduler (local workers already write into --out)")
     sessions = load_manifest(manifest)
-    out = Path(out_dir)
+    out = Path(os.path.abspath(out_dir))
     out.mkdir(parents=True, exist_ok=True)
     todo, rows = [], {}
     for s in sessions:
@@ -165,21 +299,7 @@ def run_batch(manifest: str | Path, out_dir: str | Path, *, workers: int = 2, sc
 
     if todo:
         if scheduler:
-            try:
-                from dask.distributed import Client, as_completed as dask_completed
-            except ImportError:
-                raise InputError("--scheduler needs Dask: pip install 'mvpose[dask]'") from None
-            try:
-                client = Client(scheduler, timeout="10s")
-            except OSError as e:
-                raise InputError(f"{scheduler}: cannot reach the Dask scheduler ({e})") from None
-            try:
-                futs = [client.submit(run_session, s, str(out), key=f"mvpose-{s.name}-{time.time_ns()}", pure=False)
-                        for s in todo]
-                for f in dask_completed(futs):
-                    record(f.result())
-            finally:
-                client.close()
+            _run_on_dask(scheduler, todo, out, collect, record)
         elif workers <= 1:
             for s in todo:
                 record(run_session(s, out))

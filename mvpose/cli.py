@@ -303,17 +303,21 @@ def batch(
     workers: int = typer.Option(2, "--workers", "-j", min=1, max=256, help="Local worker processes."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Address of a Dask distributed scheduler (needs mvpose[dask])."),
     force: bool = typer.Option(False, "--force", help="Redo sessions whose outputs are already complete."),
+    collect: bool = typer.Option(False, "--collect", help="With --scheduler: bring each session's outputs back through "
+                                 "Dask and write them here (workers without a shared filesystem; holds one "
+                                 "session's outputs in memory on the worker and here)."),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
 ):
     """Run many sessions: locally in worker processes, or on a Dask cluster."""
     from .batch import run_batch
 
     if quiet:
-        report = run_batch(manifest, out, workers=workers, scheduler=scheduler, force=force)
+        report = run_batch(manifest, out, workers=workers, scheduler=scheduler, force=force, collect=collect)
     else:
         update, prog = _progress("sessions")
         with prog:
-            report = run_batch(manifest, out, workers=workers, scheduler=scheduler, force=force, progress=update)
+            report = run_batch(manifest, out, workers=workers, scheduler=scheduler, force=force, collect=collect,
+                               progress=update)
     bad = [r for r in report["sessions"] if r["status"] == "failed"]
     for r in report["sessions"]:
         typer.echo(f"{r['name']}: {r['status']}" + (f" ({r['error']})" if r.get("error") else "")

@@ -12,6 +12,12 @@ existing Dask distributed cluster (``pip install mvpose[dask]``). A session whos
 exist and whose summary says it completed is skipped on a rerun (``--force`` redoes it); a
 session that fails is reported with its error and does not stop the others. Every output is
 written atomically, so a killed batch leaves only complete sessions behind.
+
+On a cluster the workers run in their own folders, usually on other machines: every path a task
+gets is absolute, the client first checks that the workers see the data and the out folder,
+and after each session that it sees the session's outputs (otherwise the session is failed,
+naming the unshared filesystem). ``collect=True`` (``--collect``) instead returns the outputs
+to the client as bytes through Dask, for workers that cannot write into the client's folder.
 """
 from __future__ import annotations
 

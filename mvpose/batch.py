@@ -172,7 +172,7 @@ NOT_SHARED_FIX = ("put --out (and the data) on storage that every worker mounts 
                   "or pass --collect to bring the outputs back through Dask")
 
 
-def settle(result: dict, out: Path, *, wait_s: float = 5.0) -> dict:
+def settle(result: dict, out: Path, *, wait_s: float = 30.0) -> dict:
     """On the client, after a session's task ended: write collected files, then check the outputs.
 
     A session reported ok whose four outputs this machine cannot see (the worker wrote them on
@@ -186,8 +186,11 @@ def settle(result: dict, out: Path, *, wait_s: float = 5.0) -> dict:
     if files is not None:
         from .io.atomic import write_bytes
 
-        for f in sorted(files, key=lambda f: f == "summary.json"):  # the summary last: it marks completion
-            write_bytes(d / f, files[f])
+        try:
+            for f in sorted(files, key=lambda f: f == "summary.json"):  # the summary last: it marks completion
+                write_bytes(d / f, files[f])
+        except OSError as e:
+            return {**result, "ok": False, "error": f"{d}: cannot write the collected outputs ({e})"}
     deadline = time.monotonic() + wait_s
     while not is_complete(d):
         if time.monotonic() >= deadline:
@@ -223,7 +226,10 @@ def _check_workers(client, sessions: list[Session], out: Path, collect: bool) ->
     probe = out / f".mvpose-probe-{uuid.uuid4().hex}"
     probe.write_text("mvpose batch: can the workers see this folder?\n")
     try:
-        datas = [str(s.data) for s in sessions if s.data.exists()]  # a session whose data is missing here fails as usual
+        # the data and calibration of each session; one missing here too fails as usual, in its session
+        inputs = [s.data for s in sessions] + [Path(s.options["calibration"]) for s in sessions
+                                                 if s.options.get("calibration")]
+        datas = sorted({str(p) for p in inputs if p.exists()})
         seen = client.run(_visible, datas + [str(probe)])
     finally:
         probe.unlink(missing_ok=True)
@@ -233,7 +239,7 @@ def _check_workers(client, sessions: list[Session], out: Path, collect: bool) ->
                              f"this machine's filesystem; {NOT_SHARED_FIX}")
         blind = [p for p, ok in zip(datas, flags) if not ok]
         if blind:
-            raise InputError(f"{blind[0]}: the Dask worker {worker} cannot see this data folder: every worker must "
+            raise InputError(f"{blind[0]}: the Dask worker {worker} cannot see this input: every worker must "
                              "see the data at the same path as this machine (shared or copied storage), "
                              "also with --collect")
 

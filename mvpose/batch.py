@@ -167,6 +167,7 @@ def _row(name: str, status: str, s: dict | None, error: str | None = None) -> di
     return row
 
 
+WAIT_FOR_WORKERS_S = 30.0  # how long a batch waits for a first Dask worker to connect
 NOT_SHARED_FIX = ("put --out (and the data) on storage that every worker mounts at the same path, "
                   "or pass --collect to bring the outputs back through Dask")
 
@@ -273,9 +274,6 @@ def _run_on_dask(scheduler: str, todo: list[Session], out: Path, collect: bool, 
             record(settle(res, out))
     finally:
         client.close()
-
-
-WAIT_FOR_WORKERS_S = 30.0
 
 
 def run_batch(manifest: str | Path, out_dir: str | Path, *, workers: int = 2, scheduler: str | None = None,

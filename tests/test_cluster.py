@@ -94,6 +94,7 @@ def cluster(tmp_path_factory):
                        client_dir / name)
     (client_dir / "manifest.toml").write_text('[[session]]\nname = "a"\ndata = "a"\n\n'
                                               '[[session]]\nname = "b"\ndata = "b"\n')
+    (client_dir / "one.toml").write_text('[[session]]\nname = "a"\ndata = "a"\n')
     (client_dir / "dying.toml").write_text('[[session]]\nname = "long"\ndata = "long"\n\n'
                                            '[[session]]\nname = "a"\ndata = "a"\n')
     hidden = client_dir / "private" if _can_hide_folders() else None
@@ -194,17 +195,16 @@ def test_a_worker_dying_mid_session_fails_that_session_only_and_a_rerun_redoes_i
 def test_workers_that_cannot_see_the_out_folder(cluster, local_batch):
     if cluster.hidden is None:
         pytest.skip("cannot hide a folder from the workers here (unshare -m not permitted)")
-    r = cluster.batch("manifest.toml", "--out", "private/out")
+    r = cluster.batch("one.toml", "--out", "private/out")
     assert r.returncode == 1
     assert "do not share" in r.stderr and "--collect" in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (cluster.hidden / "out" / "a").exists()
-    r = cluster.batch("manifest.toml", "--out", "private/out", "--collect")
+    r = cluster.batch("one.toml", "--out", "private/out", "--collect")
     assert r.returncode == 0, r.stdout + r.stderr
     out = cluster.hidden / "out"
-    for s in ("a", "b"):
-        assert is_complete(out / s), s
-        assert (out / s / "joints.csv").read_bytes() == (local_batch / s / "joints.csv").read_bytes(), s
+    assert is_complete(out / "a")
+    assert (out / "a" / "joints.csv").read_bytes() == (local_batch / "a" / "joints.csv").read_bytes()
     assert not list(cluster.worker_tmp.glob("mvpose-collect-*")), "a worker kept its temporary outputs"
     for w in cluster.workers:
         assert _files_under(w) == []

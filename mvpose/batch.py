@@ -145,7 +145,8 @@ def run_session(session: Session, out_dir: str | Path, *, collect: bool = False,
         if collect:
             with tempfile.TemporaryDirectory(prefix="mvpose-collect-") as tmp:
                 summary = _run_into(run, session, Path(tmp))
-                files = {f: (Path(tmp) / session.name / f).read_bytes() for f in OUTPUTS}
+                d = Path(tmp) / session.name
+                files = {f: (d / f).read_bytes() for f in OUTPUTS + FIT_OUTPUTS if f in OUTPUTS or (d / f).is_file()}
             return {**base, "ok": True, "summary": summary, "files": files, "seconds": time.perf_counter() - t0}
         summary = _run_into(run, session, Path(out_dir))
         return {**base, "ok": True, "summary": summary, "seconds": time.perf_counter() - t0}

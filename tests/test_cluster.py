@@ -205,6 +205,8 @@ def test_workers_that_cannot_see_the_out_folder(cluster, local_batch):
     out = cluster.hidden / "out"
     assert is_complete(out / "a")
     assert (out / "a" / "joints.csv").read_bytes() == (local_batch / "a" / "joints.csv").read_bytes()
+    for f in ("joints.c3d", "joints.bvh"):  # the fitted sessions' C3D and BVH come back too
+        assert (out / "a" / f).read_bytes() == (local_batch / "a" / f).read_bytes(), f
     assert not list(cluster.worker_tmp.glob("mvpose-collect-*")), "a worker kept its temporary outputs"
     for w in cluster.workers:
         assert _files_under(w) == []

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from mvpose.errors import InputError
-from mvpose.pipeline import RunOptions, run
+from mvpose.options import RunOptions
+from mvpose.pipeline import run
 
 DEMO = Path(__file__).resolve().parents[2] / "shared" / "data" / "real" / "pose2sim_demo"
 needs_demo = pytest.mark.skipif(not (DEMO / "videos").is_dir(), reason="the Pose2Sim demo (../shared/data) is not here")
@@ -75,19 +76,20 @@ def test_given_mask_replaces_background_subtraction():
     assert abs(vf.silhouette.keypoints["head_top"][1] - 20) <= 2
 
 
-def test_reference_trc_y_up_reads_as_z_up(tmp_path):
-    from mvpose.fit.export import write_trc
+def test_reference_trc_y_up_or_z_up_reads_as_world(tmp_path):
+    from mvpose.export.trc import write_trc
     from mvpose.io.footage import read_reference
-    from mvpose.skeleton import JOINT_INDEX, Skeleton, forward_kinematics, standing_params
+    from mvpose.skeleton import Skeleton, forward_kinematics, standing_params
 
-    J = forward_kinematics(standing_params(Skeleton.default(1.7), xy=(0.5, -0.3)), Skeleton.default(1.7))
-    write_trc(tmp_path / "z.trc", J[None], rate=60.0, frames=[7])
-    ids, back = read_reference(tmp_path / "z.trc")
+    sk = Skeleton.default(1.7)
+    J = forward_kinematics(standing_params(sk, xy=(0.5, -0.3)), sk)
+    # mvpose's TRC is OpenSim's Y-up, (X, Y, Z) = world (y, z, x), like Pose2Sim's
+    write_trc(tmp_path / "y.trc", J[None], rate=60.0, frames=[7])
+    ids, back = read_reference(tmp_path / "y.trc")
     assert ids == [7] and np.allclose(back[0], J, atol=1e-5)
-    # the same as OpenSim's Y-up axes, (X, Y, Z) = world (y, z, x)
-    write_trc(tmp_path / "y.trc", J[None][..., [1, 2, 0]], rate=60.0, frames=[7])
-    assert np.allclose(read_reference(tmp_path / "y.trc")[1][0], J, atol=1e-5)
-    assert JOINT_INDEX["left_hand"] in range(15)
+    # a TRC holding the world's axes as they are (Z up) reads the same
+    write_trc(tmp_path / "z.trc", J[None][..., [2, 0, 1]], rate=60.0, frames=[7])
+    assert np.allclose(read_reference(tmp_path / "z.trc")[1][0], J, atol=1e-5)
 
 
 def test_limb_mean_is_over_the_twelve_limb_joints():
@@ -128,8 +130,8 @@ FRAMES = 5
 def demo_small(tmp_path_factory) -> Path:
     """The demo's first frames at half size as image folders, with their masks, the calibration
     converted from the QCA and scaled, the reference as ground truth."""
-    from mvpose.cameras import Rig, save_toml
-    from mvpose.io.calibration import load_calibration
+    from mvpose.cameras import Rig
+    from mvpose.io.calibration import load_calibration, save_toml
 
     d = tmp_path_factory.mktemp("demo") / "demo"
     rig = load_calibration(DEMO / "calibration" / "Calib.qca.txt")

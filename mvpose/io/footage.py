@@ -11,6 +11,7 @@ Layout read by ``mvpose run --data DIR`` (the same that ``mvpose synth`` writes)
     DIR/masks/<cam>/<frame>.png   optional person masks (any non-zero pixel = person), used instead
                                   of background subtraction: for image folders the images' file
                                   names (as .png), for videos the frame index as 6 digits
+    DIR/capture.json              optional: {"fps": 50} the frame rate of the capture (mvpose synth writes it)
     DIR/ground_truth/joints.csv   optional ground truth, long form frame,joint,x,y,z (metres)
     DIR/ground_truth/{silhouettes,parts,skin}/<cam>/<frame>.png   optional ground-truth maps
 
@@ -21,10 +22,15 @@ to the camera, with a warning.
 
 Camera names in the calibration map to the folder or file names. Frame ids are taken from the
 digits of the image file names (``000012.png`` is frame 12), or are 0.. for videos.
+
+The frame rate (:attr:`Footage.fps`, frame ``f`` is at ``f / fps`` seconds): ``capture.json``'s
+``fps`` when the file exists, else the videos' own rate (OpenCV's ``CAP_PROP_FPS``), else 25 (the
+run's summary says so); ``mvpose run --fps`` overrides all three.
 """
 from __future__ import annotations
 
 import csv
+import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,12 +40,17 @@ import cv2
 import numpy as np
 
 from ..cameras import Rig
+from .calibration import load_calibration
 from ..errors import InputError
 from ..skeleton import JOINT_INDEX, N_JOINTS
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 VIDEO_EXTS = (".mp4", ".avi", ".mov", ".mkv", ".m4v", ".webm", ".mpg", ".mpeg")
 CALIBRATION_NAMES = ("calibration.toml", "Calib.toml", "calib.toml", "camera_calibration.toml")
+#: the capture's metadata file (the frame rate), beside the calibration
+CAPTURE_FILE = "capture.json"
+#: the rate assumed for image folders that say nothing
+DEFAULT_FPS = 25.0
 
 
 def read_image(path: Path, expected_size: tuple[int, int] | None = None) -> np.ndarray:
@@ -104,6 +115,7 @@ class CameraStream:
     path: Path
     files: dict[int, Path] | None = None  # frame id -> image path (folders)
     video_frames: int = 0
+    video_fps: float | None = None  # the video's own frame rate (CAP_PROP_FPS), when it has one
     _cap: object = None
     _next: int = 0
 
@@ -174,10 +186,11 @@ def _open_stream(root: Path, name: str) -> CameraStream:
                 if cand.is_file():
                     cap = cv2.VideoCapture(str(cand))
                     n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0
+                    fps = float(cap.get(cv2.CAP_PROP_FPS)) if cap.isOpened() else 0.0
                     cap.release()
                     if n <= 0:
                         raise InputError(f"{cand}: not a readable video")
-                    return CameraStream(name, cand, None, n)
+                    return CameraStream(name, cand, None, n, fps if 0.5 < fps < 10000 else None)
     raise InputError(f"{root}: no image folder or video for camera {name} (looked for images/{name}/, {name}/, videos/{name}.mp4)")
 
 
@@ -221,6 +234,8 @@ class Footage:
     masks: "MaskFolders | None" = None
     reference_path: Path | None = None
     plate_kind: str = "a background plate"  # where the plates came from, in words
+    fps: float = DEFAULT_FPS  # frames per second (see the module docstring)
+    fps_source: str = "default"  # "capture.json", "video" or "default"
 
     def read(self, frame: int, pool=None) -> dict[str, np.ndarray]:
         """RGB images of one frame, camera name -> (H, W, 3); decoded in parallel on ``pool``
@@ -270,8 +285,6 @@ def open_footage(
     ``reference``: joints to score against (CSV ``frame,joint,x,y,z`` or a TRC) instead of
     ``DIR/ground_truth/joints.csv``.
     """
-    from .calibration import load_calibration
-
     root = Path(root)
     if not root.is_dir():
         raise InputError(f"{root}: data folder not found")
@@ -335,9 +348,42 @@ def open_footage(
         if need:
             backgrounds, n = plates_from_footage(need, streams, warnings)
             plate_kind = f"a plate from the footage (the temporal median of {n} frames)"
+    fps, fps_source = capture_rate(root, streams, warnings)
     # the first frame must match the calibration's image size: checked on read per frame
     return Footage(root, rig, streams, all_ids, backgrounds, gt, calib_path, warnings, mask_folders,
-                   gt_csv if gt is not None else None, plate_kind)
+                   gt_csv if gt is not None else None, plate_kind, fps, fps_source)
+
+
+def read_capture_file(path: Path) -> dict:
+    """``capture.json``: a JSON object; ``fps`` (when present) a positive number."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise InputError(f"{path}: not a readable JSON file ({str(e).splitlines()[0]})") from None
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a JSON object such as {{\"fps\": 50}}")
+    fps = doc.get("fps")
+    if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps < 10000):
+        raise InputError(f"{path}: fps must be a positive number, got {fps!r}")
+    return doc
+
+
+def capture_rate(root: Path, streams: dict[str, CameraStream], warnings: list[str]) -> tuple[float, str]:
+    """The frame rate of a capture folder and where it came from (module docstring)."""
+    meta = root / CAPTURE_FILE
+    if meta.is_file():
+        fps = read_capture_file(meta).get("fps")
+        if fps is not None:
+            return float(fps), CAPTURE_FILE
+    rates = {n: s.video_fps for n, s in streams.items() if s.video_fps}
+    if rates:
+        vals = sorted(rates.values())
+        fps = vals[len(vals) // 2]
+        odd = [n for n, r in rates.items() if abs(r - fps) > 0.01 * fps]
+        if odd:
+            warnings.append(f"the videos' frame rates differ ({', '.join(f'{n} {rates[n]:g}' for n in sorted(rates))} fps); using {fps:g}")
+        return float(fps), "video"
+    return DEFAULT_FPS, "default"  # (the run's summary notes the assumption)
 
 
 #: a plate from the footage needs at least this many frames to sample (fewer: the border model)
@@ -476,6 +522,25 @@ _MARKER_ALIASES = {
 }
 
 
+def _read_trc_markers(path: Path) -> tuple[list[str], list[int], np.ndarray]:
+    """A TRC file's marker names, frame numbers and (T, M, 3) positions (NaN where empty)."""
+    lines = Path(path).read_text(encoding="utf-8").splitlines()
+    if not lines or not lines[0].startswith("PathFileType"):
+        raise ValueError("not a TRC file (no PathFileType header)")
+    meta = dict(zip(lines[1].split("\t"), lines[2].split("\t")))
+    m = int(meta["NumMarkers"])
+    names = [n for n in lines[3].split("\t")[2:] if n]
+    frames, data = [], []
+    for ln in lines[5:]:
+        if not ln.strip():
+            continue
+        parts = ln.split("\t")
+        frames.append(int(float(parts[0])))
+        vals = [float(x) if x.strip() else np.nan for x in parts[2:2 + 3 * m]]
+        data.append(vals + [np.nan] * (3 * m - len(vals)))
+    return names[:m], frames, np.asarray(data, float).reshape(-1, m, 3)
+
+
 def read_reference(path: Path) -> tuple[list[int], np.ndarray]:
     """Reference joints as frame ids and (T, 15, 3) metres: a long CSV (:func:`read_joints_csv`)
     or a TRC (marker names ours or OpenPose-style; a Y-up TRC such as OpenSim's / Pose2Sim's,
@@ -483,10 +548,8 @@ def read_reference(path: Path) -> tuple[list[int], np.ndarray]:
     frame k."""
     if path.suffix.lower() != ".trc":
         return read_joints_csv(path)
-    from ..fit.export import read_trc
-
     try:
-        names, frames, data, _ = read_trc(path)
+        names, frames, data = _read_trc_markers(path)
     except (OSError, UnicodeDecodeError, ValueError, KeyError, IndexError) as e:
         raise InputError(f"{path}: cannot read TRC ({e})") from None
     cols = {}

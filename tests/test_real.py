@@ -48,8 +48,7 @@ def test_qca_is_converted_as_pose2sim_does(tmp_path):
     assert np.allclose(a.dist, np.array([-0.046183, 0.139983, 0.000608, 0.00069]) / 64)
     # the transform is the camera's pose in the world (mm): its centre, in metres
     assert np.allclose(a.center, [1.4602, -1.9092, 1.8965]) and np.allclose(b.center, [1.0, 2.0, 1.5])
-    # identity transform turned by pi about x: the camera looks down the world's -z... its
-    # optical axis is R's third row
+    # an identity transform turned by pi about its own x axis
     assert np.allclose(b.R, np.diag([1.0, -1.0, -1.0]))
 
 
@@ -162,11 +161,12 @@ def test_demo_with_masks_limb_error(demo_small, tmp_path):
     s = run(RunOptions(data=demo_small, summary=tmp_path / "s.json", feature_process=False, log_search=False))
     assert s["frames"] == FRAMES and not s["failed_frames"]
     assert "masks from" in s["source"]
-    # measured 0.0 mm on this input (see README, Real footage); the bound leaves room for noise
+    # measured 76.6 mm on this input (half size, frames 0-4, 4 cameras); a first frame facing the
+    # wrong way or a lost arm gives 300 mm and more
     assert s["error_mm"]["limb_mean"] < LIMB_BOUND_MM, s["error_mm"]
 
 
-LIMB_BOUND_MM = 1000.0
+LIMB_BOUND_MM = 110.0
 
 
 @needs_demo

@@ -90,7 +90,14 @@ def format_table(tab: dict, paper: bool = True) -> str:
 
 def _rounded(raw: dict) -> dict:
     """Table 2 figures to 0.1 mm, for the summary."""
-    return {k: {kk: (round(vv, 1) if isinstance(vv, float) else vv) for kk, vv in v.items()} for k, v in raw.items()}
+    return {k: {kk: (_mm(vv, 1) if isinstance(vv, float) else vv) for kk, vv in v.items()} for k, v in raw.items()}
+
+
+def _mm(x, nd: int = 2):
+    """A figure rounded for the summary; None when it is undefined (a reference that lacks a
+    joint: Pose2Sim's markers have no pelvis)."""
+    x = float(x)
+    return round(x, nd) if np.isfinite(x) else None
 
 
 class Evaluation:
@@ -135,22 +142,33 @@ class Evaluation:
 
     def table2_text(self) -> str:
         """Table 2 as text ("" without ground truth)."""
-        return format_table(table2(np.stack(self.estimates), np.stack(self.truths))) if self.truths else ""
+        import warnings
+
+        with warnings.catch_warnings():  # joints the reference lacks are NaN
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return format_table(table2(np.stack(self.estimates), np.stack(self.truths))) if self.truths else ""
 
     def figures(self) -> dict:
         """The summary's ``error_mm`` (README, "The summary")."""
         if not self.errors:
             return {"mean": None, "limb_mean": None, "per_joint": {}, "init_mean": None}
+        import warnings
+
+        with warnings.catch_warnings():  # joints the reference lacks are NaN and left out
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return self._figures()
+
+    def _figures(self) -> dict:
         E = np.stack(self.errors)
         init = np.stack(self.init_errors) if self.init_errors else None
         return {
-            "mean": round(float(E.mean()), 2),
-            "limb_mean": round(limb_mean(E), 2),  # the 12 LIMB_JOINTS: comparable across systems
-            "per_joint": {j: round(float(E[:, i].mean()), 2) for i, j in enumerate(JOINTS)},
-            "init_mean": round(float(init.mean()), 2) if init is not None else None,
-            "per_frame": [round(float(x), 2) for x in E.mean(axis=1)],
+            "mean": _mm(np.nanmean(E)),
+            "limb_mean": _mm(limb_mean(E)),  # the 12 LIMB_JOINTS: comparable across systems
+            "per_joint": {j: _mm(np.nanmean(E[:, i])) for i, j in enumerate(JOINTS)},
+            "init_mean": _mm(np.nanmean(init)) if init is not None else None,
+            "per_frame": [_mm(x) for x in np.nanmean(E, axis=1)],
             "table2": _rounded(table2(np.stack(self.estimates), np.stack(self.truths))),
-            "init_per_joint": ({j: round(float(init[:, i].mean()), 2) for i, j in enumerate(JOINTS)}
+            "init_per_joint": ({j: _mm(np.nanmean(init[:, i])) for i, j in enumerate(JOINTS)}
                                if init is not None else None),
             "init_table2": (_rounded(table2(np.stack([b for b, _ in self.init_pairs]),
                                             np.stack([g for _, g in self.init_pairs]))) if self.init_pairs else None),

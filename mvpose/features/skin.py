@@ -578,9 +578,10 @@ FACE_MAX_AREA = 0.03
 FACE_MAX_LENGTH = 0.3
 #: a face's centre is at most this far (fraction of the height) below the silhouette top (~0.09)
 FACE_MAX_CENTRE_DROP = 0.16
-#: the largest skin region that can be a forearm + hand (~0.007 of the height squared, ~0.2 long)
+#: the largest skin region that can be an arm (a bare arm, shoulder to fingertips, is ~0.45 of
+#: the height long; a forearm + hand ~0.007 of the height squared, ~0.25 long)
 ARM_MAX_AREA = 0.025
-ARM_MAX_LENGTH = 0.4
+ARM_MAX_LENGTH = 0.5
 
 
 def _near_top(e: Ellipse, top, height: float) -> bool:

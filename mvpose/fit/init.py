@@ -235,10 +235,11 @@ LIMB_STARTS = {
 
 
 def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, ff, config: FitConfig,
-                    stages: Sequence[str] = tuple(LIMB_STARTS), reference=None):
+                    stages: Sequence[str] = tuple(LIMB_STARTS), reference=None, refit: bool = True):
     """The frame fit ``ff`` with each limb stage also searched from the :data:`LIMB_STARTS`
     (everything else held at ``ff``'s result); a start is kept when its stage costs less. Returns
-    a FrameFit of the improved pose (refitted once in full from it)."""
+    a FrameFit of the improved pose: refitted once in full from it, or with ``refit=False`` with
+    the improved stages' results put in place of the old ones."""
     from .objective import prepare_frame
     from .stages import fit_stage
 
@@ -246,6 +247,7 @@ def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skelet
     pose_2d = {vf.camera: predicted_joints_2d(p, skeleton, rig[vf.camera]) for vf in features}
     prepared = prepare_frame(features, rig, config.objective, pose_2d=pose_2d)
     stage_cost = {s.name: s.search.cost for s in ff.stages}
+    better: dict = {}
     changed = False
     for stage, starts in LIMB_STARTS.items():
         if stage not in stages or stage not in stage_cost or stage not in config.stages:
@@ -260,8 +262,14 @@ def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skelet
             q2, sf = fit_stage(prepared, skeleton, q, stage, config, want_samples=False, reference=reference)
             if sf.search.cost < stage_cost[stage]:
                 stage_cost[stage], p, changed = sf.search.cost, q2, True
+                better[stage] = sf
     if not changed:
         return ff
+    if not refit:
+        stages_ = tuple(better.get(st.name, st) for st in ff.stages)
+        return replace(ff, params=p, joints=forward_kinematics(p, skeleton), stages=stages_,
+                       cost=float(sum(st.search.cost for st in stages_)),
+                       warnings=ff.warnings + (f"{', '.join(better)}: a wider search found a better fit",))
     return fit_frame(features, rig, skeleton, p, config=config, frame=ff.frame, want_samples=False, reference=reference)
 
 

@@ -139,7 +139,7 @@ class Tracker:
             from .init import limb_multistart
 
             ff = limb_multistart(views, self.rig, self.skeleton, ff, self.config, stages=self.config.research_stages,
-                                 reference=self.predicted_params())
+                                 reference=self.predicted_params(), refit=False)
         self.history.append(ff.params.copy())
         del self.history[:-3]
         return ff

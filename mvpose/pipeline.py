@@ -469,6 +469,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     init_pairs: list[tuple[np.ndarray, np.ndarray]] = []  # (initialisation-only joints, ground truth)
     failed: list[dict] = []
     warnings: list[str] = list(source.warnings)
+    fit_qualities: list = []  # the fits' self-checks (mvpose.fit.quality), in frame order
     from .skeleton import Skeleton
 
     # initialises on its first frame (the default skeleton scaled to the standing height, refined
@@ -534,6 +535,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
                             add_time(f"fit.{st.name}", st.seconds)
                         frame_warnings.extend(fit.warnings)
                         estimates.append((fr.frame, fit.joints))
+                        fit_qualities.append(fit.quality)
                         if fr.gt_joints is not None:
                             err_mm = evaluate.joint_errors(fit.joints, fr.gt_joints)
                             errors.append(err_mm)
@@ -595,6 +597,9 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
         init_table2 = rounded(evaluate.table2(np.stack([b for b, _ in init_pairs]), np.stack([g for _, g in init_pairs])))
     summary = build_summary(rig, source, n_done, stage_seconds, total, quality, errors, init_errors, failed,
                             warnings, interrupted, table2, init_table2)
+    from .fit.quality import summarise as summarise_fit_quality
+
+    summary["fit_quality"] = summarise_fit_quality(fit_qualities)
 
     def finish():
         recorder.log_summary(summary, table2_text or "")

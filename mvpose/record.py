@@ -45,6 +45,9 @@ entity                                     archetype                   what
 ``optimizer/<stage>``                      mvpose.StageStats           per frame: iterations, evaluations, converged, final cost
 ``optimizer/<stage>/cost``                 Scalars, SeriesLines        the best cost after every iteration (``iteration`` timeline only)
 ``optimizer/<stage>/final_cost``           Scalars, SeriesLines        the final cost of the stage per frame
+``fit_quality/<cam>/iou``                  Scalars, SeriesLines        the fit's self-check: IoU of the projected body model with the view's silhouette
+``fit_quality/mean``                       Scalars, SeriesLines        the frame's mean body-model IoU over the views (no ground truth needed)
+``fit_quality/<stage>/cost_per_sample``    Scalars, SeriesLines        the stage's final cost per bone sample, px
 ``log``                                    TextLog                     one line per frame (error, iterations); warnings (WARN), failed frames (ERROR)
 ``description``                            TextDocument                static: Markdown: input, cameras, options, and the summary table
 ``summary``                                TextDocument                static: the run summary as JSON, without wall-clock figures
@@ -157,6 +160,9 @@ _ENTITY_TABLE: tuple[tuple[str, str, str], ...] = (
     ("optimizer/<stage>", "mvpose.StageStats", "per frame: iterations, evaluations, converged, final cost"),
     ("optimizer/<stage>/cost", "Scalars, SeriesLines", "the best cost after every iteration (iteration timeline only)"),
     ("optimizer/<stage>/final_cost", "Scalars, SeriesLines", "the final cost of the stage per frame"),
+    ("fit_quality/<cam>/iou", "Scalars, SeriesLines", "the fit's self-check: IoU of the projected body model with the view's silhouette"),
+    ("fit_quality/mean", "Scalars, SeriesLines", "the frame's mean body-model IoU over the views (no ground truth needed)"),
+    ("fit_quality/<stage>/cost_per_sample", "Scalars, SeriesLines", "the stage's final cost per bone sample, px"),
     ("log", "TextLog", "one line per frame (error, iterations); warnings (WARN), failed frames (ERROR)"),
     ("description", "TextDocument", "static: Markdown: input, cameras, options, and the summary table"),
     ("summary", "TextDocument", "static: the run summary as JSON, without wall-clock figures"),
@@ -388,7 +394,11 @@ def default_blueprint(rig) -> rrb.Blueprint:
         eye = rrb.EyeControls3D(position=pos.tolist(), look_target=target.tolist(), eye_up=[0.0, 0.0, 1.0])
     bottom = rrb.Horizontal(
         rrb.Spatial3DView(origin="world", name="3D: cameras and skeletons", contents=hide_3d, eye_controls=eye),
-        rrb.TimeSeriesView(origin="errors", name="Joint errors (mm)", plot_legend=rrb.PlotLegend(visible=False)),
+        rrb.Vertical(
+            rrb.TimeSeriesView(origin="errors", name="Joint errors (mm)", plot_legend=rrb.PlotLegend(visible=False)),
+            rrb.TimeSeriesView(origin="fit_quality", name="Fit self-check (IoU, cost / sample)",
+                               plot_legend=rrb.PlotLegend(visible=False)),
+        ),
         rrb.TimeSeriesView(origin="optimizer", name="Optimiser cost", plot_legend=rrb.PlotLegend(visible=False)),
         rrb.Vertical(
             rrb.TextLogView(origin="log", name="Run log"),
@@ -578,6 +588,11 @@ class Recorder:
             rec.log(f"optimizer/{stage}/cost", rr.SeriesLines(colors=[color], names=[f"{stage} cost"]), static=True)
             rec.log(f"optimizer/{stage}/final_cost", rr.SeriesLines(colors=[color], names=[f"{stage} final cost"],
                                                                     widths=[2.0]), static=True)
+            rec.log(f"fit_quality/{stage}/cost_per_sample", rr.SeriesLines(colors=[color], names=[f"{stage} cost / sample"]),
+                    static=True)
+        for cam in rig:
+            rec.log(f"fit_quality/{cam.name}/iou", rr.SeriesLines(names=[f"{cam.name} IoU"]), static=True)
+        rec.log("fit_quality/mean", rr.SeriesLines(colors=[(255, 255, 255)], names=["mean IoU"], widths=[3.0]), static=True)
         rec.log("description", rr.TextDocument(self._description(), media_type=rr.MediaType.MARKDOWN), static=True)
 
     def _description(self, summary_md: str = "") -> str:
@@ -814,6 +829,17 @@ class Recorder:
             }))
             if np.isfinite(st.search.cost):
                 rec.log(f"optimizer/{st.name}/final_cost", rr.Scalars(float(st.search.cost)))
+        # the self-check (mvpose.fit.quality.FitQuality), when the fit carries one
+        q = getattr(fit, "quality", None)
+        if q is not None:
+            for cam, v in q.iou.items():
+                if np.isfinite(v):
+                    rec.log(f"fit_quality/{cam}/iou", rr.Scalars(float(v)))
+            if np.isfinite(q.mean):
+                rec.log("fit_quality/mean", rr.Scalars(float(q.mean)))
+            for name, v in q.cost_per_sample.items():
+                if np.isfinite(v):
+                    rec.log(f"fit_quality/{name}/cost_per_sample", rr.Scalars(float(v)))
         # final-iteration samples, lines to the nearest boundary points (Fig. 9)
         by_cam: dict[str, list] = {}
         for st in fit.stages:

@@ -6,11 +6,14 @@ tested (layout, size, speed, determinism, snapshots) independently of the other 
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 
 from mvpose.cameras import Camera, Rig
 from mvpose.features.types import ContourLabels, Ellipse, LimbSides, Silhouette, Skin, ViewFeatures
+from mvpose.fit.quality import fit_quality
 from mvpose.fit.types import BoneSamples, FrameFit, NelderMeadResult, StageFit
 from mvpose.parts import BONE_LIMB, LIMB_ID
 from mvpose.skeleton import (BONE_INDEX, BONES, JOINT_INDEX, STAGES, Skeleton, forward_kinematics, stage_params,
@@ -165,6 +168,9 @@ def run_fake(recorder, rig: Rig, frames: int = 3, iterations: int = 40, perturb=
                 vf = perturb(f, cam.name, vf)
             images[cam.name], feats[cam.name] = img, vf
         fit = frame_fit(f, rig, skel, p, prev, iterations=iterations) if with_fit else None
+        if fit is not None:  # the self-check, as the tracker attaches it
+            fit = replace(fit, quality=fit_quality(list(feats.values()), rig, skel, fit.params, stages=fit.stages,
+                                                   frame=f))
         err = np.linalg.norm(fit.joints - truth, axis=1) * 1000 if fit is not None else None
         if err is not None:
             errors_all.append(err)

@@ -45,6 +45,16 @@ class FitConfig:
     relabel_swap: in :class:`mvpose.fit.track.Tracker` (which has the relabelling), when the legs
     are close (``swap_legs_within``), also try the legs exchanged with the views relabelled for
     that pose, and keep it if its leg costs are lower.
+    reinit: in :class:`mvpose.fit.track.Tracker`, when the self-check
+    (:func:`mvpose.fit.quality.fit_quality`) of a frame drops -- its mean body-model IoU falls
+    more than ``reinit_drop`` below the median of the last ``reinit_window`` frames, or a stage's
+    cost per sample rises above ``reinit_jump`` times its median -- refit the frame from several
+    starts (the previous pose, the legs or the arms exchanged, the body turned round, a fresh
+    initialisation from the keypoints) and keep the one whose fit explains the silhouettes best:
+    a start replaces the tracked fit only if its mean IoU is higher by ``reinit_margin``
+    (``reinit_swap_margin`` for the limbs exchanged, which silhouettes hardly tell apart).
+    init_poses: in the first frame, also fit a few pose hypotheses (mid-stride either way, arms
+    out, legs apart) from the initialisation's position and facing, and keep the best explained.
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -65,6 +75,13 @@ class FitConfig:
     init_face: bool = False
     relabel_swap: bool = False
     init_face_spread: tuple[float, ...] = (-45.0, -15.0, 0.0, 15.0, 45.0)
+    reinit: bool = False
+    reinit_drop: float = 0.06
+    reinit_jump: float = 2.5
+    reinit_window: int = 8
+    reinit_margin: float = 0.01
+    reinit_swap_margin: float = 0.04
+    init_poses: bool = False
 
     #: Named presets (filled below the class): ``FitConfig.named(name)``.
     NAMED: ClassVar[dict[str, "FitConfig"]] = {}
@@ -244,5 +261,5 @@ FitConfig.NAMED.update({
                                   temporal=0.5, resplit=True, outline=1.0, outline_points=120, lookup="dt",
                                   rest_prior=CLAVICLE_PRIOR, rest_weight=1.0),
         xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2,
-        init_face=True),
+        init_face=True, reinit=True, init_poses=True),
 })

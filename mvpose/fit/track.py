@@ -15,6 +15,8 @@ pose (the previous pose, or a damped constant-velocity extrapolation when
 """
 from __future__ import annotations
 
+from collections import deque
+from dataclasses import replace
 from typing import Callable, Sequence
 
 import numpy as np
@@ -22,8 +24,51 @@ import numpy as np
 from ..cameras import Rig
 from ..features.types import ViewFeatures
 from ..skeleton import Skeleton
+from .quality import FitQuality, fit_quality
 from .stages import FitConfig, _legs_close, fit_frame, predicted_joints_2d, swap_leg_params
 from .types import FrameFit
+
+_ARM_SWAP = ((17, 23), (18, 24), (19, 25), (20, 26), (21, 27), (22, 28))
+
+
+def swap_arm_params(p) -> np.ndarray:
+    """The 29-vector with the two arms' parameters exchanged (y / z rotations mirrored)."""
+    p = np.asarray(p, float)
+    q = p.copy()
+    for a, b in _ARM_SWAP:
+        q[a], q[b] = p[b], p[a]
+    for i in (17, 18, 20, 21, 23, 24, 26, 27):
+        q[i] = -q[i]
+    return q
+
+
+def turned_params(p) -> np.ndarray:
+    """The pose turned round (yaw + 180 degrees, the torso's lean mirrored), the limbs'
+    local angles kept: the front / back confusion of silhouettes."""
+    q = np.asarray(p, float).copy()
+    q[5] = q[5] + np.pi
+    q[3], q[4] = -q[3], -q[4]
+    return q
+
+
+#: Pose hypotheses of the first frame (local limb angles, radians, set on the initialisation's
+#: fitted torso and head): a start in mid-stride either way, the arms held out, the legs apart.
+POSE_HYPOTHESES: dict[str, dict[int, float]] = {
+    "stride_left_forward": {6: 0.35, 9: -0.1, 10: -0.3, 13: -0.4, 19: -0.3, 25: 0.3},
+    "stride_right_forward": {6: -0.3, 9: -0.4, 10: 0.35, 13: -0.1, 19: 0.3, 25: -0.3},
+    "arms_out": {20: 1.2, 26: -1.2, 22: 0.2, 28: 0.2},
+    "legs_apart": {7: 0.25, 11: -0.25},
+}
+
+
+def pose_hypothesis(p, name: str) -> np.ndarray:
+    """``p`` with its limbs set to :data:`POSE_HYPOTHESES` ``[name]`` (the rest of the limbs at rest)."""
+    q = np.asarray(p, float).copy()
+    q[6:14] = 0.0
+    q[17:29] = 0.0
+    for i, v in POSE_HYPOTHESES[name].items():
+        q[i] = v
+    return q
 
 
 class Tracker:
@@ -52,6 +97,8 @@ class Tracker:
         self.refine_height = bool(refine_height) and skeleton is None
         self.history: list[np.ndarray] = []  # fitted params, most recent last
         self.init = None  # the Initialisation of the first frame
+        self.recent: deque[FitQuality] = deque(maxlen=max(3, int(config.reinit_window)))  # the self-checks
+        self.restarts: list[tuple[int, str]] = []  # (frame, start kept) of every multi-start
 
     # ------------------------------------------------------------------------------------------
     def predicted_params(self) -> np.ndarray | None:
@@ -75,7 +122,9 @@ class Tracker:
         return {c.name: predicted_joints_2d(p, self.skeleton, c) for c in self.rig}
 
     def step(self, views: Sequence[ViewFeatures], frame: int = 0) -> FrameFit:
-        """Fit one frame (initialising first if this is the first frame)."""
+        """Fit one frame (initialising first if this is the first frame). The result carries
+        its self-check (``FrameFit.quality``); with ``FitConfig.reinit`` a frame whose
+        self-check drops is refitted from several starts (:meth:`_multi_start`)."""
         views = list(views)
         if self.history and self.refine_height:
             self._update_height(views)
@@ -86,18 +135,96 @@ class Tracker:
             self.init = init
             self.skeleton = init.skeleton
             start = init.params
+            rel = views
             if self.relabel is not None:
-                views = [self.relabel(v, predicted_joints_2d(start, self.skeleton, self.rig[v.camera])) for v in views]
-            ff = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame)
+                rel = [self.relabel(v, predicted_joints_2d(start, self.skeleton, self.rig[v.camera])) for v in views]
+            ff = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame)
+            q = self._quality(rel, ff, frame)
+            if self.config.init_poses:
+                cands = [(name, pose_hypothesis(start, name), None) for name in POSE_HYPOTHESES]
+                best = self._best_start(views, cands, frame, (ff, q, "initialisation"))
+                ff, q, label = best
+                if label != "initialisation":
+                    self.init = replace(init, params=ff.params.copy(), joints=ff.joints.copy(),
+                                        info={**init.info, "pose_hypothesis": label})
+                self.restarts.append((frame, label))
         else:
             start = self.predicted_params()
             ff = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame,
                            reference=start)
             if self.relabel is not None and self.config.relabel_swap and _legs_close(ff.params, self.skeleton, self.config):
                 ff = self._relabelled_leg_swap(views, ff, start, frame)
+            q = self._quality(views, ff, frame)
+            if self.config.reinit and self._lost(q):
+                ff, q, label = self._multi_start(views, ff, q, frame)
+                self.restarts.append((frame, label))
+                if label != "prediction":
+                    ff = replace(ff, warnings=ff.warnings + (f"self-check dropped: refitted, kept the start {label!r}",))
+                    self.history = []  # no velocity carried over from the lost track
+        ff = replace(ff, quality=q)
+        self.recent.append(q)
         self.history.append(ff.params.copy())
         del self.history[:-3]
         return ff
+
+    # ------------------------------------------------------------------------------------------
+    def _quality(self, views, ff: FrameFit, frame: int) -> FitQuality:
+        return fit_quality(views, self.rig, self.skeleton, ff.params, stages=ff.stages,
+                           n_samples=self.config.objective.n_samples, frame=frame)
+
+    def _lost(self, q: FitQuality) -> bool:
+        """Whether the self-check says the track may be lost: the mean IoU far below the recent
+        median, or a stage's cost per sample jumped (see ``FitConfig.reinit``)."""
+        if len(self.recent) < 3 or not np.isfinite(q.mean):
+            return False
+        base = float(np.median([r.mean for r in self.recent if np.isfinite(r.mean)] or [q.mean]))
+        if q.mean < base - self.config.reinit_drop:
+            return True
+        for name, v in q.cost_per_sample.items():
+            prev = [r.cost_per_sample[name] for r in self.recent if name in r.cost_per_sample]
+            if prev and v > self.config.reinit_jump * max(float(np.median(prev)), 0.5):
+                return True
+        return False
+
+    def _multi_start(self, views, ff: FrameFit, q: FitQuality, frame: int):
+        """Refit the frame from several starts and keep the best explained (by the mean IoU of
+        :func:`mvpose.fit.quality.fit_quality`): the previous pose (no velocity), the fit with
+        the legs or the arms exchanged, turned round, and a fresh initialisation from the
+        keypoints at the current facing and its opposite. Returns (fit, quality, start label)."""
+        from .init import initialise
+
+        prev = self.history[-1]
+        cands = [("previous", prev, prev), ("legs_exchanged", swap_leg_params(ff.params), None),
+                 ("arms_exchanged", swap_arm_params(ff.params), None), ("turned", turned_params(ff.params), None)]
+        best = self._best_start(views, cands, frame, (ff, q, "prediction"))
+        try:
+            yaw = float(ff.params[5])
+            init = initialise(views, self.rig, config=replace(self.config, init_face=False), relabel=self.relabel,
+                              skeleton=self.skeleton, yaws=[yaw, yaw + np.pi])
+            fi = init.info["fit"]
+            qi = self._quality(views, fi, frame)
+            if qi.mean > best[1].mean + self.config.reinit_margin:
+                best = (replace(fi, frame=frame), qi, "keypoints")
+        except ValueError:  # the keypoints do not triangulate: no fresh start
+            pass
+        return best
+
+    def _best_start(self, views, candidates, frame: int, current):
+        """Fit the frame from each (label, start, reference) of ``candidates`` (the views relabelled
+        with each start) and return the best (fit, quality, label): ``current`` unless a candidate's
+        mean IoU beats it by more than ``reinit_margin`` (``reinit_swap_margin`` for a start with
+        limbs exchanged)."""
+        best = current
+        for label, start, reference in candidates:
+            rel = views
+            if self.relabel is not None:
+                rel = [self.relabel(v, predicted_joints_2d(start, self.skeleton, self.rig[v.camera])) for v in views]
+            f = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame, reference=reference)
+            qf = self._quality(rel, f, frame)
+            margin = self.config.reinit_swap_margin if "exchanged" in label else self.config.reinit_margin
+            if np.isfinite(qf.mean) and qf.mean > best[1].mean + margin:
+                best = (f, qf, label)
+        return best
 
     def _relabelled_leg_swap(self, views, ff: FrameFit, start, frame: int) -> FrameFit:
         """The legs exchanged, the views relabelled with that pose, the legs refitted: kept if

@@ -72,7 +72,9 @@ class FrameFit:
     params: (29,) final parameters; joints: (15, 3) metres; init_params / init_joints: where the
     search started (the initialisation in frame 0, the previous frame's result later);
     stages: per-stage traces in the order run; seconds: per-stage wall time; cost: the sum of
-    the stages' final objective values (pixels; NaN if unknown).
+    the stages' final objective values (pixels; NaN if unknown); quality: the fit's self-check
+    without ground truth (:class:`mvpose.fit.quality.FitQuality`, set by the tracker; None if not
+    computed).
     """
 
     frame: int
@@ -84,3 +86,4 @@ class FrameFit:
     seconds: dict[str, float] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
     cost: float = float("nan")
+    quality: object = None

@@ -1,0 +1,111 @@
+"""The fit's self-check without ground truth (mvpose.fit.quality) and the tracker's multi-start."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mvpose.cameras import Camera, Rig
+from mvpose.fit.oracle import oracle_features, render_capsules
+from mvpose.fit.quality import FitQuality, fit_quality, summarise
+from mvpose.fit.stages import FitConfig, fit_frame, swap_leg_params
+from mvpose.fit.track import POSE_HYPOTHESES, Tracker, pose_hypothesis, swap_arm_params, turned_params
+from mvpose.skeleton import Skeleton, forward_kinematics, standing_params
+
+W, H = 320, 240
+
+
+def _rig():
+    cams = []
+    for k, ang in enumerate([0.0, 2.1, 4.2]):
+        pos = [4 * np.sin(ang), 4 * np.cos(ang), 2.2]  # above the head, looking down
+        cams.append(Camera.look_at(f"c{k}", pos, [0, 0, 0.9], f=500, size=(W, H)))
+    return Rig(tuple(cams))
+
+
+def _pose(sk):
+    p = standing_params(sk, yaw=0.3)
+    p[6], p[9], p[10], p[13] = 0.4, -0.5, -0.3, -0.2
+    p[19], p[20], p[22], p[25], p[26], p[28] = 0.5, 0.6, 0.6, -0.4, -0.6, 0.3
+    return p
+
+
+@pytest.fixture(scope="module")
+def world():
+    rig = _rig()
+    sk = Skeleton.default(1.75)
+    p = _pose(sk)
+    J = forward_kinematics(p, sk)
+    feats = [oracle_features(*render_capsules(J, c), c.name, c.project(J)) for c in rig]
+    return rig, sk, p, feats
+
+
+def test_fit_quality_of_the_true_pose_is_high(world):
+    rig, sk, p, feats = world
+    q = fit_quality(feats, rig, sk, p, frame=7)
+    assert isinstance(q, FitQuality) and q.frame == 7
+    assert set(q.iou) == {c.name for c in rig}
+    assert q.min > 0.75 and q.mean > 0.8, q.iou
+    assert q.min <= q.mean <= max(q.iou.values())
+    # joints given directly: the same figures
+    q2 = fit_quality(feats, rig, sk, joints=forward_kinematics(p, sk))
+    assert q2.iou == q.iou
+
+
+@pytest.mark.parametrize("index,delta", [(19, 1.3), (6, -0.9), (5, 1.0), (0, 0.15)],
+                         ids=["arm_swung", "leg_swung", "turned_1rad", "moved_15cm"])
+def test_fit_quality_falls_when_the_pose_is_wrong(world, index, delta):
+    rig, sk, p, feats = world
+    good = fit_quality(feats, rig, sk, p).mean
+    wrong = p.copy()
+    wrong[index] += delta
+    bad = fit_quality(feats, rig, sk, wrong).mean
+    assert bad < good - 0.04, (good, bad)
+
+
+def test_fit_quality_cost_per_sample_and_summary(world):
+    rig, sk, p, feats = world
+    cfg = FitConfig.named("robust")
+    ff = fit_frame(feats, rig, sk, p, config=cfg)
+    q = fit_quality(feats, rig, sk, ff.params, stages=ff.stages, n_samples=cfg.objective.n_samples, frame=3)
+    assert set(q.cost_per_sample) == {"torso", "head", "left_arm", "right_arm", "left_leg", "right_leg"}
+    assert all(np.isfinite(v) and v >= 0 for v in q.cost_per_sample.values())
+    wrong = p.copy()
+    wrong[0] += 0.2
+    s = summarise([q, fit_quality(feats, rig, sk, wrong, frame=4), None])
+    assert s["frames"] == [3, 4] and len(s["per_frame"]) == 2
+    assert s["per_frame"][1] < s["per_frame"][0]
+    assert s["min"] <= s["mean"] and set(s["per_camera"]) == set(q.iou)
+    assert summarise([]) is None
+
+
+def test_limb_exchanges_are_involutions(world):
+    _, sk, p, _ = world
+    for f in (swap_arm_params, swap_leg_params):
+        q = f(p)
+        assert not np.allclose(q, p)
+        np.testing.assert_allclose(f(q), p)
+    t = turned_params(p)
+    assert np.isclose(t[5] - p[5], np.pi)
+    for name in POSE_HYPOTHESES:
+        h = pose_hypothesis(p, name)
+        np.testing.assert_allclose(h[:6], p[:6])
+
+
+def test_tracker_recovers_a_lost_track(world):
+    """A track knocked off (the prediction 1.5 rad off in yaw and 40 cm aside) is noticed by the
+    self-check and refitted from several starts; the kept fit explains the views again."""
+    rig, sk, p, feats = world
+    tr = Tracker(rig, config=FitConfig.named("robust"), skeleton=sk)
+    tr.history = [p.copy()]  # tracking already (the initialisation is tested elsewhere)
+    for k in range(3):
+        ff = tr.step(feats, frame=k)
+        assert ff.quality is not None and ff.quality.frame == k
+    good = ff.quality.mean
+    wrong = p.copy()
+    wrong[5] += 1.5
+    wrong[0] += 0.4
+    tr.history = [wrong.copy(), wrong.copy()]
+    ff = tr.step(feats, frame=3)
+    assert tr.restarts and tr.restarts[-1][0] == 3, tr.restarts
+    assert ff.quality.mean > good - 0.03, (good, ff.quality.mean)
+    assert np.linalg.norm(ff.joints - forward_kinematics(p, sk), axis=1).mean() < 0.06

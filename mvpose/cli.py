@@ -332,10 +332,16 @@ def bench(
     only: Optional[str] = typer.Option(None, "--only", help="Run only the configurations whose names contain this text."),
     reference: bool = typer.Option(True, "--reference/--no-reference",
                                    help="Also run the first configuration on the unoptimised path (one thread, no worker processes)."),
+    suite: bool = typer.Option(False, "--suite", help="The variant suite instead (rigs, sizes, clips, rates, noise, skin, "
+                                                      "sleeves): accuracy per case, the worst first; writes suite.json and suite.md."),
+    mocap: Optional[Path] = typer.Option(None, "--mocap", help="With --suite: a folder holding 35_07.bvh (the other CMU subject)."),
 ):
     """Sweep cameras, resolution and length on synthetic sequences: per-stage ms/frame, memory, accuracy."""
     from .bench import markdown, run_bench, sweep
 
+    if suite:
+        _suite(out, workdir, only, mocap)
+        return
     cfgs = [c for c in sweep(quick) if only is None or only in c.name]
     if not cfgs:
         _fail(f"no configuration matches {only!r}")
@@ -344,6 +350,28 @@ def bench(
         rows = run_bench(out, cfgs, workdir, progress=update, reference=reference)
     typer.echo(markdown(rows))
     typer.echo(f"wrote {out / 'bench.json'} and {out / 'bench.md'}")
+
+
+def _suite(out: Path, workdir: Optional[Path], only: Optional[str], mocap: Optional[Path]) -> None:
+    import tempfile
+
+    from .suite import markdown, run_suite, suite_cases
+
+    cases = [c for c in suite_cases() if only is None or only in c.name]
+    if not cases:
+        _fail(f"no suite case matches {only!r}")
+    if mocap is not None and not mocap.is_dir():
+        _fail(f"{mocap}: not a folder")
+    tmp = tempfile.TemporaryDirectory(prefix="mvpose-suite-") if workdir is None else None
+    update, prog = _progress("cases")
+    try:
+        with prog:
+            rows = run_suite(out, cases, Path(tmp.name) if tmp else workdir, mocap, progress=update)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    typer.echo(markdown(rows))
+    typer.echo(f"wrote {out / 'suite.json'} and {out / 'suite.md'}")
 
 
 def main():  # pragma: no cover

@@ -156,3 +156,19 @@ def summarise(qualities: Sequence[FitQuality]) -> dict | None:
         "frames": [int(q.frame) for q in qs],
         "cost_per_sample": {s: r(np.mean(v)) for s, v in stages.items()},
     }
+
+
+class FitQualityLog:
+    """A per-frame consumer of the run: collects each fit's self-check (``result.fit.quality``)
+    and gives the summary's ``fit_quality`` (:func:`summarise`)."""
+
+    def __init__(self):
+        self.qualities: list[FitQuality] = []
+
+    def add(self, result) -> None:
+        q = getattr(getattr(result, "fit", None), "quality", None)
+        if q is not None:
+            self.qualities.append(q)
+
+    def figures(self) -> dict | None:
+        return summarise(self.qualities)

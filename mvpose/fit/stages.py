@@ -47,12 +47,13 @@ class FitConfig:
     that pose, and keep it if its leg costs are lower.
     reinit: in :class:`mvpose.fit.track.Tracker`, when the self-check
     (:func:`mvpose.fit.quality.fit_quality`) of a frame drops -- its mean body-model IoU falls
-    more than ``reinit_drop`` below the median of the last ``reinit_window`` frames, or a stage's
+    more than ``reinit_drop`` below the upper quartile of the last ``reinit_window`` frames', or a stage's
     cost per sample rises above ``reinit_jump`` times its median -- refit the frame from several
     starts (the previous pose, the legs or the arms exchanged, the body turned round, a fresh
     initialisation from the keypoints) and keep the one whose fit explains the silhouettes best:
-    a start replaces the tracked fit only if its mean IoU is higher by ``reinit_margin``
-    (``reinit_swap_margin`` for the limbs exchanged, which silhouettes hardly tell apart).
+    a start replaces the tracked fit only if its mean IoU is higher by ``reinit_margin`` (the
+    limbs exchanged, which silhouettes hardly tell apart, also need a lower fit cost, or an IoU
+    higher by ``reinit_swap_margin``).
     init_poses: in the first frame, also fit a few pose hypotheses (mid-stride either way, arms
     out, legs apart) from the initialisation's position and facing, and keep the best explained.
     """

@@ -99,6 +99,7 @@ class Tracker:
         self.init = None  # the Initialisation of the first frame
         self.recent: deque[FitQuality] = deque(maxlen=max(3, int(config.reinit_window)))  # the self-checks
         self.restarts: list[tuple[int, str]] = []  # (frame, start kept) of every multi-start
+        self.tried: list[tuple[int, str, float, float]] = []  # (frame, start, mean IoU, cost) of every start tried
 
     # ------------------------------------------------------------------------------------------
     def predicted_params(self) -> np.ndarray | None:
@@ -142,6 +143,7 @@ class Tracker:
             q = self._quality(rel, ff, frame)
             if self.config.init_poses:
                 cands = [(name, pose_hypothesis(start, name), None) for name in POSE_HYPOTHESES]
+                cands.append(("turned", turned_params(start), None))
                 best = self._best_start(views, cands, frame, (ff, q, "initialisation"))
                 ff, q, label = best
                 if label != "initialisation":
@@ -173,11 +175,12 @@ class Tracker:
                            n_samples=self.config.objective.n_samples, frame=frame)
 
     def _lost(self, q: FitQuality) -> bool:
-        """Whether the self-check says the track may be lost: the mean IoU far below the recent
-        median, or a stage's cost per sample jumped (see ``FitConfig.reinit``)."""
-        if len(self.recent) < 3 or not np.isfinite(q.mean):
+        """Whether the self-check says the track may be lost: the mean IoU far below the upper
+        quartile of the recent frames', or a stage's cost per sample jumped (see ``FitConfig.reinit``)."""
+        vals = [r.mean for r in self.recent if np.isfinite(r.mean)]
+        if not vals or not np.isfinite(q.mean):
             return False
-        base = float(np.median([r.mean for r in self.recent if np.isfinite(r.mean)] or [q.mean]))
+        base = float(np.percentile(vals, 75))
         if q.mean < base - self.config.reinit_drop:
             return True
         for name, v in q.cost_per_sample.items():
@@ -203,6 +206,7 @@ class Tracker:
                               skeleton=self.skeleton, yaws=[yaw, yaw + np.pi])
             fi = init.info["fit"]
             qi = self._quality(views, fi, frame)
+            self.tried.append((frame, "keypoints", qi.mean, fi.cost))
             if qi.mean > best[1].mean + self.config.reinit_margin:
                 best = (replace(fi, frame=frame), qi, "keypoints")
         except ValueError:  # the keypoints do not triangulate: no fresh start
@@ -212,17 +216,23 @@ class Tracker:
     def _best_start(self, views, candidates, frame: int, current):
         """Fit the frame from each (label, start, reference) of ``candidates`` (the views relabelled
         with each start) and return the best (fit, quality, label): ``current`` unless a candidate's
-        mean IoU beats it by more than ``reinit_margin`` (``reinit_swap_margin`` for a start with
-        limbs exchanged)."""
+        mean IoU beats it by more than ``reinit_margin`` (for a start with limbs exchanged: by
+        more than ``reinit_swap_margin``, or by ``reinit_margin`` at a lower fit cost)."""
         best = current
+        self.tried.append((frame, current[2], current[1].mean, current[0].cost))
         for label, start, reference in candidates:
             rel = views
             if self.relabel is not None:
                 rel = [self.relabel(v, predicted_joints_2d(start, self.skeleton, self.rig[v.camera])) for v in views]
             f = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame, reference=reference)
             qf = self._quality(rel, f, frame)
-            margin = self.config.reinit_swap_margin if "exchanged" in label else self.config.reinit_margin
-            if np.isfinite(qf.mean) and qf.mean > best[1].mean + margin:
+            self.tried.append((frame, label, qf.mean, f.cost))
+            gain = qf.mean - best[1].mean if np.isfinite(qf.mean) else -np.inf
+            if "exchanged" in label:  # silhouettes hardly tell the limbs apart: the labelled contours must agree
+                better = gain > self.config.reinit_swap_margin or (gain > self.config.reinit_margin and f.cost < best[0].cost)
+            else:
+                better = gain > self.config.reinit_margin
+            if better:
                 best = (f, qf, label)
         return best
 

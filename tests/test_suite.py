@@ -1,0 +1,64 @@
+"""The variant suite of ``mvpose bench --suite`` (mvpose.suite): its cases and its report."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from mvpose.suite import BASE, SuiteCase, case_row, markdown, suite_cases, synth_options
+from mvpose.synth.rig import studio_rig
+
+MOCAP = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "mocap"
+
+
+def _opts(mocap=None):
+    return {c.name: synth_options(c, mocap) for c in suite_cases()}
+
+
+def test_the_suite_covers_the_variants():
+    cases = suite_cases()
+    assert len({c.name for c in cases}) == len(cases)
+    o = [x for x in _opts(Path("/nonexistent")).values() if x is not None]
+    heights = {x.camera_height for x in o}
+    assert min(heights) <= 1.0 and max(heights) >= 2.8
+    radii = {x.radius for x in o}
+    assert min(radii) <= 2.5 and max(radii) >= 5.0
+    assert {3, 4, 8} <= {x.cameras for x in o if x.select is None}
+    sizes = {x.size for x in o}
+    assert any(w < h for w, h in sizes) and (640, 360) in sizes and (3840, 2160) in sizes
+    assert {25.0, 50.0, 100.0} <= {float(x.fps) for x in o}
+    assert {"light", "dark"} <= {x.skin_tone for x in o} and "long" in {x.sleeves for x in o}
+    assert max(x.noise for x in o) >= 6
+    # the short cases stay short
+    assert all(x.frames[1] - x.frames[0] <= 90 for x in o)
+
+
+def test_the_arc_case_spans_120_degrees():
+    arc = next(c for c in suite_cases() if c.name == "arc_120")
+    rig = studio_rig(arc.synth["cameras"]).select(list(arc.synth["select"]))
+    az = np.degrees([np.arctan2(c.center[1], c.center[0]) for c in rig])
+    assert np.isclose(np.ptp(az), 120.0)
+
+
+def test_the_other_clip_needs_mocap():
+    without = _opts(None)
+    assert without["subject_35_07_all"] is None and without["base"] is not None
+    if (MOCAP / "35_07.bvh").is_file():
+        assert _opts(MOCAP)["subject_35_07_all"].motion.name == "35_07.bvh"
+
+
+def test_rows_and_report_put_the_worst_case_first():
+    def summary(pf, joint_mm):
+        return {"frames": len(pf), "cameras": ["a", "b", "c"], "failed_frames": [],
+                "seconds_per_frame": {"total": 1.5},
+                "error_mm": {"mean": float(np.mean(pf)), "per_frame": pf,
+                             "per_joint": {"head": joint_mm, "left_knee": 10.0}},
+                "fit_quality": {"mean": 0.8, "frames": list(range(5, 5 + len(pf)))}}
+
+    good = case_row(SuiteCase("good", "nothing"), summary([20.0] * 20, 30.0), 1.0)
+    bad = case_row(SuiteCase("bad", "everything"), summary([20.0] * 10 + [80.0] * 10, 120.0), 1.0)
+    assert bad["drift"] == 4.0 and bad["worst_frame"] == 15 and bad["worst_joint"] == "head"
+    assert good["first_frame_mm"] == 20.0 and good["drift"] == 1.0
+    md = markdown([good, bad, {"case": "skip", "varies": "x", "skipped": "needs --mocap"}])
+    assert md.startswith("**Worst variant: bad**") and "1 of 2 cases" in md and "needs --mocap" in md
+    assert BASE["size"] == (640, 360)

@@ -140,6 +140,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     from .evaluate import Evaluation
     from .features.quality import FeatureQuality
     from .export import JointsExport
+    from .fit.quality import FitQualityLog
     from .fit.stages import FitConfig
     from .summary import RunLog, Timings, build_summary, description_markdown
 
@@ -148,12 +149,12 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     t_start = time.perf_counter()
     source, recording = workers.start(options, lambda src: description_markdown(src, options))
     quality = recording.scores(FeatureQuality(source.rig))  # on the recorder's thread, off the fit's path
-    timings, log, evaluation = Timings(), RunLog(source.warnings), Evaluation(source.rig)
+    timings, log, evaluation, fit_quality = Timings(), RunLog(source.warnings), Evaluation(source.rig), FitQualityLog()
     exports = JointsExport(options, source.fps)  # --csv, --trc, --c3d, --bvh
     interrupted = False
     try:
         for k, result in enumerate(frames(source, options)):
-            for consumer in (timings, log, evaluation, exports, recording):
+            for consumer in (timings, log, evaluation, exports, fit_quality, recording):
                 consumer.add(result)
             if progress:
                 progress(k + 1, len(source.frame_ids))
@@ -170,6 +171,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     timings.add_seconds("record", recording.wait())
     summary = build_summary(source.rig, source.description(), timings, time.perf_counter() - t_start, quality,
                             evaluation, log, interrupted, (source.fps, source.fps_source))
+    summary["fit_quality"] = fit_quality.figures()  # the self-check (mvpose.fit.quality)
     recording.finish(summary, evaluation.table2_text(), interrupted)
     summary["warnings"] += exports.write()
     if options.summary:

@@ -56,6 +56,17 @@ class FitConfig:
     footage, :class:`mvpose.fit.track.Tracker` searches the arms again from the starts of the
     initialisation (kept when they explain the views better): a lost arm comes back; the limbs
     so searched are ``research_stages``.
+    reinit: in :class:`mvpose.fit.track.Tracker`, when the self-check
+    (:func:`mvpose.fit.quality.fit_quality`) of a frame drops -- its mean body-model IoU falls
+    more than ``reinit_drop`` below the upper quartile of the last ``reinit_window`` frames', or a stage's
+    cost per sample rises above ``reinit_jump`` times its median -- refit the frame from several
+    starts (the previous pose, the legs or the arms exchanged, the body turned round, a fresh
+    initialisation from the keypoints) and keep the one whose fit explains the silhouettes best:
+    a start replaces the tracked fit only if its mean IoU is higher by ``reinit_margin`` (the
+    limbs exchanged, which silhouettes hardly tell apart, also need a lower fit cost, or an IoU
+    higher by ``reinit_swap_margin``).
+    init_poses: in the first frame, also fit a few pose hypotheses (mid-stride either way, arms
+    out, legs apart) from the initialisation's position and facing, and keep the best explained.
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -81,6 +92,13 @@ class FitConfig:
     init_feet: bool = False
     arm_search_every_s: float | None = None
     research_stages: tuple[str, ...] = ("left_arm", "right_arm", "left_leg", "right_leg")
+    reinit: bool = False
+    reinit_drop: float = 0.06
+    reinit_jump: float = 2.5
+    reinit_window: int = 8
+    reinit_margin: float = 0.01
+    reinit_swap_margin: float = 0.04
+    init_poses: bool = False
 
     #: Named presets (filled below the class): ``FitConfig.named(name)``.
     NAMED: ClassVar[dict[str, "FitConfig"]] = {}
@@ -261,5 +279,5 @@ FitConfig.NAMED.update({
                                   rest_prior=CLAVICLE_PRIOR, rest_weight=1.0),
         xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2,
         init_face=True, init_limb_starts=True, facing_from_motion=True,
-        init_feet=True, arm_search_every_s=0.2),
+        init_feet=True, arm_search_every_s=0.2, reinit=True, init_poses=True),
 })

@@ -25,7 +25,7 @@ from typing import Mapping
 
 import numpy as np
 
-from ..errors import InputError, MvposeError
+from ..errors import InputError
 from ..skeleton import JOINTS, N_JOINTS
 from .motion import DEFAULT_FPS, Motion
 

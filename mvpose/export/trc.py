@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
 from ..io.atomic import write_text
+from ..io.trc import read_trc_table
 from ..skeleton import JOINTS
 from .motion import Motion
 
@@ -75,26 +75,7 @@ def read_trc(path: str | os.PathLike, world: bool = True) -> tuple[list[str], np
     ``world``: convert the TRC's Y-up axes back to mvpose's world frame (Z up); in the units the
     file declares (``Units``; mm are converted to metres).
     """
-    lines = Path(path).read_text(encoding="utf-8").splitlines()
-    if len(lines) < 5 or not lines[0].startswith("PathFileType"):
-        raise InputError(f"{path}: not a TRC file")
-    meta = dict(zip(lines[1].split("\t"), lines[2].split("\t")))
-    try:
-        rate = float(meta["DataRate"])
-        m = int(meta["NumMarkers"])
-    except (KeyError, ValueError):
-        raise InputError(f"{path}: TRC header lacks DataRate or NumMarkers") from None
-    scale = {"mm": 1e-3, "cm": 1e-2}.get(meta.get("Units", "m").strip(), 1.0)
-    names = [s for s in lines[3].split("\t")[2:] if s]
-    frames, data = [], []
-    for ln in lines[5:]:
-        if not ln.strip():
-            continue
-        parts = ln.split("\t")
-        frames.append(int(float(parts[0])))
-        v = [float(x) if x.strip() != "" else np.nan for x in parts[2:2 + 3 * m]]
-        data.append(v + [np.nan] * (3 * m - len(v)))
-    P = np.asarray(data, float).reshape(-1, m, 3) * scale
+    names, frames, P, rate = read_trc_table(path)
     if world:
         P = P @ WORLD_TO_TRC  # inverse of a rotation: its transpose, applied on the right
-    return names, np.asarray(frames), P, rate
+    return names, frames, P, rate

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..cameras import Rig
 from .calibration import load_calibration
+from .trc import read_trc_table
 from ..errors import InputError
 from ..skeleton import JOINT_INDEX, N_JOINTS
 
@@ -522,25 +523,6 @@ _MARKER_ALIASES = {
 }
 
 
-def _read_trc_markers(path: Path) -> tuple[list[str], list[int], np.ndarray]:
-    """A TRC file's marker names, frame numbers and (T, M, 3) positions (NaN where empty)."""
-    lines = Path(path).read_text(encoding="utf-8").splitlines()
-    if not lines or not lines[0].startswith("PathFileType"):
-        raise ValueError("not a TRC file (no PathFileType header)")
-    meta = dict(zip(lines[1].split("\t"), lines[2].split("\t")))
-    m = int(meta["NumMarkers"])
-    names = [n for n in lines[3].split("\t")[2:] if n]
-    frames, data = [], []
-    for ln in lines[5:]:
-        if not ln.strip():
-            continue
-        parts = ln.split("\t")
-        frames.append(int(float(parts[0])))
-        vals = [float(x) if x.strip() else np.nan for x in parts[2:2 + 3 * m]]
-        data.append(vals + [np.nan] * (3 * m - len(vals)))
-    return names[:m], frames, np.asarray(data, float).reshape(-1, m, 3)
-
-
 def read_reference(path: Path) -> tuple[list[int], np.ndarray]:
     """Reference joints as frame ids and (T, 15, 3) metres: a long CSV (:func:`read_joints_csv`)
     or a TRC (marker names ours or OpenPose-style; a Y-up TRC such as OpenSim's / Pose2Sim's,
@@ -548,10 +530,7 @@ def read_reference(path: Path) -> tuple[list[int], np.ndarray]:
     frame k."""
     if path.suffix.lower() != ".trc":
         return read_joints_csv(path)
-    try:
-        names, frames, data = _read_trc_markers(path)
-    except (OSError, UnicodeDecodeError, ValueError, KeyError, IndexError) as e:
-        raise InputError(f"{path}: cannot read TRC ({e})") from None
+    names, frames, data, _ = read_trc_table(path)
     cols = {}
     for k, n in enumerate(names):
         j = JOINT_INDEX.get(n, JOINT_INDEX.get(_MARKER_ALIASES.get(n, ""), None))

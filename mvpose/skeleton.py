@@ -264,3 +264,27 @@ def limit_violation(params: np.ndarray) -> float:
         x = params[i]
         v += max(0.0, lo - x) + max(0.0, x - hi)
     return v
+
+
+def skeleton_from_joints(joints: np.ndarray, average=np.mean) -> Skeleton:
+    """Bone lengths measured from 3D joints (15, 3) or a sequence (T, 15, 3), ``average`` over
+    frames (the mean; the BVH export takes the median).
+
+    The hips' lateral length and drop are measured in the torso frame (pelvis -> neck up,
+    hip-to-hip lateral). Height = crown height above the lowest ankle + 0.1 m (approximate).
+    """
+    J = np.asarray(joints, float).reshape(-1, len(JOINTS), 3)
+    g = lambda n: J[:, JOINT_INDEX[n]]  # noqa: E731
+    lengths = {b.name: float(average(np.linalg.norm(g(b.child) - g(b.parent), axis=1)))
+               for b in BONES if b.name not in ("left_hip", "right_hip")}
+    up = g("neck") - g("pelvis")
+    up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
+    lat, drop = [], []
+    for side in ("left_hip", "right_hip"):
+        v = g(side) - g("pelvis")
+        d = -np.sum(v * up, axis=1)
+        lat.append(np.linalg.norm(v + d[:, None] * up, axis=1))
+        drop.append(d)
+    lengths["left_hip"] = lengths["right_hip"] = float(average(np.concatenate(lat)))
+    top = g("head")[:, 2] - np.minimum(g("left_ankle")[:, 2], g("right_ankle")[:, 2])
+    return Skeleton(lengths, float(average(np.concatenate(drop))), float(average(top)) + 0.1)

@@ -11,12 +11,12 @@ from mvpose.cameras import Camera, Rig
 from mvpose.evaluate import PAPER_TABLE2, frame_error, joint_errors, table2
 from mvpose.features.types import LimbSides, ViewFeatures
 from mvpose.fit.export import read_csv, read_trc, write_csv, write_trc
-from mvpose.fit.init import params_from_joints, robust_triangulate, skeleton_from_joints
+from mvpose.fit.init import params_from_joints, robust_triangulate
 from mvpose.fit.neldermead import minimize
 from mvpose.fit.objective import ObjectiveConfig, StageObjective, prepare_frame
 from mvpose.fit.oracle import oracle_features, render_capsules
 from mvpose.fit.stages import FitConfig, fit_frame, predicted_joints_2d
-from mvpose.skeleton import JOINTS, Skeleton, forward_kinematics, stage_params, standing_params
+from mvpose.skeleton import JOINTS, Skeleton, forward_kinematics, skeleton_from_joints, stage_params, standing_params
 
 # ------------------------------------------------------------------------------------------
 # Nelder-Mead

@@ -43,7 +43,7 @@ from scipy.spatial.transform import Rotation
 
 from ..errors import MvposeError
 from ..io.atomic import write_text
-from ..skeleton import BONE_INDEX, BONES, JOINT_INDEX, JOINTS, Skeleton
+from ..skeleton import BONE_INDEX, BONES, JOINT_INDEX, JOINTS, Skeleton, skeleton_from_joints
 from .motion import Motion
 
 #: world (x, y, z) -> BVH (x, z, -y); rows are the BVH axes
@@ -138,20 +138,7 @@ def skeleton_of(joints: np.ndarray) -> Skeleton:
     J = J[np.all(np.isfinite(J), axis=(1, 2))]
     if len(J) == 0:
         raise MvposeError("no fitted frame to measure the skeleton from")
-    g = lambda n: J[:, JOINT_INDEX[n]]  # noqa: E731
-    lengths = {b.name: float(np.median(np.linalg.norm(g(b.child) - g(b.parent), axis=1)))
-               for b in BONES if b.name not in ("left_hip", "right_hip")}
-    up = g("neck") - g("pelvis")
-    up /= np.maximum(np.linalg.norm(up, axis=1, keepdims=True), 1e-12)
-    lat, drop = [], []
-    for side in ("left_hip", "right_hip"):
-        v = g(side) - g("pelvis")
-        d = -np.sum(v * up, axis=1)
-        lat.append(np.linalg.norm(v + d[:, None] * up, axis=1))
-        drop.append(d)
-    lengths["left_hip"] = lengths["right_hip"] = float(np.median(np.concatenate(lat)))
-    top = g("head")[:, 2] - np.minimum(g("left_ankle")[:, 2], g("right_ankle")[:, 2])
-    return Skeleton(lengths, float(np.median(np.concatenate(drop))), float(np.median(top)) + 0.1)
+    return skeleton_from_joints(J, average=np.median)
 
 
 def bone_frames(joints: np.ndarray, skeleton: Skeleton) -> dict[str, np.ndarray]:

@@ -11,8 +11,8 @@ each fitted on the whole frame and the one with the lowest cost is kept. With
 (:func:`facing_from_face`: a view facing the person sees the face, one behind sees hair) and only
 a few yaws around it are fitted; the 8 directions are the fallback when the face cannot tell.
 
-Also helpers used by tests and benchmarks: :func:`skeleton_from_joints` (bone lengths measured
-from 3D joints) and :func:`params_from_joints` (inverse kinematics).
+Also a helper used by tests and benchmarks: :func:`params_from_joints` (inverse kinematics; the
+bone lengths measured from 3D joints are :func:`mvpose.skeleton.skeleton_from_joints`).
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from scipy.optimize import least_squares
 
 from ..cameras import Rig
 from ..features.types import ViewFeatures
-from ..skeleton import (BONES, DEFAULT_PROPORTIONS, HIP_DROP, JOINT_INDEX, Skeleton, forward_kinematics, standing_params)
+from ..skeleton import DEFAULT_PROPORTIONS, HIP_DROP, JOINT_INDEX, Skeleton, forward_kinematics, standing_params
 from .stages import FitConfig, fit_frame, predicted_joints_2d
 from ..skeleton import stage_params
 
@@ -133,33 +133,6 @@ def estimate_height(features: Sequence[ViewFeatures], rig: Rig, floor_z: float =
         t = h / max(dh, 1e-9)
         zs.append(o[2] + t * d[2])
     return float(np.median(zs) - floor_z)
-
-
-def skeleton_from_joints(joints: np.ndarray) -> Skeleton:
-    """Bone lengths measured from 3D joints (15, 3) or a sequence (T, 15, 3) (mean over frames).
-
-    The hips' lateral length and drop are measured in the torso frame (pelvis -> neck up,
-    hip-to-hip lateral). Height = crown height above the lowest ankle + 0.1 m (approximate).
-    """
-    J = np.asarray(joints, float).reshape(-1, 15, 3)
-    g = lambda n: J[:, JOINT_INDEX[n]]  # noqa: E731
-    lengths = {}
-    for b in BONES:
-        if b.name in ("left_hip", "right_hip"):
-            continue
-        lengths[b.name] = float(np.mean(np.linalg.norm(g(b.child) - g(b.parent), axis=1)))
-    up = g("neck") - g("pelvis")
-    up /= np.linalg.norm(up, axis=1, keepdims=True)
-    lat, drop = [], []
-    for side in ("left_hip", "right_hip"):
-        v = g(side) - g("pelvis")
-        d = -np.sum(v * up, axis=1)
-        lat.append(np.linalg.norm(v + d[:, None] * up, axis=1))
-        drop.append(d)
-    hl = float(np.mean(lat))
-    lengths["left_hip"] = lengths["right_hip"] = hl
-    height = float(np.mean(g("head")[:, 2] - np.minimum(g("left_ankle")[:, 2], g("right_ankle")[:, 2]))) + 0.1
-    return Skeleton(lengths, float(np.mean(drop)), height)
 
 
 def params_from_joints(joints: np.ndarray, skeleton: Skeleton, start: np.ndarray | None = None) -> np.ndarray:

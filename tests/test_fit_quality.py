@@ -109,3 +109,51 @@ def test_tracker_recovers_a_lost_track(world):
     assert tr.restarts and tr.restarts[-1][0] == 3, tr.restarts
     assert ff.quality.mean > good - 0.03, (good, ff.quality.mean)
     assert np.linalg.norm(ff.joints - forward_kinematics(p, sk), axis=1).mean() < 0.06
+
+
+def test_a_turn_round_is_kept_only_when_the_walking_says_so(world):
+    """Silhouettes hardly tell front from back: a start that ends facing the other way from the
+    last tracked frame is refused while the person stands, or walks the way the track faces, and
+    allowed when the track has been walking backwards (subject 35 was turned round by a
+    re-initialisation at its third frame, 261 mm, before this rule)."""
+    from dataclasses import replace
+
+    from mvpose.fit.init import facing
+
+    rig, sk, p, feats = world
+    tr = Tracker(rig, config=FitConfig.named("robust"), skeleton=sk)
+    tr.history = [p.copy()]
+    ff = tr.step(feats, frame=0)
+    turned = replace(ff, joints=forward_kinematics(turned_params(ff.params), sk))
+    assert tr._turn_allowed(ff, ff)
+    tr._pelvis.clear()
+    assert tr.walking_direction() is None and not tr._turn_allowed(turned, ff)
+    f = np.append(facing(ff.joints), 0.0)
+    for sign, allowed in ((1.0, False), (-1.0, True)):
+        tr._pelvis.clear()
+        for k in range(6):
+            tr._pelvis.append(ff.joints[0] + sign * 0.04 * k * f)
+        np.testing.assert_allclose(tr.walking_direction(), sign * f[:2], atol=1e-9)
+        assert tr._turn_allowed(turned, ff) is allowed
+
+
+def test_a_limb_is_searched_again_when_it_looks_lost(world):
+    """Tracker._limbs_to_search: a limb its stage saw in no view, or whose cost per sample is
+    far over the other side's, is searched again, then not again within limb_search_gap_s."""
+    from dataclasses import replace
+
+    rig, sk, p, feats = world
+    cfg = replace(FitConfig.named("robust"), arm_search_every_s=None, limb_search_on_loss=True)
+    tr = Tracker(rig, config=cfg, skeleton=sk, fps=25.0)
+    tr.history = [p.copy()]
+    ff = tr.step(feats, frame=0)
+    q = ff.quality
+    assert tr._limbs_to_search(ff, q) == ()
+    hidden = replace(ff, stages=tuple(replace(st, views_used=()) if st.name == "left_arm" else st for st in ff.stages))
+    assert tr._limbs_to_search(hidden, q) == ("left_arm",)
+    costly = replace(q, cost_per_sample={**q.cost_per_sample, "right_leg": 3.0 * q.cost_per_sample["left_leg"]})
+    assert tr._limbs_to_search(ff, costly) == ("right_leg",)
+    tr._searched["left_arm"] = tr._steps  # just searched: not again for 0.2 s (5 frames at 25 fps)
+    assert tr._limbs_to_search(hidden, q) == ()
+    tr._steps += 5
+    assert tr._limbs_to_search(hidden, q) == ("left_arm",)

@@ -55,7 +55,10 @@ class FitConfig:
     (:func:`mvpose.fit.init.feet_score`). arm_search_every_s: every so many seconds of
     footage, :class:`mvpose.fit.track.Tracker` searches the arms again from the starts of the
     initialisation (kept when they explain the views better): a lost arm comes back; the limbs
-    so searched are ``research_stages``.
+    so searched are ``research_stages``. limb_search_on_loss: search a limb of
+    ``research_stages`` again as soon as it looks lost -- its stage saw it in no view, or its
+    cost per sample is over ``limb_search_ratio`` times the other side's limb's -- at most once
+    every ``limb_search_gap_s`` seconds per limb (:meth:`mvpose.fit.track.Tracker._limbs_to_search`).
     reinit: in :class:`mvpose.fit.track.Tracker`, when the self-check
     (:func:`mvpose.fit.quality.fit_quality`) of a frame drops -- its mean body-model IoU falls
     more than ``reinit_drop`` below the upper quartile of the last ``reinit_window`` frames', or a stage's
@@ -92,6 +95,9 @@ class FitConfig:
     init_feet: bool = False
     arm_search_every_s: float | None = None
     research_stages: tuple[str, ...] = ("left_arm", "right_arm", "left_leg", "right_leg")
+    limb_search_on_loss: bool = False
+    limb_search_ratio: float = 1.6
+    limb_search_gap_s: float = 0.2
     reinit: bool = False
     reinit_drop: float = 0.06
     reinit_jump: float = 2.5

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..cameras import Rig
 from ..features.types import ViewFeatures
-from ..skeleton import Skeleton
+from ..skeleton import Skeleton, forward_kinematics
 from .quality import FitQuality, fit_quality
 from .stages import FitConfig, _legs_close, fit_frame, predicted_joints_2d, swap_leg_params
 from .types import FrameFit
@@ -133,6 +133,8 @@ class Tracker:
         self.recent: deque[FitQuality] = deque(maxlen=max(3, int(config.reinit_window)))  # the self-checks
         self.restarts: list[tuple[int, str]] = []  # (frame, start kept) of every multi-start
         self.tried: list[tuple[int, str, float, float]] = []  # (frame, start, mean IoU, cost) of every start tried
+        self._searched: dict[str, int] = {}  # limb stage -> the step it was last searched again
+        self._pelvis: deque[np.ndarray] = deque(maxlen=init_window_frames(self.fps) + 1)  # recent pelvis positions
 
     # ------------------------------------------------------------------------------------------
     def predicted_params(self) -> np.ndarray | None:
@@ -190,15 +192,19 @@ class Tracker:
             if self.relabel is not None and self.config.relabel_swap and _legs_close(ff.params, self.skeleton, self.config):
                 ff = self._relabelled_leg_swap(views, ff, start, frame)
             self._steps += 1
-            every = int(round(self.config.arm_search_every_s * self.fps)) if self.config.arm_search_every_s else 0
-            if every and self._steps % every == 0:
-                # the limbs searched again from the initialisation's starts now and then: a lost
-                # arm (a hand far from its prediction is matched to nothing) comes back
+            q = self._quality(views, ff, frame)
+            search = self._limbs_to_search(ff, q)
+            if search:
+                # the limbs searched again from the initialisation's starts: a lost arm (a hand
+                # far from its prediction is matched to nothing) comes back
                 from .init import limb_multistart
 
-                ff = limb_multistart(views, self.rig, self.skeleton, ff, self.config, stages=self.config.research_stages,
-                                     reference=start, refit=False)
-            q = self._quality(views, ff, frame)
+                for name in search:
+                    self._searched[name] = self._steps
+                found = limb_multistart(views, self.rig, self.skeleton, ff, self.config, stages=search,
+                                        reference=start, refit=False)
+                if found is not ff:
+                    ff, q = found, self._quality(views, found, frame)
             if self.config.reinit and self._lost(q):
                 ff, q, label = self._multi_start(views, ff, q, frame)
                 self.restarts.append((frame, label))
@@ -211,6 +217,7 @@ class Tracker:
                 ff, q = flipped, self._quality(views, flipped, frame)
         ff = replace(ff, quality=q)
         self.recent.append(q)
+        self._pelvis.append(np.asarray(ff.joints, float)[0].copy())
         self.history.append(ff.params.copy())
         del self.history[:-3]
         return ff
@@ -268,7 +275,8 @@ class Tracker:
         """Refit the frame from several starts and keep the best explained (by the mean IoU of
         :func:`mvpose.fit.quality.fit_quality`): the previous pose (no velocity), the fit with
         the legs or the arms exchanged, turned round, and a fresh initialisation from the
-        keypoints at the current facing and its opposite. Returns (fit, quality, start label)."""
+        keypoints at the current facing (and its opposite when :meth:`_turn_allowed` would keep a
+        turn). Returns (fit, quality, start label)."""
         from .init import initialise
 
         prev = self.history[-1]
@@ -277,22 +285,80 @@ class Tracker:
         best = self._best_start(views, cands, frame, (ff, q, "prediction"))
         try:
             yaw = float(ff.params[5])
+            turned = replace(ff, joints=forward_kinematics(turned_params(ff.params), self.skeleton))
+            yaws = [yaw, yaw + np.pi] if self._turn_allowed(turned, ff) else [yaw]
             init = initialise(views, self.rig, config=replace(self.config, init_face=False), relabel=self.relabel,
-                              skeleton=self.skeleton, yaws=[yaw, yaw + np.pi])
+                              skeleton=self.skeleton, yaws=yaws)
             fi = init.info["fit"]
             qi = self._quality(views, fi, frame)
             self.tried.append((frame, "keypoints", qi.mean, fi.cost))
-            if qi.mean > best[1].mean + self.config.reinit_margin:
+            if qi.mean > best[1].mean + self.config.reinit_margin and self._turn_allowed(fi, ff):
                 best = (replace(fi, frame=frame), qi, "keypoints")
         except ValueError:  # the keypoints do not triangulate: no fresh start
             pass
         return best
 
+    def _limbs_to_search(self, ff: FrameFit, q: FitQuality) -> tuple[str, ...]:
+        """The limb stages of ``FitConfig.research_stages`` to search again from the
+        initialisation's starts in this frame: all of them every ``arm_search_every_s`` seconds,
+        and, with ``limb_search_on_loss``, a limb that looks lost -- its stage found it in no view,
+        or its cost per sample is over ``limb_search_ratio`` times the other side's -- unless it
+        was searched less than ``limb_search_gap_s`` seconds ago."""
+        cfg = self.config
+        every = int(round(cfg.arm_search_every_s * self.fps)) if cfg.arm_search_every_s else 0
+        if every and self._steps % every == 0:
+            return tuple(cfg.research_stages)
+        if not cfg.limb_search_on_loss:
+            return ()
+        gap = max(1, int(round(cfg.limb_search_gap_s * self.fps)))
+        used = {st.name: bool(st.views_used) for st in ff.stages}
+        cps = q.cost_per_sample
+        out = []
+        for name in cfg.research_stages:
+            if name not in used or self._steps - self._searched.get(name, -gap) < gap:
+                continue
+            other = name.replace("left_", "right_") if name.startswith("left_") else name.replace("right_", "left_")
+            lost = not used[name]
+            if not lost and name in cps and other in cps and np.isfinite(cps[name]) and np.isfinite(cps[other]):
+                lost = cps[name] > cfg.limb_search_ratio * max(cps[other], 1e-9)
+            if lost:
+                out.append(name)
+        return tuple(out)
+
+    def walking_direction(self) -> np.ndarray | None:
+        """The horizontal direction (unit (2,)) the pelvis moved in over the last
+        :data:`mvpose.fit.init.FACING_WINDOW_S` of tracked frames, or None while it moved less
+        than :data:`mvpose.fit.init.FACING_MIN_TRAVEL` (standing, or just started)."""
+        from .init import FACING_MIN_TRAVEL
+
+        if len(self._pelvis) < 2:
+            return None
+        d = (self._pelvis[-1] - self._pelvis[0])[:2]
+        n = float(np.linalg.norm(d))
+        return d / n if n >= FACING_MIN_TRAVEL else None
+
+    def _turn_allowed(self, fit: FrameFit, current: FrameFit) -> bool:
+        """Whether a start's ``fit`` may replace ``current`` when it faces the other way (more
+        than 90 degrees) from the last tracked frame (``current`` itself in the first frame):
+        silhouettes hardly tell front from back, and nobody turns round between two frames, so
+        only when the walking so far says ``fit`` faces forwards (:func:`mvpose.fit.init.facing`
+        within 60 degrees of :meth:`walking_direction`) and the last frame did not. Starts that
+        keep the facing are always allowed."""
+        from .init import FACING_COS, facing
+
+        ref = forward_kinematics(self.history[-1], self.skeleton) if self.history else current.joints
+        a, b = facing(fit.joints), facing(ref)
+        if float(np.dot(a, b)) >= 0.0:
+            return True
+        d = self.walking_direction()
+        return d is not None and float(np.dot(a, d)) > FACING_COS and float(np.dot(b, d)) <= FACING_COS
+
     def _best_start(self, views, candidates, frame: int, current):
         """Fit the frame from each (label, start, reference) of ``candidates`` (the views relabelled
         with each start) and return the best (fit, quality, label): ``current`` unless a candidate's
         mean IoU beats it by more than ``reinit_margin`` (for a start with limbs exchanged: by
-        more than ``reinit_swap_margin``, or by ``reinit_margin`` at a lower fit cost)."""
+        more than ``reinit_swap_margin``, or by ``reinit_margin`` at a lower fit cost). A start
+        that ends facing the other way from ``current`` is kept only as :meth:`_turn_allowed` says."""
         best = current
         self.tried.append((frame, current[2], current[1].mean, current[0].cost))
         for label, start, reference in candidates:
@@ -302,6 +368,8 @@ class Tracker:
             f = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame, reference=reference)
             qf = self._quality(rel, f, frame)
             self.tried.append((frame, label, qf.mean, f.cost))
+            if not self._turn_allowed(f, current[0]):
+                continue
             gain = qf.mean - best[1].mean if np.isfinite(qf.mean) else -np.inf
             if "exchanged" in label:  # silhouettes hardly tell the limbs apart: the labelled contours must agree
                 better = gain > self.config.reinit_swap_margin or (gain > self.config.reinit_margin and f.cost < best[0].cost)

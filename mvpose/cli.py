@@ -349,12 +349,17 @@ def bench(
     suite: bool = typer.Option(False, "--suite", help="The variant suite instead (rigs, sizes, clips, rates, noise, skin, "
                                                       "sleeves): accuracy per case, the worst first; writes suite.json and suite.md."),
     mocap: Optional[Path] = typer.Option(None, "--mocap", help="With --suite: a folder holding 35_07.bvh (the other CMU subject)."),
+    ablation: bool = typer.Option(False, "--ablation", help="With --suite: every rung from the paper's objective to the default, "
+                                                            "one addition at a time, on a subset of the cases (--only to choose); "
+                                                            "writes ablation.json and ablation.md."),
 ):
     """Sweep cameras, resolution and length on synthetic sequences: per-stage ms/frame, memory, accuracy."""
     from .bench import markdown, run_bench, sweep
 
+    if ablation and not suite:
+        _fail("--ablation goes with --suite")
     if suite:
-        _suite(out, workdir, only, mocap)
+        _suite(out, workdir, only, mocap, ablation)
         return
     cfgs = [c for c in sweep(quick) if only is None or only in c.name]
     if not cfgs:
@@ -366,12 +371,13 @@ def bench(
     typer.echo(f"wrote {out / 'bench.json'} and {out / 'bench.md'}")
 
 
-def _suite(out: Path, workdir: Optional[Path], only: Optional[str], mocap: Optional[Path]) -> None:
+def _suite(out: Path, workdir: Optional[Path], only: Optional[str], mocap: Optional[Path], ablation: bool = False) -> None:
     import tempfile
 
-    from .suite import markdown, run_suite, suite_cases
+    from .suite import ABLATION_CASES, ablation_markdown, markdown, run_ablation, run_suite, suite_cases
 
-    cases = [c for c in suite_cases() if only is None or only in c.name]
+    cases = [c for c in suite_cases() if (only is None and (not ablation or c.name in ABLATION_CASES))
+             or (only is not None and only in c.name)]
     if not cases:
         _fail(f"no suite case matches {only!r}")
     if mocap is not None and not mocap.is_dir():
@@ -380,10 +386,17 @@ def _suite(out: Path, workdir: Optional[Path], only: Optional[str], mocap: Optio
     update, prog = _progress("cases")
     try:
         with prog:
-            rows = run_suite(out, cases, Path(tmp.name) if tmp else workdir, mocap, progress=update)
+            if ablation:
+                rows = run_ablation(out, cases, Path(tmp.name) if tmp else workdir, mocap, progress=update)
+            else:
+                rows = run_suite(out, cases, Path(tmp.name) if tmp else workdir, mocap, progress=update)
     finally:
         if tmp is not None:
             tmp.cleanup()
+    if ablation:
+        typer.echo(ablation_markdown(rows))
+        typer.echo(f"wrote {out / 'ablation.json'} and {out / 'ablation.md'}")
+        return
     typer.echo(markdown(rows))
     typer.echo(f"wrote {out / 'suite.json'} and {out / 'suite.md'}")
 

@@ -45,6 +45,7 @@ class RunOptions:
     raw_images: bool = False
     fit: bool = True
     objective: str = "robust"
+    fit_config: object = None  # a FitConfig instead of the named preset ``objective`` (the suite's ablation)
     threads: int = 2
     seed: int = 0
     recording_id: str = "mvpose"

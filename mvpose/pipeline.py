@@ -66,7 +66,8 @@ def frames(source, options: RunOptions) -> Iterator[FrameResult]:
     from .fit.track import Tracker
     from .skeleton import Skeleton
 
-    tracker = Tracker(source.rig, config=FitConfig.named(options.objective), relabel=relabel,
+    config = options.fit_config if options.fit_config is not None else FitConfig.named(options.objective)
+    tracker = Tracker(source.rig, config=config, relabel=relabel,
                       skeleton=Skeleton.default(options.height) if options.height else None,
                       fps=getattr(source, "fps", None) or 25.0)
     state = {"skeleton": None, "init_yaw": 0.0}

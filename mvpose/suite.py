@@ -112,8 +112,9 @@ def case_row(case: SuiteCase, summary: dict, wall: float) -> dict:
     return row
 
 
-def run_case(case: SuiteCase, workdir: Path, mocap: Path | None) -> dict:
-    """Render (once, kept in ``workdir``) and run one case."""
+def run_case(case: SuiteCase, workdir: Path, mocap: Path | None, fit_config=None) -> dict:
+    """Render (once, kept in ``workdir``) and run one case (with ``fit_config``, a FitConfig,
+    instead of the default preset when given)."""
     from .pipeline import RunOptions, run
     from .synth.sequence import SyntheticSequence, write_sequence
 
@@ -125,7 +126,7 @@ def run_case(case: SuiteCase, workdir: Path, mocap: Path | None) -> dict:
         write_sequence(SyntheticSequence(opts), seq)
     t0 = time.perf_counter()
     try:
-        s = run(RunOptions(data=seq))
+        s = run(RunOptions(data=seq, fit_config=fit_config))
     except Exception as e:  # noqa: BLE001 - a case that fails is reported, the suite goes on
         return {"case": case.name, "varies": case.varies, "error": f"{type(e).__name__}: {e}"}
     return case_row(case, s, time.perf_counter() - t0)
@@ -169,3 +170,67 @@ def run_suite(out: Path, cases: list[SuiteCase], workdir: Path, mocap: Path | No
     write_text(out / "suite.json", json.dumps({"rows": rows}, indent=2) + "\n")
     write_text(out / "suite.md", markdown(rows))
     return rows
+
+
+#: The cases the ablation runs every rung on (30 frames each; the rig, image and start variants
+#: where the additions differ most).
+ABLATION_CASES = ("base", "height_2.8", "radius_2.5", "arc_120", "portrait_360", "midstride", "noise_10")
+
+
+def run_ablation(out: Path, cases: list[SuiteCase], workdir: Path, mocap: Path | None = None, progress=None) -> list[dict]:
+    """Every rung of :func:`mvpose.fit.ablation.ablation_ladder` on ``cases``; writes
+    ablation.json and ablation.md into ``out``; returns one row per rung (the case rows inside)."""
+    from .fit.ablation import ablation_ladder
+    from .io.atomic import write_text
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    ladder = ablation_ladder()
+    rows, done = [], 0
+    for name, adds, config in ladder:
+        case_rows = []
+        for case in cases:
+            case_rows.append(run_case(case, workdir, mocap, fit_config=config))
+            done += 1
+            if progress:
+                progress(done, len(ladder) * len(cases))
+        rows.append(ablation_row(name, adds, case_rows))
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "ablation.json", json.dumps({"rows": rows}, indent=2) + "\n")
+    write_text(out / "ablation.md", ablation_markdown(rows))
+    return rows
+
+
+def ablation_row(name: str, adds: str, case_rows: list[dict]) -> dict:
+    """One rung's figures over its cases: the mean of the case means, the worst case, the
+    mean first-frame error, how many cases are within the targets, seconds per frame."""
+    ok = [r for r in case_rows if "mean_mm" in r]
+    row = {"rung": name, "adds": adds, "cases": case_rows, "n_cases": len(case_rows), "n_run": len(ok)}
+    if ok:
+        w = max(ok, key=lambda r: r["mean_mm"])
+        row.update({
+            "mean_mm": round(sum(r["mean_mm"] for r in ok) / len(ok), 1),
+            "worst_case": w["case"], "worst_case_mm": w["mean_mm"],
+            "first_frame_mm": round(sum(r["first_frame_mm"] for r in ok) / len(ok), 1),
+            "within": sum(r["mean_mm"] <= 50 and r["worst_joint_mm"] <= 100 for r in ok),
+            "s_per_frame": round(sum(r["s_per_frame"] for r in ok) / len(ok), 2),
+        })
+    return row
+
+
+def ablation_markdown(rows: list[dict]) -> str:
+    """The ablation table, one line per rung; then each rung's per-case means."""
+    lines = ["| rung | adds | mean of case means (mm) | worst case (mm) | first frame (mm) | within targets | s/frame |",
+             "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if "mean_mm" not in r:
+            lines.append(f"| {r['rung']} | {r['adds']} | failed | | | 0 of {r['n_cases']} | |")
+            continue
+        lines.append(f"| {r['rung']} | {r['adds']} | {r['mean_mm']:.1f} | {r['worst_case']} ({r['worst_case_mm']:.1f}) | "
+                     f"{r['first_frame_mm']:.0f} | {r['within']} of {r['n_cases']} | {r['s_per_frame']:.2f} |")
+    if rows:
+        names = [c["case"] for c in rows[0]["cases"]]
+        lines += ["", "| rung | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+        for r in rows:
+            cells = [f"{c['mean_mm']:.1f}" if "mean_mm" in c else "failed" for c in r["cases"]]
+            lines.append(f"| {r['rung']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"

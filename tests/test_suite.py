@@ -62,3 +62,67 @@ def test_rows_and_report_put_the_worst_case_first():
     md = markdown([good, bad, {"case": "skip", "varies": "x", "skipped": "needs --mocap"}])
     assert md.startswith("**Worst variant: bad**") and "1 of 2 cases" in md and "needs --mocap" in md
     assert BASE["size"] == (640, 360)
+
+
+def test_the_ablation_ladder_climbs_from_the_paper_to_the_default():
+    """Each rung adds something (differs from the one below); the first is the paper's
+    objective and the last is exactly the robust preset, so the table ends on the default."""
+    from mvpose.fit.ablation import ablation_ladder
+    from mvpose.fit.stages import FitConfig
+
+    ladder = ablation_ladder()
+    names = [n for n, _, _ in ladder]
+    assert names[0] == "paper" and names[-1].startswith("+reinit") and len(set(names)) == len(names)
+    assert ladder[0][2] == FitConfig.named("paper") and ladder[-1][2] == FitConfig.named("robust")
+    for (_, _, lower), (name, _, upper) in zip(ladder, ladder[1:]):
+        assert lower != upper, name
+    from mvpose.suite import ABLATION_CASES
+
+    assert set(ABLATION_CASES) <= {c.name for c in suite_cases()}
+
+
+def test_the_ablation_table_summarises_each_rung():
+    from mvpose.suite import ablation_markdown, ablation_row
+
+    def case(name, mean, worst, first):
+        return {"case": name, "mean_mm": mean, "worst_joint_mm": worst, "first_frame_mm": first, "s_per_frame": 0.5}
+
+    rows = [ablation_row("paper", "eqs. 3-4", [case("a", 120.0, 300.0, 90.0), case("b", 60.0, 90.0, 50.0)]),
+            ablation_row("+anchors", "anchors", [case("a", 40.0, 80.0, 30.0), {"case": "b", "error": "boom"}])]
+    assert rows[0]["mean_mm"] == 90.0 and rows[0]["worst_case"] == "a" and rows[0]["within"] == 0
+    assert rows[1]["mean_mm"] == 40.0 and rows[1]["within"] == 1 and rows[1]["n_run"] == 1
+    md = ablation_markdown(rows)
+    assert "| paper | eqs. 3-4 | 90.0 | a (120.0) | 70 | 0 of 2 |" in md
+    assert "| +anchors | 40.0 | failed |" in md
+
+
+def test_a_fit_config_given_in_the_options_is_the_one_fitted(monkeypatch):
+    """RunOptions.fit_config (the ablation's rungs) reaches the tracker instead of the preset."""
+    from dataclasses import replace
+
+    import mvpose.fit.track as track
+    from mvpose.fit.stages import FitConfig
+    from mvpose.pipeline import RunOptions, frames
+
+    seen = []
+
+    class Spy(track.Tracker):
+        def __init__(self, rig, config=FitConfig(), **kw):
+            seen.append(config)
+            raise RuntimeError("stop")
+
+    monkeypatch.setattr(track, "Tracker", Spy)
+    marked = replace(FitConfig.named("paper"), max_iter=123)
+
+    class NoFrames:
+        rig, fps = None, 25.0
+
+        def frames(self):
+            return iter(())
+
+    for cfg in (marked, None):
+        try:
+            next(frames(NoFrames(), RunOptions(fit_config=cfg)))
+        except (RuntimeError, StopIteration):
+            pass
+    assert seen == [marked, FitConfig.named("robust")]

@@ -1,0 +1,51 @@
+"""The ablation ladder (README "Ablation"): from the paper's exact objective to the default
+``robust`` preset, one named addition at a time, so that the suite can say what each buys.
+
+:func:`ablation_ladder` returns ``(name, what it adds, FitConfig)`` rungs; each rung is the one
+before with one group of :class:`~mvpose.fit.stages.FitConfig` / ``ObjectiveConfig`` fields set to
+the robust preset's values, and the last rung *is* the robust preset (a test holds it to that).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+from .objective import ObjectiveConfig
+from .stages import FitConfig
+
+
+def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
+    """The rungs, the paper's objective first and the default (``robust``) last."""
+    robust = FitConfig.named("robust")
+    o = robust.objective
+
+    def objective(cfg: FitConfig, **fields) -> FitConfig:
+        return replace(cfg, objective=replace(cfg.objective, **{k: getattr(o, k) for k in fields}))
+
+    def fit(cfg: FitConfig, *names) -> FitConfig:
+        return replace(cfg, **{k: getattr(robust, k) for k in names})
+
+    paper = FitConfig.named("paper")
+    # eq. 4 point by point (capped), with what a per-point cost needs to work at all: fewer,
+    # evenly spread samples, the limbs below the torso as context, sides re-split by the
+    # predicted pose, degenerate sides skipped, the distance-transform lookup, the robust
+    # preset's search budget and the face-based first facing
+    pointwise = objective(replace(paper, objective=ObjectiveConfig()), n_samples=1, pointwise=1, pointwise_cap=1,
+                          context=1, min_side_ratio=1, resplit=1, lookup=1)
+    pointwise = fit(pointwise, "xtol", "max_evals", "init_face")
+    anchors = objective(pointwise, anchors=1, anchor_weights=1)
+    silhouette = objective(anchors, outline=1, outline_points=1, inside=1)
+    limits = objective(silhouette, limits=1, rest_prior=1, rest_weight=1)
+    temporal = fit(objective(limits, temporal=1), "velocity", "velocity_legs")
+    swaps = fit(temporal, "swap_legs", "swap_legs_within", "facing_from_motion", "init_feet")
+    reinit = fit(swaps, "reinit", "init_limb_starts", "arm_search_every_s", "limb_search_on_loss",
+                 "research_stages", "limb_search_ratio", "limb_search_gap_s", "init_poses")
+    return [
+        ("paper", "the paper's eqs. 3-4 exactly (summed distances per bone and view)", paper),
+        ("+pointwise", "eq. 4 point by point, capped; context limbs, re-split sides, 30 samples", pointwise),
+        ("+anchors", "keypoint anchors (crown, neck, hands, elbows, feet, centroid)", anchors),
+        ("+silhouette", "outline and inside terms (the model's outline on the silhouette's, its bones inside)", silhouette),
+        ("+limits", "joint limits and the clavicles' rest prior", limits),
+        ("+temporal", "temporal prior and a damped constant-velocity prediction", temporal),
+        ("+swaps", "leg swap tests, front/back from the walking and the feet", swaps),
+        ("+reinit (default)", "self-check re-initialisation (multi-start) and the limbs searched again", reinit),
+    ]

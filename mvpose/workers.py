@@ -211,8 +211,23 @@ def _orphaned(parent: int) -> bool:
     return os.getppid() != parent
 
 
+def _yield_to_the_fit() -> None:
+    """Lower this helper process's scheduling priority: the fit, in the main process, is the
+    run's critical path; reading, features and logging run ahead of it in queues and only need
+    the CPU time it leaves (on a 2-core machine all three compete)."""
+    try:
+        os.nice(CHILD_NICENESS)
+    except (AttributeError, OSError):  # no nice() here, or not allowed: run as we are
+        pass
+
+
+#: How much nicer the feature and recorder processes are than the main one (see _yield_to_the_fit).
+CHILD_NICENESS = 5
+
+
 def _child(options, q, stop, image_mode: str, threads: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides when to stop
+    _yield_to_the_fit()
     parent = os.getppid()
 
     def put(item) -> bool:
@@ -337,6 +352,7 @@ class ProcessSource:
 # ------------------------------------------------------------------------------------------
 def _recorder_child(q, results) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides when to stop
+    _yield_to_the_fit()
     # terminated (the main process died): exit through atexit, which removes the temporary file
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(1))
     rec = None

@@ -157,3 +157,15 @@ def test_a_limb_is_searched_again_when_it_looks_lost(world):
     assert tr._limbs_to_search(hidden, q) == ()
     tr._steps += 5
     assert tr._limbs_to_search(hidden, q) == ("left_arm",)
+
+
+def test_a_stage_that_saw_no_view_has_no_cost_per_sample(world):
+    """A limb found in no view keeps its start and costs only its priors: that is no cost per
+    sample, and must not read as a jump that sets off the re-initialisation."""
+    from dataclasses import replace
+
+    rig, sk, p, feats = world
+    ff = fit_frame(feats, rig, sk, p, config=FitConfig.named("robust"))
+    stages = tuple(replace(st, views_used=()) if st.name == "right_leg" else st for st in ff.stages)
+    q = fit_quality(feats, rig, sk, ff.params, stages=stages, n_samples=30)
+    assert "right_leg" not in q.cost_per_sample and "left_leg" in q.cost_per_sample

@@ -41,7 +41,8 @@ class FitQuality:
 
     frame: the frame number. iou: camera -> IoU of the projected body model with the silhouette
     (NaN for a view with an empty silhouette). cost_per_sample: stage name -> final cost / number
-    of samples (pixels). mean / min: over the views with a finite IoU (NaN if none).
+    of samples (pixels), for the stages that saw their limb in some view (a stage that saw it in
+    none has only its priors' cost, which is not per sample). mean / min: over the views with a finite IoU (NaN if none).
     """
 
     frame: int
@@ -120,7 +121,10 @@ def fit_quality(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, 
     iou = {vf.camera: silhouette_iou(vf, rig[vf.camera], joints, height, grid) for vf in features}
     cps: dict[str, float] = {}
     for st in stages:
-        n = max(1, int(n_samples) * max(1, len(st.bones)) * max(1, len(st.views_used)))
+        if not st.views_used:  # no view showed the limb: its cost is the priors' alone, not per sample
+            cps.pop(st.name, None)
+            continue
+        n = max(1, int(n_samples) * max(1, len(st.bones)) * len(st.views_used))
         cps[st.name] = float(st.search.cost) / n
     vals = np.array([v for v in iou.values() if np.isfinite(v)])
     return FitQuality(int(frame), iou, cps, float(vals.mean()) if vals.size else float("nan"),

@@ -68,8 +68,10 @@ class FitConfig:
     a start replaces the tracked fit only if its mean IoU is higher by ``reinit_margin`` (the
     limbs exchanged, which silhouettes hardly tell apart, also need a lower fit cost, or an IoU
     higher by ``reinit_swap_margin``).
-    init_poses: in the first frame, also fit a few pose hypotheses (mid-stride either way, arms
-    out, legs apart) from the initialisation's position and facing, and keep the best explained.
+    init_poses: in the first frame, also fit a few pose hypotheses (mid-stride either way, legs
+    apart: :data:`mvpose.fit.track.POSE_HYPOTHESES`) from the initialisation's position and
+    facing, and keep the best explained (a start in mid-stride is otherwise 85 mm off on frame 20
+    of the default sequence).
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -285,5 +287,5 @@ FitConfig.NAMED.update({
                                   rest_prior=CLAVICLE_PRIOR, rest_weight=1.0),
         xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2,
         init_face=True, init_limb_starts=True, facing_from_motion=True,
-        init_feet=True, arm_search_every_s=0.2, reinit=True),
+        init_feet=True, limb_search_on_loss=True, reinit=True, init_poses=True),
 })

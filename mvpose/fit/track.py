@@ -52,11 +52,12 @@ def turned_params(p) -> np.ndarray:
 
 
 #: Pose hypotheses of the first frame (local limb angles, radians, set on the initialisation's
-#: fitted torso and head): a start in mid-stride either way, the arms held out, the legs apart.
+#: fitted torso and head), each fitted with the views relabelled for it: a start in mid-stride
+#: either way, the legs apart. (Arms held out or forwards need no hypothesis of their own: the
+#: initialisation already searches each arm from those starts, :data:`mvpose.fit.init.LIMB_STARTS`.)
 POSE_HYPOTHESES: dict[str, dict[int, float]] = {
     "stride_left_forward": {6: 0.35, 9: -0.1, 10: -0.3, 13: -0.4, 19: -0.3, 25: 0.3},
     "stride_right_forward": {6: -0.3, 9: -0.4, 10: 0.35, 13: -0.1, 19: 0.3, 25: -0.3},
-    "arms_out": {20: 1.2, 26: -1.2, 22: 0.2, 28: 0.2},
     "legs_apart": {7: 0.25, 11: -0.25},
 }
 
@@ -177,8 +178,8 @@ class Tracker:
             ff = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame)
             q = self._quality(rel, ff, frame)
             if self.config.init_poses:
+                # (not turned round: with no walking seen yet, _turn_allowed would refuse it)
                 cands = [(name, pose_hypothesis(start, name), None) for name in POSE_HYPOTHESES]
-                cands.append(("turned", turned_params(start), None))
                 best = self._best_start(views, cands, frame, (ff, q, "initialisation"))
                 ff, q, label = best
                 if label != "initialisation":
@@ -274,21 +275,24 @@ class Tracker:
     def _multi_start(self, views, ff: FrameFit, q: FitQuality, frame: int):
         """Refit the frame from several starts and keep the best explained (by the mean IoU of
         :func:`mvpose.fit.quality.fit_quality`): the previous pose (no velocity), the fit with
-        the legs or the arms exchanged, turned round, and a fresh initialisation from the
-        keypoints at the current facing (and its opposite when :meth:`_turn_allowed` would keep a
-        turn). Returns (fit, quality, start label)."""
+        the legs or the arms exchanged, turned round (kept only as :meth:`_turn_allowed` says),
+        and -- only if none of these explains the views again (:meth:`_lost` still says
+        so) -- a fresh initialisation from the keypoints at the current facing (and its opposite
+        when a turn would be kept). Returns (fit, quality, start label)."""
         from .init import initialise
 
         prev = self.history[-1]
+        turned = turned_params(ff.params)
+        may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
         cands = [("previous", prev, prev), ("legs_exchanged", swap_leg_params(ff.params), None),
-                 ("arms_exchanged", swap_arm_params(ff.params), None), ("turned", turned_params(ff.params), None)]
+                 ("arms_exchanged", swap_arm_params(ff.params), None), ("turned", turned, None)]
         best = self._best_start(views, cands, frame, (ff, q, "prediction"))
+        if not self._lost(best[1]):
+            return best
         try:
             yaw = float(ff.params[5])
-            turned = replace(ff, joints=forward_kinematics(turned_params(ff.params), self.skeleton))
-            yaws = [yaw, yaw + np.pi] if self._turn_allowed(turned, ff) else [yaw]
             init = initialise(views, self.rig, config=replace(self.config, init_face=False), relabel=self.relabel,
-                              skeleton=self.skeleton, yaws=yaws)
+                              skeleton=self.skeleton, yaws=[yaw, yaw + np.pi] if may_turn else [yaw])
             fi = init.info["fit"]
             qi = self._quality(views, fi, frame)
             self.tried.append((frame, "keypoints", qi.mean, fi.cost))

@@ -51,6 +51,12 @@ def test_close_stops_the_child_mid_sequence():
     assert fr.views[0].skin.likelihood.size == 0  # stays in the feature process
     assert set(fr.images) == {"cam3", "cam5"} and fr.images["cam3"].data[:2] == b"\xff\xd8"  # JPEG
     assert fr.gt_maps is None and set(fr.pre_quality) == {"cam3", "cam5"}
+    # the feature process yields the CPU to the fit (the main process) when both want it
+    import os
+
+    from mvpose.workers import CHILD_NICENESS
+
+    assert os.getpriority(os.PRIO_PROCESS, src._proc.pid) == min(19, os.getpriority(os.PRIO_PROCESS, 0) + CHILD_NICENESS)
     src.close()
     assert not src._proc.is_alive()
 

@@ -287,5 +287,5 @@ FitConfig.NAMED.update({
                                   rest_prior=CLAVICLE_PRIOR, rest_weight=1.0),
         xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2,
         init_face=True, init_limb_starts=True, facing_from_motion=True,
-        init_feet=True, limb_search_on_loss=True, reinit=True, init_poses=True),
+        init_feet=True, arm_search_every_s=1.0, limb_search_on_loss=True, reinit=True, init_poses=True),
 })

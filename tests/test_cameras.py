@@ -5,7 +5,7 @@ import pytest
 from mvpose.cameras import Camera, Rig
 from mvpose.io.calibration import dumps_toml, load_calibration, load_toml, save_toml
 from mvpose.errors import CalibrationError
-from mvpose.io.easymocap import load_easymocap, save_easymocap
+from mvpose.io.easymocap import save_easymocap
 from mvpose.io.check import capture_centre, check_rig
 
 

@@ -1,10 +1,8 @@
 """The command line: every command listed, one-line errors and non-zero exits on bad input."""
 from __future__ import annotations
 
-import json
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner

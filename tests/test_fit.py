@@ -235,7 +235,7 @@ def test_limb_hidden_in_one_view_is_fitted_from_the_others(world):
 def test_facing_from_face_skin(world):
     """The face skin's size per view, largest where the face looks, gives the yaw (front and
     back are not confused); with the face in no view it cannot tell."""
-    from mvpose.features.types import Ellipse, Skin
+    from mvpose.features.types import Ellipse
     from mvpose.fit.init import facing_from_face
 
     rig, sk, p, J, feats = world

@@ -1,7 +1,6 @@
 """Users' own footage: disk layouts, calibration formats, videos, selection, and bad input."""
 from __future__ import annotations
 
-import json
 import shutil
 import subprocess
 import sys
@@ -13,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from mvpose.errors import InputError, MvposeError
+from mvpose.errors import MvposeError
 from mvpose.pipeline import RunOptions, run
 from mvpose.synth.sequence import SynthOptions, SyntheticSequence, write_sequence
 

@@ -376,8 +376,10 @@ def _suite(out: Path, workdir: Optional[Path], only: Optional[str], mocap: Optio
 
     from .suite import ABLATION_CASES, ablation_markdown, markdown, run_ablation, run_suite, suite_cases
 
-    cases = [c for c in suite_cases() if (only is None and (not ablation or c.name in ABLATION_CASES))
-             or (only is not None and only in c.name)]
+    if only is not None:
+        cases = [c for c in suite_cases() if only in c.name]
+    else:
+        cases = [c for c in suite_cases() if not ablation or c.name in ABLATION_CASES]
     if not cases:
         _fail(f"no suite case matches {only!r}")
     if mocap is not None and not mocap.is_dir():

@@ -14,9 +14,10 @@ from mvpose.fit.export import read_csv, read_trc, write_csv, write_trc
 from mvpose.fit.init import params_from_joints, robust_triangulate
 from mvpose.fit.neldermead import minimize
 from mvpose.fit.objective import ObjectiveConfig, StageObjective, prepare_frame
-from mvpose.fit.oracle import oracle_features, render_capsules
 from mvpose.fit.stages import FitConfig, fit_frame, predicted_joints_2d
-from mvpose.skeleton import JOINTS, Skeleton, forward_kinematics, skeleton_from_joints, stage_params, standing_params
+from mvpose.skeleton import JOINTS, Skeleton, forward_kinematics, skeleton_from_joints, stage_params
+
+from capsule_world import oracle_views, ring_rig, walking_pose
 
 # ------------------------------------------------------------------------------------------
 # Nelder-Mead
@@ -75,31 +76,16 @@ GOOD = ObjectiveConfig(min_side_ratio=0.35, pointwise=True, inside=1.0, context=
 
 
 def _rig():
-    cams = []
-    for k, ang in enumerate([0.0, 2.1, 4.2]):
-        pos = [4 * np.sin(ang), 4 * np.cos(ang), 1.3]
-        cams.append(Camera.look_at(f"c{k}", pos, [0, 0, 0.9], f=500, size=(W, H)))
-    return Rig(tuple(cams))
-
-
-def _pose(sk):
-    p = standing_params(sk, yaw=0.3)
-    p[6], p[9], p[10], p[13] = 0.4, -0.5, -0.3, -0.2
-    p[19], p[20], p[22], p[25], p[26], p[28] = 0.5, 0.6, 0.6, -0.4, -0.6, 0.3  # arms away from the body
-    return p
+    return ring_rig(1.3, (W, H))
 
 
 @pytest.fixture(scope="module")
 def world():
     rig = _rig()
     sk = Skeleton.default(1.75)
-    p = _pose(sk)
+    p = walking_pose(sk)
     J = forward_kinematics(p, sk)
-    feats = []
-    for c in rig:
-        parts, skin = render_capsules(J, c)
-        feats.append(oracle_features(parts, skin, c.name, c.project(J)))
-    return rig, sk, p, J, feats
+    return rig, sk, p, J, oracle_views(J, rig)
 
 
 def test_oracle_features(world):
@@ -271,7 +257,7 @@ def test_tracker_initialises_then_tracks_a_moving_capsule_person(world):
         q[6] += 0.05 * k
         q[10] -= 0.05 * k
         Jk = forward_kinematics(q, sk)
-        views = [oracle_features(*render_capsules(Jk, c), c.name, c.project(Jk)) for c in rig]
+        views = oracle_views(Jk, rig)
         ff = tr.step(views, frame=k)
         errs.append(joint_errors(ff.joints, Jk).mean())
         pri = tr.priors()

@@ -4,38 +4,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mvpose.cameras import Camera, Rig
-from mvpose.fit.oracle import oracle_features, render_capsules
 from mvpose.fit.quality import FitQuality, fit_quality, summarise
 from mvpose.fit.stages import FitConfig, fit_frame, swap_leg_params
 from mvpose.fit.track import POSE_HYPOTHESES, Tracker, pose_hypothesis, swap_arm_params, turned_params
-from mvpose.skeleton import Skeleton, forward_kinematics, standing_params
+from mvpose.skeleton import Skeleton, forward_kinematics
+
+from capsule_world import oracle_views, ring_rig, walking_pose
 
 W, H = 320, 240
 
 
-def _rig():
-    cams = []
-    for k, ang in enumerate([0.0, 2.1, 4.2]):
-        pos = [4 * np.sin(ang), 4 * np.cos(ang), 2.2]  # above the head, looking down
-        cams.append(Camera.look_at(f"c{k}", pos, [0, 0, 0.9], f=500, size=(W, H)))
-    return Rig(tuple(cams))
-
-
-def _pose(sk):
-    p = standing_params(sk, yaw=0.3)
-    p[6], p[9], p[10], p[13] = 0.4, -0.5, -0.3, -0.2
-    p[19], p[20], p[22], p[25], p[26], p[28] = 0.5, 0.6, 0.6, -0.4, -0.6, 0.3
-    return p
-
-
 @pytest.fixture(scope="module")
 def world():
-    rig = _rig()
+    rig = ring_rig(2.2, (W, H))  # above the head, looking down
     sk = Skeleton.default(1.75)
-    p = _pose(sk)
-    J = forward_kinematics(p, sk)
-    feats = [oracle_features(*render_capsules(J, c), c.name, c.project(J)) for c in rig]
+    p = walking_pose(sk)
+    feats = oracle_views(forward_kinematics(p, sk), rig)
     return rig, sk, p, feats
 
 

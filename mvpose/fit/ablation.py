@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from .objective import ObjectiveConfig
 from .stages import FitConfig
 
 
@@ -18,8 +17,8 @@ def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
     robust = FitConfig.named("robust")
     o = robust.objective
 
-    def objective(cfg: FitConfig, **fields) -> FitConfig:
-        return replace(cfg, objective=replace(cfg.objective, **{k: getattr(o, k) for k in fields}))
+    def objective(cfg: FitConfig, *names) -> FitConfig:
+        return replace(cfg, objective=replace(cfg.objective, **{k: getattr(o, k) for k in names}))
 
     def fit(cfg: FitConfig, *names) -> FitConfig:
         return replace(cfg, **{k: getattr(robust, k) for k in names})
@@ -29,13 +28,13 @@ def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
     # evenly spread samples, the limbs below the torso as context, sides re-split by the
     # predicted pose, degenerate sides skipped, the distance-transform lookup, the robust
     # preset's search budget and the face-based first facing
-    pointwise = objective(replace(paper, objective=ObjectiveConfig()), n_samples=1, pointwise=1, pointwise_cap=1,
-                          context=1, min_side_ratio=1, resplit=1, lookup=1)
+    pointwise = objective(paper, "n_samples", "pointwise", "pointwise_cap",
+                          "context", "min_side_ratio", "resplit", "lookup")
     pointwise = fit(pointwise, "xtol", "max_evals", "init_face")
-    anchors = objective(pointwise, anchors=1, anchor_weights=1)
-    silhouette = objective(anchors, outline=1, outline_points=1, inside=1)
-    limits = objective(silhouette, limits=1, rest_prior=1, rest_weight=1)
-    temporal = fit(objective(limits, temporal=1), "velocity", "velocity_legs")
+    anchors = objective(pointwise, "anchors", "anchor_weights")
+    silhouette = objective(anchors, "outline", "outline_points", "inside")
+    limits = objective(silhouette, "limits", "rest_prior", "rest_weight")
+    temporal = fit(objective(limits, "temporal"), "velocity", "velocity_legs")
     swaps = fit(temporal, "swap_legs", "swap_legs_within", "facing_from_motion", "init_feet")
     reinit = fit(swaps, "reinit", "init_limb_starts", "arm_search_every_s", "limb_search_on_loss",
                  "research_stages", "limb_search_ratio", "limb_search_gap_s", "init_poses")

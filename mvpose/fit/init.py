@@ -280,7 +280,12 @@ def feet_score(joints: np.ndarray, features: Sequence[ViewFeatures], rig: Rig, *
     return total
 
 
-_LR = {j: (j.replace("left_", "right_") if j.startswith("left_") else j.replace("right_", "left_")) for j in JOINT_INDEX}
+def other_side(name: str) -> str:
+    """``left_x`` <-> ``right_x`` (a joint, bone or stage name); a name of neither side as it is."""
+    return name.replace("left_", "right_") if name.startswith("left_") else name.replace("right_", "left_")
+
+
+_LR = {j: other_side(j) for j in JOINT_INDEX}
 
 
 def facing(joints: np.ndarray) -> np.ndarray:
@@ -315,15 +320,23 @@ FACING_WINDOW_S = 1.0
 FACING_COS = 0.5
 
 
+def travel_direction(start, end) -> np.ndarray | None:
+    """The horizontal direction (unit (2,)) from pelvis position ``start`` to ``end`` (each (3,)),
+    or None while they are less than :data:`FACING_MIN_TRAVEL` apart."""
+    d = (np.asarray(end, float) - np.asarray(start, float))[:2]
+    n = float(np.linalg.norm(d))
+    return d / n if n >= FACING_MIN_TRAVEL else None
+
+
 def walks_backwards(first: np.ndarray, now: np.ndarray) -> bool | None:
     """True when the person went from ``first`` to ``now`` (joints (15, 3)) backwards, False
     forwards or sideways, None while they have not moved :data:`FACING_MIN_TRAVEL`. People walk
     forwards: a fit that walks backwards has front and back exchanged."""
-    d = (np.asarray(now, float)[JOINT_INDEX["pelvis"]] - np.asarray(first, float)[JOINT_INDEX["pelvis"]])[:2]
-    n = float(np.linalg.norm(d))
-    if n < FACING_MIN_TRAVEL:
+    pelvis = JOINT_INDEX["pelvis"]
+    d = travel_direction(np.asarray(first, float)[pelvis], np.asarray(now, float)[pelvis])
+    if d is None:
         return None
-    return bool(np.dot(d / n, 0.5 * (facing(first) + facing(now))) < -FACING_COS)
+    return bool(np.dot(d, 0.5 * (facing(first) + facing(now))) < -FACING_COS)
 
 
 # --------------------------------------------------------------------------------------------

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..cameras import Rig
 from ..features.types import ViewFeatures
-from ..skeleton import Skeleton, forward_kinematics
+from ..skeleton import JOINT_INDEX, Skeleton, forward_kinematics
 from .quality import FitQuality, fit_quality
 from .stages import FitConfig, _legs_close, fit_frame, predicted_joints_2d, swap_leg_params
 from .types import FrameFit
@@ -218,7 +218,7 @@ class Tracker:
                 ff, q = flipped, self._quality(views, flipped, frame)
         ff = replace(ff, quality=q)
         self.recent.append(q)
-        self._pelvis.append(np.asarray(ff.joints, float)[0].copy())
+        self._pelvis.append(np.asarray(ff.joints, float)[JOINT_INDEX["pelvis"]].copy())
         self.history.append(ff.params.copy())
         del self.history[:-3]
         return ff
@@ -283,12 +283,12 @@ class Tracker:
 
         prev = self.history[-1]
         turned = turned_params(ff.params)
-        may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
         cands = [("previous", prev, prev), ("legs_exchanged", swap_leg_params(ff.params), None),
                  ("arms_exchanged", swap_arm_params(ff.params), None), ("turned", turned, None)]
         best = self._best_start(views, cands, frame, (ff, q, "prediction"))
         if not self._lost(best[1]):
             return best
+        may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
         try:
             yaw = float(ff.params[5])
             init = initialise(views, self.rig, config=replace(self.config, init_face=False), relabel=self.relabel,
@@ -308,6 +308,8 @@ class Tracker:
         and, with ``limb_search_on_loss``, a limb that looks lost -- its stage found it in no view,
         or its cost per sample is over ``limb_search_ratio`` times the other side's -- unless it
         was searched less than ``limb_search_gap_s`` seconds ago."""
+        from .init import other_side
+
         cfg = self.config
         every = int(round(cfg.arm_search_every_s * self.fps)) if cfg.arm_search_every_s else 0
         if every and self._steps % every == 0:
@@ -321,7 +323,7 @@ class Tracker:
         for name in cfg.research_stages:
             if name not in used or self._steps - self._searched.get(name, -gap) < gap:
                 continue
-            other = name.replace("left_", "right_") if name.startswith("left_") else name.replace("right_", "left_")
+            other = other_side(name)
             lost = not used[name]
             if not lost and name in cps and other in cps and np.isfinite(cps[name]) and np.isfinite(cps[other]):
                 lost = cps[name] > cfg.limb_search_ratio * max(cps[other], 1e-9)
@@ -333,13 +335,9 @@ class Tracker:
         """The horizontal direction (unit (2,)) the pelvis moved in over the last
         :data:`mvpose.fit.init.FACING_WINDOW_S` of tracked frames, or None while it moved less
         than :data:`mvpose.fit.init.FACING_MIN_TRAVEL` (standing, or just started)."""
-        from .init import FACING_MIN_TRAVEL
+        from .init import travel_direction
 
-        if len(self._pelvis) < 2:
-            return None
-        d = (self._pelvis[-1] - self._pelvis[0])[:2]
-        n = float(np.linalg.norm(d))
-        return d / n if n >= FACING_MIN_TRAVEL else None
+        return travel_direction(self._pelvis[0], self._pelvis[-1]) if len(self._pelvis) >= 2 else None
 
     def _turn_allowed(self, fit: FrameFit, current: FrameFit) -> bool:
         """Whether a start's ``fit`` may replace ``current`` when it faces the other way (more

@@ -37,10 +37,7 @@ from typing import Callable
 
 from .errors import InputError, MvposeError
 
-try:
-    import tomllib as _toml
-except ModuleNotFoundError:  # pragma: no cover
-    import tomli as _toml  # type: ignore[no-redef]
+from .io.tomlfile import read_toml
 
 OUTPUTS = ("recording.rrd", "summary.json", "joints.csv", "joints.trc")
 #: written besides by sessions that fit (not needed for a session to count as complete)
@@ -60,12 +57,7 @@ class Session:
 def load_manifest(path: str | Path) -> list[Session]:
     """Parse and validate a batch manifest; one-line InputError on any problem."""
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{p}: manifest not found")
-    try:
-        doc = _toml.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, _toml.TOMLDecodeError) as e:
-        raise InputError(f"{p}: not a valid TOML manifest ({str(e).splitlines()[0]})") from None
+    doc = read_toml(p, InputError, "manifest not found", "not a valid TOML manifest")
     tables = doc.get("session")
     if not isinstance(tables, list) or not tables:
         raise InputError(f"{p}: no [[session]] tables")

@@ -16,11 +16,8 @@ from ..cameras import Camera, Rig, check_units
 from ..errors import CalibrationError
 from .atomic import write_text
 from .easymocap import load_easymocap
+from .tomlfile import read_toml
 
-try:  # Python 3.11+
-    import tomllib as _toml
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as _toml  # type: ignore[no-redef]
 
 
 def _num_array(value, shape, where: str) -> np.ndarray:
@@ -39,12 +36,7 @@ def _num_array(value, shape, where: str) -> np.ndarray:
 def load_toml(path: str | os.PathLike) -> Rig:
     """Read an anipose / Pose2Sim calibration TOML."""
     p = Path(path)
-    if not p.is_file():
-        raise CalibrationError(f"{p}: calibration file not found")
-    try:
-        data = _toml.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, _toml.TOMLDecodeError) as e:
-        raise CalibrationError(f"{p}: not a valid TOML file ({str(e).splitlines()[0]})") from None
+    data = read_toml(p, CalibrationError, "calibration file not found", "not a valid TOML file")
     cams = []
     for key, table in data.items():
         if key == "metadata" or not isinstance(table, dict):

@@ -9,12 +9,13 @@ import scipy.optimize as so
 
 from mvpose.cameras import Camera, Rig
 from mvpose.evaluate import PAPER_TABLE2, frame_error, joint_errors, table2
+from mvpose.features.silhouette import Silhouette, body_keypoints, cut_borders, near_border
 from mvpose.features.types import LimbSides, ViewFeatures
 from mvpose.fit.export import read_csv, read_trc, write_csv, write_trc
 from mvpose.fit.init import params_from_joints, robust_triangulate
 from mvpose.fit.neldermead import minimize
 from mvpose.fit.objective import ObjectiveConfig, StageObjective, prepare_frame
-from mvpose.fit.stages import FitConfig, fit_frame, predicted_joints_2d
+from mvpose.fit.stages import FitConfig, fit_frame, predicted_joints_2d, swap_leg_params
 from mvpose.skeleton import JOINTS, Skeleton, forward_kinematics, skeleton_from_joints, stage_params
 
 from capsule_world import oracle_views, ring_rig, walking_pose
@@ -326,3 +327,78 @@ def test_evaluation_table():
     assert tab["pelvis"]["label"] == "P1" and tab["pelvis"]["mean_dx"] == pytest.approx(10.0)
     assert tab["average"]["mean_d"] == pytest.approx(10.0)
     assert PAPER_TABLE2["per_joint"]["P9"] == 132.2 and PAPER_TABLE2["average"] == 44.4
+
+
+# ------------------------------------------------------------------------------------------
+# a view whose image cuts the legs off: the border is not the body's outline
+# ------------------------------------------------------------------------------------------
+def _cut_world():
+    """Two ring cameras that see the whole capsule person, and a third (c2) aimed higher with
+    a longer lens, whose image's bottom border cuts the legs at the shins."""
+    sk = Skeleton.default(1.75)
+    p = walking_pose(sk)
+    J = forward_kinematics(p, sk)
+    cams = [Camera.look_at(f"c{k}", [4 * np.sin(a), 4 * np.cos(a), 1.3], [0, 0, 0.9], f=500, size=(320, 240))
+            for k, a in enumerate([0.0, 2.1])]
+    cams.append(Camera.look_at("c2", [4 * np.sin(4.2), 4 * np.cos(4.2), 1.3], [0, 0, 1.5], f=700, size=(320, 240)))
+    rig = Rig(tuple(cams))
+    return rig, sk, p, J, oracle_views(J, rig)
+
+
+def test_border_helpers():
+    assert near_border([[0.5, 50], [10, 10], [99, 10], [50, 48.5], [50, 120]], (50, 100)).tolist() == \
+        [True, False, True, True, True]
+    m = np.zeros((50, 100), bool)
+    assert cut_borders(m) == {"left": False, "right": False, "top": False, "bottom": False}
+    m[20:, 40:60] = True  # legs through the bottom row
+    assert cut_borders(m) == {"left": False, "right": False, "top": False, "bottom": True}
+    kp = {"root": np.array([50.0, 35.0]), "head_top": np.array([50.0, 20.0]), "bottom": np.array([50.0, 49.0]),
+          "foot_a": np.array([45.0, 46.0]), "knee_a": np.array([45.0, 40.0]), "crotch": np.array([50.0, 38.0])}
+    sil = Silhouette(mask=m, keypoints=kp, contour=np.zeros((0, 2), np.int32), area=int(m.sum()))
+    # the feet, knees and lowest row are the border's; the centroid is of what is left of the person
+    assert sorted(body_keypoints(sil)) == ["crotch", "head_top"]
+    m2 = np.zeros_like(m)
+    m2[20:45, 40:60] = True  # the same person inside the image: all are kept but a point on the border
+    kp2 = {**kp, "bottom": np.array([50.0, 44.0]), "hand_a": np.array([99.0, 30.0])}
+    assert sorted(body_keypoints(Silhouette(m2, kp2, sil.contour, int(m2.sum())))) == sorted(kp)
+
+
+def test_a_view_cut_by_the_image_border_gives_no_anchors_or_penalties_there():
+    rig, sk, p, J, feats = _cut_world()
+    assert [cut_borders(vf.silhouette.mask)["bottom"] for vf in feats] == [False, False, True]
+    cfg = FitConfig.NAMED["robust"].objective
+    pf = prepare_frame(feats, rig, cfg)
+    whole, cut = pf.views[0], pf.views[2]
+    assert {"left_ankle", "right_ankle", "pelvis"} <= set(whole.anchors)
+    assert not {"left_ankle", "right_ankle", "pelvis"} & set(cut.anchors)  # the feet and centroid are the border's
+    assert "head" in cut.anchors and "neck" in cut.anchors
+    assert cut.outline is not None and not near_border(cut.outline, (240, 320)).any()
+    assert not cut.visible["left_leg"] and not cut.visible["right_leg"]  # shins cut: too few side points off the border
+    # beyond the bottom border the silhouette distance and limb channels are free in c2 only
+    mp = pf.maps
+    for k, free in ((0, False), (2, True)):
+        gy = mp.origin[k, 1] + (np.arange(mp.size[k, 1]) + 0.5) / mp.scale
+        rows = np.flatnonzero(gy >= 240)
+        assert rows.size
+        block = mp.maps[k][:, rows][:, :, : mp.size[k, 0]]
+        if free:  # channel 0 and each limb channel built (a limb seen in the view)
+            built = [c for c in range(block.shape[0]) if c == 0 or np.any(mp.maps[k, c] < 1e4)]
+            assert len(built) > 1 and np.all(block[built] == 0)
+        else:
+            assert np.all(block[0] > 0)
+
+
+def test_leg_swap_margin(world):
+    """The exchanged legs are kept only if they lower the legs' cost by the margin: with the
+    legs started exchanged, margin 0 swaps them back, a margin of 100 % never does."""
+    rig, sk, p, J, feats = world
+
+    start = swap_leg_params(p)
+    base = FitConfig(objective=GOOD, stages=("left_leg", "right_leg"))
+    no_swap = fit_frame(feats, rig, sk, start, config=base)
+    swapped = fit_frame(feats, rig, sk, start, config=replace(base, swap_legs=True, swap_legs_margin=0.0))
+    held = fit_frame(feats, rig, sk, start, config=replace(base, swap_legs=True, swap_legs_margin=1.0))
+    cost = lambda ff: sum(s.search.cost for s in ff.stages if s.name.endswith("_leg"))  # noqa: E731
+    assert cost(swapped) < cost(no_swap)
+    assert joint_errors(swapped.joints, J).mean() < joint_errors(no_swap.joints, J).mean()
+    np.testing.assert_allclose(held.params, no_swap.params)

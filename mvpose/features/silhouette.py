@@ -355,6 +355,55 @@ def from_mask_small(m: np.ndarray, full_shape: tuple[int, int], *, min_area_frac
     return Silhouette(mask=full, keypoints=kp, contour=c, area=area)
 
 
+#: Pixels from the image border within which a silhouette point counts as cut by the border.
+BORDER_PX = 2.0
+#: Keypoints measured from the silhouette's lowest row (the feet, soles, the knees at a fraction
+#: of the height above it): meaningless when the image's bottom border cuts the silhouette.
+FROM_BOTTOM = ("bottom", "foot_a", "foot_b", "sole_a", "sole_b", "knee_a", "knee_b")
+#: Keypoints measured from the silhouette's highest row.
+FROM_TOP = ("head_top",)
+
+
+def near_border(points, shape, margin: float = BORDER_PX) -> np.ndarray:
+    """Whether image points (..., 2) lie within ``margin`` pixels of the border of an image of
+    ``shape`` (H, W) or beyond it: such points are where the image cuts the person."""
+    q = np.asarray(points, float)
+    H, W = shape[:2]
+    x, y = q[..., 0], q[..., 1]
+    with np.errstate(invalid="ignore"):
+        return (x < margin) | (y < margin) | (x > W - 1 - margin) | (y > H - 1 - margin)
+
+
+def cut_borders(mask) -> dict[str, bool]:
+    """Which image borders the silhouette ``mask`` (H, W) touches: "left", "right", "top",
+    "bottom". Beyond them the person may go on."""
+    m = np.asarray(mask, bool)
+    if m.ndim != 2 or not m.size:
+        return {"left": False, "right": False, "top": False, "bottom": False}
+    return {"left": bool(m[:, 0].any()), "right": bool(m[:, -1].any()), "top": bool(m[0].any()),
+            "bottom": bool(m[-1].any())}
+
+
+def body_keypoints(sil: Silhouette) -> dict[str, np.ndarray]:
+    """The keypoints of ``sil`` that are points of the body, not of the image border: none
+    within :data:`BORDER_PX` of the border, none of :data:`FROM_BOTTOM` when the silhouette
+    touches the image's bottom row (the legs leave the image: its lowest row is the border's,
+    not the feet's), none of :data:`FROM_TOP` when it touches the top row, and no ``root`` (the
+    centroid of what is left of the person) when it touches any border.
+
+    The contour labelling still uses all of ``sil.keypoints`` (they describe the region in the
+    image); the fit's anchors and the initialisation's triangulation use these."""
+    kp = sil.keypoints
+    if not kp:
+        return {}
+    cut = cut_borders(sil.mask)
+    drop = set(FROM_BOTTOM if cut["bottom"] else ()) | set(FROM_TOP if cut["top"] else ())
+    if any(cut.values()):
+        drop.add("root")
+    shape = np.asarray(sil.mask).shape
+    return {n: q for n, q in kp.items() if n not in drop and not bool(near_border(q, shape))}
+
+
 def _full(x: float, y: float, sx: float, sy: float) -> np.ndarray:
     return np.array([(x + 0.5) / sx - 0.5, (y + 0.5) / sy - 0.5])
 

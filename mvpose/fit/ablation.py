@@ -33,9 +33,9 @@ def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
     pointwise = fit(pointwise, "xtol", "max_evals", "init_face")
     anchors = objective(pointwise, "anchors", "anchor_weights")
     silhouette = objective(anchors, "outline", "outline_points", "inside")
-    limits = objective(silhouette, "limits", "rest_prior", "rest_weight")
+    limits = fit(objective(silhouette, "limits", "rest_prior", "rest_weight"), "init_rest_prior")
     temporal = fit(objective(limits, "temporal"), "velocity", "velocity_legs")
-    swaps = fit(temporal, "swap_legs", "swap_legs_within", "facing_from_motion", "init_feet")
+    swaps = fit(temporal, "swap_legs", "swap_legs_within", "swap_legs_margin", "facing_from_motion", "init_feet")
     reinit = fit(swaps, "reinit", "init_limb_starts", "arm_search_every_s", "limb_search_on_loss",
                  "research_stages", "limb_search_ratio", "limb_search_gap_s", "init_poses")
     return [
@@ -43,7 +43,7 @@ def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
         ("+pointwise", "eq. 4 point by point, capped; context limbs, re-split sides, 30 samples", pointwise),
         ("+anchors", "keypoint anchors (crown, neck, hands, elbows, feet, centroid)", anchors),
         ("+silhouette", "outline and inside terms (the model's outline on the silhouette's, its bones inside)", silhouette),
-        ("+limits", "joint limits and the clavicles' rest prior", limits),
+        ("+limits", "joint limits and the rest prior (clavicles; the thighs' Rz while tracking)", limits),
         ("+temporal", "temporal prior and a damped constant-velocity prediction", temporal),
         ("+swaps", "leg swap tests, front/back from the walking and the feet", swaps),
         ("+reinit (default)", "self-check re-initialisation (multi-start) and the limbs searched again", reinit),

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..cameras import Rig
+from ..features.silhouette import body_keypoints
 from ..features.types import ViewFeatures
 from ..skeleton import DEFAULT_PROPORTIONS, HIP_DROP, JOINT_INDEX, Skeleton, forward_kinematics, standing_params
 from .stages import FitConfig, fit_frame, predicted_joints_2d
@@ -86,7 +87,7 @@ def robust_triangulate(rig: Rig, uv: np.ndarray, max_error: float = 15.0) -> tup
 
 
 def _kp(vf: ViewFeatures, name: str):
-    d = {**vf.silhouette.keypoints, **vf.skin.joints}
+    d = {**body_keypoints(vf.silhouette), **vf.skin.joints}
     v = d.get(name)
     return None if v is None else np.asarray(v, float)
 
@@ -364,6 +365,8 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
         pose it started from.
     """
     info: dict = {}
+    if config.init_rest_prior is not None:
+        config = replace(config, objective=replace(config.objective, rest_prior=config.init_rest_prior))
     height = estimate_height(features, rig, floor_z)
     info["height"] = height
     sk = skeleton if skeleton is not None else Skeleton.default(float(np.clip(height / _CROWN, 1.0, 2.4)))

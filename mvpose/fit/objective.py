@@ -86,6 +86,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..cameras import Rig
+from ..features.silhouette import body_keypoints, cut_borders, near_border
 from ..features.types import ViewFeatures
 from ..parts import BONE_LIMB
 from ..skeleton import BONE_INDEX, BONES, JOINT_INDEX, JOINT_LIMITS, STAGES, Skeleton
@@ -320,11 +321,24 @@ def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: 
         xa, ya = int(max(0, x0)), int(max(0, y0))
         xb, yb = int(min(W, x0 + w / s)), int(min(H, y0 + h / s))
         out = np.full((h, w), 255, np.uint8)
+        cut = cut_borders(m)
+        if any(cut.values()):  # beyond a border the silhouette touches, the body may go on: no penalty
+            gx = x0 + (np.arange(w) + 0.5) / s
+            gy = y0 + (np.arange(h) + 0.5) / s
+            beyond = np.zeros((h, w), bool)
+            beyond[:, (gx < 0) if cut["left"] else slice(0)] = True
+            beyond[:, (gx >= W) if cut["right"] else slice(0)] = True
+            beyond[(gy < 0) if cut["top"] else slice(0), :] = True
+            beyond[(gy >= H) if cut["bottom"] else slice(0), :] = True
+        else:
+            beyond = None
         if xb > xa and yb > ya:
             sub = cv2.resize(m[ya:yb, xa:xb].astype(np.uint8) * 255, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
             oy, ox = int(round((ya - y0) * s)), int(round((xa - x0) * s))
             hh, ww = min(sub.shape[0], h - oy), min(sub.shape[1], w - ox)
             out[oy:oy + hh, ox:ox + ww] = np.where(sub[:hh, :ww] >= 128, 0, 255).astype(np.uint8)
+        if beyond is not None:
+            out[beyond] = 0
         maps[k, 0, :h, :w] = cv2.distanceTransform(out, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / s
         for limb, (_, _, s1, s2) in v.trees.items():
             for c, side in zip(_CHANNEL[limb], (s1, s2)):
@@ -334,6 +348,8 @@ def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: 
                 g[:, 1] = np.clip(g[:, 1], 0, h - 1)
                 img[g[:, 1], g[:, 0]] = 0
                 maps[k, c, :h, :w] = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / s
+                if beyond is not None:  # a limb that leaves the image: its samples beyond it are free
+                    maps[k, c, :h, :w][beyond] = 0.0
     cams = [v.camera for v in views]
     A = b = None
     if not any(c.has_distortion for c in cams):
@@ -422,6 +438,8 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
     for vf in features:
         cam = rig[vf.camera]
         trees, vis = {}, {}
+        shape = np.asarray(vf.silhouette.mask).shape[:2]
+        cut = cut_borders(vf.silhouette.mask)
         for limb in limbs:
             s = vf.contour.sides.get(limb)
             ok = limb_visible(vf, limb, min_ratio=config.min_side_ratio)
@@ -439,6 +457,9 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
                         if min(n1, n2) >= config.min_side_ratio * max(n1, n2):
                             s1, s2 = r
                             ok = vis[limb] = True
+            if ok and any(cut.values()):  # contour pixels on the image border are not the limb's edge
+                s1, s2 = s1[~near_border(s1, shape)], s2[~near_border(s2, shape)]
+                ok = vis[limb] = len(s1) >= 3 and len(s2) >= 3
             if ok:
                 trees[limb] = (cKDTree(s1), cKDTree(s2), s1, s2)
         outside = None
@@ -447,8 +468,9 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
             outside = _outside_distance(m)
         anchors = {}
         if config.anchors > 0:
-            kp = dict(vf.silhouette.keypoints)
-            kp.update(vf.skin.joints)
+            # where the image border cuts the silhouette, its keypoints there are the border's
+            kp = body_keypoints(vf.silhouette)
+            kp.update({n: q for n, q in vf.skin.joints.items() if not near_border(q, shape)})
             for joint, groups in ANCHOR_KEYPOINTS.items():
                 c = []
                 for names in groups:
@@ -463,6 +485,7 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
         outline = None
         if config.outline > 0:
             c = np.asarray(vf.silhouette.contour, float).reshape(-1, 2)
+            c = c[~near_border(c, shape)]  # where the image cuts the silhouette, no body outline
             if len(c) >= 8:
                 k = np.linspace(0, len(c), min(len(c), config.outline_points), endpoint=False).astype(int)
                 outline = c[k]

@@ -39,7 +39,11 @@ class FitConfig:
     damping for the leg parameters (6..13) if given (a swinging leg keeps its speed through the
     frames where the two legs' contours merge; None: ``velocity``). swap_legs_within: run the
     leg swap test only when the fitted knees or ankles are closer than this (metres): legs far
-    apart are not confused (None: always). init_face: estimate the first frame's facing from
+    apart are not confused (None: always). swap_legs_margin: the exchanged legs are kept only
+    if their cost is lower by this fraction (0: any lower cost; the two crossing legs often fit
+    about equally either way, and a swap taken on a 0.2 % difference breaks the track).
+    init_rest_prior: the objective's ``rest_prior`` while initialising (:func:`mvpose.fit.init.initialise`,
+    which has no tracked torso yet; None: the objective's own). init_face: estimate the first frame's facing from
     the face skin (:func:`mvpose.fit.init.facing_from_face`) and fit only the yaws
     ``init_face_spread`` (degrees) around it (the 8 directions if the face cannot tell).
     relabel_swap: in :class:`mvpose.fit.track.Tracker` (which has the relabelling), when the legs
@@ -89,6 +93,8 @@ class FitConfig:
     init_keep: int = 2
     velocity_legs: float | None = None
     swap_legs_within: float | None = None
+    swap_legs_margin: float = 0.0
+    init_rest_prior: dict | None = None
     init_face: bool = False
     relabel_swap: bool = False
     init_face_spread: tuple[float, ...] = (-45.0, -15.0, 0.0, 15.0, 45.0)
@@ -164,7 +170,7 @@ def _try_leg_swap(prepared, skeleton, p, stages, config, want_samples, reference
     for name in ("left_leg", "right_leg"):
         q, sf = fit_stage(prepared, skeleton, q, name, config, want_samples=want_samples, reference=reference)
         alt.append(sf)
-    if sum(s.search.cost for s in alt) < cost_cur:
+    if sum(s.search.cost for s in alt) < cost_cur * (1.0 - config.swap_legs_margin):
         keep = [s for s in stages if s not in cur]
         return q, keep + alt
     return p, stages
@@ -274,6 +280,15 @@ ROBUST_ANCHORS = {"pelvis": 0.2, "neck": 0.5, "head": 1.0, "left_ankle": 0.5, "r
 #: The clavicles (Ry, Rz) stay near rest unless the images insist (sigma 0.15 rad): the
 #: shoulders are hardly determined by the silhouettes.
 CLAVICLE_PRIOR = {17: 0.15, 18: 0.15, 23: 0.15, 24: 0.15}
+#: While tracking, also the thighs' Rz (the leg's swing plane turned about the pelvis's vertical): a torso yawed
+#:   the wrong way can otherwise be undone by both thighs' Rz, leaving the legs where the
+#:   silhouettes are but the hips and shoulders turned 20-50 degrees with every stride.
+#:   Walking turns the hip by about 10 degrees; the prior lets the leg's swing plane fix the
+#:   pelvis's yaw. (Default sequence 35.5 -> 30.6 mm; suite radius_2.5 62.1 -> 50.0.) Not while
+#:   initialising, where no torso yaw is known yet: a first frame whose torso yaw hypothesis
+#:   is off cannot then be corrected by the legs (the real demo's first frames: 359 mm with
+#:   the thigh prior in the initialisation, 69 mm without).
+REST_PRIOR = {**CLAVICLE_PRIOR, 8: 0.15, 12: 0.15}
 
 FitConfig.NAMED.update({
     # the paper's eqs. 3-4 exactly: |sum d1 - sum d2| per bone and view, six stages, one pass
@@ -284,8 +299,9 @@ FitConfig.NAMED.update({
         objective=ObjectiveConfig(n_samples=30, pointwise=True, pointwise_cap=50.0, inside=1.0, limits=1.0,
                                   anchors=1.0, anchor_weights=ROBUST_ANCHORS, context=True, min_side_ratio=0.3,
                                   temporal=0.5, resplit=True, outline=1.0, outline_points=120, lookup="dt",
-                                  rest_prior=CLAVICLE_PRIOR, rest_weight=1.0),
-        xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2,
+                                  rest_prior=REST_PRIOR, rest_weight=1.0),
+        xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2, swap_legs_margin=0.03,
+        init_rest_prior=CLAVICLE_PRIOR,
         init_face=True, init_limb_starts=True, facing_from_motion=True,
         init_feet=True, arm_search_every_s=1.0, limb_search_on_loss=True, reinit=True, init_poses=True),
 })

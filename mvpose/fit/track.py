@@ -22,6 +22,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..cameras import Rig
+from ..features.silhouette import body_keypoints
 from ..features.types import ViewFeatures
 from ..skeleton import JOINT_INDEX, Skeleton, forward_kinematics
 from .quality import FitQuality, fit_quality
@@ -282,9 +283,12 @@ class Tracker:
         from .init import initialise
 
         prev = self.history[-1]
+        pred = self.predicted_params()
         turned = turned_params(ff.params)
-        cands = [("previous", prev, prev), ("legs_exchanged", swap_leg_params(ff.params), None),
-                 ("arms_exchanged", swap_arm_params(ff.params), None), ("turned", turned, None)]
+        # an exchange's temporal prior is the prediction exchanged alike: its fit cost then
+        # compares with the tracked fit's (which carries the prior) on equal terms
+        cands = [("previous", prev, prev), ("legs_exchanged", swap_leg_params(ff.params), swap_leg_params(pred)),
+                 ("arms_exchanged", swap_arm_params(ff.params), swap_arm_params(pred)), ("turned", turned, None)]
         best = self._best_start(views, cands, frame, (ff, q, "prediction"))
         if not self._lost(best[1]):
             return best
@@ -411,7 +415,7 @@ class Tracker:
         sub = self.rig.select([v.camera for v in views])
         uv = np.full((len(views), 2), np.nan)
         for c, v in enumerate(views):
-            p = v.silhouette.keypoints.get("head_top")
+            p = body_keypoints(v.silhouette).get("head_top")
             if p is not None:
                 uv[c] = p
         X, _ = robust_triangulate(sub, uv, 25.0)

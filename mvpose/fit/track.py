@@ -114,8 +114,10 @@ class Tracker:
         allow the same speed in metres and radians per second at any frame rate.
     refine_height : with no ``skeleton`` given, rescale the default skeleton whenever a frame's
         triangulated silhouette top shows the person taller than so far (mid-stride crowns are
-        ~4 % low, so the first frame's estimate is usually short). Equivalent to the pipeline's
-        ``StandingHeight`` (both keep the maximum; running both is harmless).
+        3-7 cm low, so the first frame's estimate is usually short; the default walk's skeleton
+        stays 2.5 % short: dividing by the crown's height in the fitted pose instead fixed that
+        but fed back on real footage -- a skeleton too tall fits bent, which makes it taller --
+        and grew the demo's person to 1.93 m).
     """
 
     def __init__(self, rig: Rig, config: FitConfig = FitConfig(), relabel: Callable | None = None,
@@ -167,17 +169,8 @@ class Tracker:
         if self.history and self.refine_height:
             self._update_height(views)
         if not self.history:
-            from .init import initialise
-
-            init = initialise(views, self.rig, config=self.config, relabel=self.relabel, skeleton=self.skeleton)
-            self.init = init
-            self.skeleton = init.skeleton
+            init, ff, q = self._initialise(views, frame)
             start = init.params
-            rel = views
-            if self.relabel is not None:
-                rel = [self.relabel(v, predicted_joints_2d(start, self.skeleton, self.rig[v.camera])) for v in views]
-            ff = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame)
-            q = self._quality(rel, ff, frame)
             if self.config.init_poses:
                 # (not turned round: with no walking seen yet, _turn_allowed would refuse it)
                 cands = [(name, pose_hypothesis(start, name), None) for name in POSE_HYPOTHESES]
@@ -223,6 +216,38 @@ class Tracker:
         self.history.append(ff.params.copy())
         del self.history[:-3]
         return ff
+
+    def _initialise(self, views, frame: int):
+        """The first frame initialised (:func:`mvpose.fit.init.initialise`) and fitted: with
+        ``FitConfig.init_rest_prior``, once with that prior and once with the objective's own;
+        the second is kept only if its fit explains the views better by ``reinit_margin`` (mean
+        IoU), as a multi-start's start must. Both are a front / back guess when no face is seen:
+        the other CMU subject's first frame turned round with the initialisation prior only
+        (246 mm; IoU 0.72 against 0.76 for the right facing), the real demo at half size with the
+        objective's prior only (359 mm; IoU 0.743 against 0.735: within the margin, so the first
+        is kept). Returns (Initialisation, FrameFit, FitQuality)."""
+        from .init import initialise
+
+        given = self.skeleton
+        configs = [self.config]
+        if self.config.init_rest_prior is not None:
+            configs.append(replace(self.config, init_rest_prior=None))
+        best = None
+        for cfg in configs:
+            init = initialise(views, self.rig, config=cfg, relabel=self.relabel, skeleton=given)
+            self.skeleton = init.skeleton
+            rel = views
+            if self.relabel is not None:
+                rel = [self.relabel(v, predicted_joints_2d(init.params, self.skeleton, self.rig[v.camera])) for v in views]
+            ff = fit_frame(rel, self.rig, self.skeleton, init.params, config=self.config, frame=frame)
+            q = self._quality(rel, ff, frame)
+            self.tried.append((frame, "initialisation" if cfg is self.config else "initialisation (tracking prior)",
+                               q.mean, ff.cost))
+            if best is None or (np.isfinite(q.mean) and q.mean > best[2].mean + self.config.reinit_margin):
+                best = (init, ff, q)
+        self.init = best[0]
+        self.skeleton = best[0].skeleton
+        return best
 
     def _check_facing(self, views, ff: FrameFit, frame: int) -> FrameFit:
         """Front / back from the motion (:func:`mvpose.fit.init.walks_backwards`), decided once

@@ -1,6 +1,8 @@
 """The fit's self-check without ground truth (mvpose.fit.quality) and the tracker's multi-start."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -153,3 +155,32 @@ def test_a_stage_that_saw_no_view_has_no_cost_per_sample(world):
     stages = tuple(replace(st, views_used=()) if st.name == "right_leg" else st for st in ff.stages)
     q = fit_quality(feats, rig, sk, ff.params, stages=stages, n_samples=30)
     assert "right_leg" not in q.cost_per_sample and "left_leg" in q.cost_per_sample
+
+
+@pytest.mark.parametrize("start,margin,kept", [("reflected", 0.01, "truth"), ("truth", 0.01, "truth"),
+                                               ("reflected", 0.9, "reflected")])
+def test_the_first_frame_keeps_the_better_explained_of_the_initialisation_and_its_reflection(
+        world, monkeypatch, start, margin, kept):
+    """With ``init_poses`` the first frame is also fitted from the initialisation reflected
+    (turned round, left and right exchanged), kept only if its fit explains the views better by
+    ``reinit_margin``. Here the initialisation is the truth or its reflection."""
+    import mvpose.fit.init as init_mod
+    from mvpose.fit.init import Initialisation, reflected_params
+
+    rig, sk, p, feats = world
+    poses = {"truth": p, "reflected": reflected_params(p, sk)}
+    assert abs(poses["reflected"][5] - p[5]) > 2.0
+
+    def fake_initialise(views, rig_, *, config, skeleton=None, **kw):
+        q = poses[start]
+        return Initialisation(q.copy(), sk, forward_kinematics(q, sk), {})
+
+    monkeypatch.setattr(init_mod, "initialise", fake_initialise)
+    cfg = replace(FitConfig.named("robust"), init_poses=True, facing_from_motion=False, reinit_margin=margin,
+                  stages=("head",), swap_legs=False)  # the torso stays as started
+    tr = Tracker(rig, config=cfg, skeleton=sk)
+    ff = tr.step(feats, frame=0)
+    assert [t[1] for t in tr.tried[:2]] == ["initialisation", "initialisation reflected"]
+    ious = {t[1]: t[2] for t in tr.tried[:2]}
+    assert abs(ious["initialisation"] - ious["initialisation reflected"]) > 0.1, ious
+    assert abs(float(ff.params[5]) - poses[kept][5]) < 0.05, (start, margin, ff.params[5], tr.tried[:2])

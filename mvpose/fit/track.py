@@ -218,33 +218,36 @@ class Tracker:
         return ff
 
     def _initialise(self, views, frame: int):
-        """The first frame initialised (:func:`mvpose.fit.init.initialise`) and fitted: with
-        ``FitConfig.init_rest_prior``, once with that prior and once with the objective's own;
-        the second is kept only if its fit explains the views better by ``reinit_margin`` (mean
-        IoU), as a multi-start's start must. Both are a front / back guess when no face is seen:
-        the other CMU subject's first frame turned round with the initialisation prior only
-        (246 mm; IoU 0.72 against 0.76 for the right facing), the real demo at half size with the
-        objective's prior only (359 mm; IoU 0.743 against 0.735: within the margin, so the first
-        is kept). Returns (Initialisation, FrameFit, FitQuality)."""
+        """The first frame initialised (:func:`mvpose.fit.init.initialise`) and fitted; with
+        ``FitConfig.init_poses`` also fitted from the initialisation reflected (turned round,
+        left and right exchanged: :func:`mvpose.fit.init.reflected_params`), which is kept only
+        if its fit explains the views better by ``reinit_margin`` (mean IoU), as a multi-start's
+        start must. The initialisation's front / back is a guess when the face does not tell
+        (or tells wrong): the other CMU subject's first frame was turned round with the
+        clavicles' prior in the initialisation (246 mm; reflected 52 mm, IoU 0.76 against
+        0.72), the real demo at half size with the thighs' prior as well (359 mm). Returns
+        (Initialisation, FrameFit, FitQuality)."""
         from .init import initialise
 
-        given = self.skeleton
-        configs = [self.config]
-        if self.config.init_rest_prior is not None:
-            configs.append(replace(self.config, init_rest_prior=None))
+        from .init import reflected_params
+
+        init = initialise(views, self.rig, config=self.config, relabel=self.relabel, skeleton=self.skeleton)
+        self.skeleton = init.skeleton
         best = None
-        for cfg in configs:
-            init = initialise(views, self.rig, config=cfg, relabel=self.relabel, skeleton=given)
-            self.skeleton = init.skeleton
+        starts = [("initialisation", init.params)]
+        if self.config.init_poses:
+            starts.append(("initialisation reflected", reflected_params(init.params, self.skeleton)))
+        for label, start in starts:
             rel = views
             if self.relabel is not None:
-                rel = [self.relabel(v, predicted_joints_2d(init.params, self.skeleton, self.rig[v.camera])) for v in views]
-            ff = fit_frame(rel, self.rig, self.skeleton, init.params, config=self.config, frame=frame)
+                rel = [self.relabel(v, predicted_joints_2d(start, self.skeleton, self.rig[v.camera])) for v in views]
+            ff = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame)
             q = self._quality(rel, ff, frame)
-            self.tried.append((frame, "initialisation" if cfg is self.config else "initialisation (tracking prior)",
-                               q.mean, ff.cost))
+            self.tried.append((frame, label, q.mean, ff.cost))
             if best is None or (np.isfinite(q.mean) and q.mean > best[2].mean + self.config.reinit_margin):
-                best = (init, ff, q)
+                it = init if best is None else replace(init, params=ff.params.copy(), joints=ff.joints.copy(),
+                                                       info={**init.info, "reflected": True})
+                best = (it, ff, q)
         self.init = best[0]
         self.skeleton = best[0].skeleton
         return best
@@ -285,25 +288,36 @@ class Tracker:
 
     def _lost(self, q: FitQuality) -> bool:
         """Whether the self-check says the track may be lost: the mean IoU far below the upper
-        quartile of the recent frames', or a stage's cost per sample jumped (see ``FitConfig.reinit``)."""
+        quartile of the recent frames' (:meth:`_iou_dropped`), or a stage's cost per sample jumped
+        (see ``FitConfig.reinit``)."""
         vals = [r.mean for r in self.recent if np.isfinite(r.mean)]
         if not vals or not np.isfinite(q.mean):
             return False
-        base = float(np.percentile(vals, 75))
-        if q.mean < base - self.config.reinit_drop:
-            return True
+        return self._iou_dropped(q) or bool(self._jumped(q))
+
+    def _jumped(self, q: FitQuality) -> list[str]:
+        """The stages whose cost per sample rose above ``reinit_jump`` times its recent median."""
+        out = []
         for name, v in q.cost_per_sample.items():
             prev = [r.cost_per_sample[name] for r in self.recent if name in r.cost_per_sample]
             if prev and v > self.config.reinit_jump * max(float(np.median(prev)), 0.5):
-                return True
-        return False
+                out.append(name)
+        return out
+
+    def _iou_dropped(self, q: FitQuality) -> bool:
+        """Whether the mean IoU fell more than ``reinit_drop`` below the upper quartile of the
+        recent frames'."""
+        vals = [r.mean for r in self.recent if np.isfinite(r.mean)]
+        if not vals or not np.isfinite(q.mean):
+            return False
+        return bool(q.mean < float(np.percentile(vals, 75)) - self.config.reinit_drop)
 
     def _multi_start(self, views, ff: FrameFit, q: FitQuality, frame: int):
         """Refit the frame from several starts and keep the best explained (by the mean IoU of
         :func:`mvpose.fit.quality.fit_quality`): the previous pose (no velocity), the fit with
         the legs or the arms exchanged, turned round (kept only as :meth:`_turn_allowed` says),
-        and -- only if none of these explains the views again (:meth:`_lost` still says
-        so) -- a fresh initialisation from the keypoints at the current facing (and its opposite
+        and -- only if none of these explains the views again (the mean IoU still dropped,
+        :meth:`_iou_dropped`) -- a fresh initialisation from the keypoints at the current facing (and its opposite
         when a turn would be kept). Returns (fit, quality, start label)."""
         from .init import initialise
 
@@ -314,8 +328,19 @@ class Tracker:
         # compares with the tracked fit's (which carries the prior) on equal terms
         cands = [("previous", prev, prev), ("legs_exchanged", swap_leg_params(ff.params), swap_leg_params(pred)),
                  ("arms_exchanged", swap_arm_params(ff.params), swap_arm_params(pred)), ("turned", turned, None)]
+        if not self._iou_dropped(q):
+            # only a stage's cost jumped, the body model still covers the silhouettes: the
+            # previous pose and the exchange of the limbs that jumped (a body turned round or
+            # limbs that kept their cost would not explain the views better)
+            jumped = " ".join(self._jumped(q))
+            keep = {"previous"} | ({"legs_exchanged"} if "leg" in jumped else set()) | \
+                ({"arms_exchanged"} if "arm" in jumped else set())
+            cands = [c for c in cands if c[0] in keep]
         best = self._best_start(views, cands, frame, (ff, q, "prediction"))
-        if not self._lost(best[1]):
+        if not self._iou_dropped(best[1]):
+            # the views are explained (a stage's cost jumped, the body model still covers the
+            # silhouettes): no fresh start, which names the legs at random (the 4-camera suite
+            # case lost its legs for five frames to one) and costs as much as a first frame
             return best
         may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
         try:

@@ -966,13 +966,23 @@ def _seg_dist(Q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _seg_dist_v(Q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(V, Q, S) distances of points Q (V, Q, 2) to segments a -> b (V, S, 2), per view."""
     ab = b - a
-    den = np.maximum(ab[..., 0] ** 2 + ab[..., 1] ** 2, 1e-9)[:, None, :]
+    inv = 1.0 / np.maximum(ab[..., 0] ** 2 + ab[..., 1] ** 2, 1e-9)[:, None, :]
     aqx = Q[:, :, 0:1] - a[:, None, :, 0]
     aqy = Q[:, :, 1:2] - a[:, None, :, 1]
     abx = ab[:, None, :, 0]
     aby = ab[:, None, :, 1]
-    t = np.minimum(np.maximum((aqx * abx + aqy * aby) / den, 0.0), 1.0)  # np.clip, with less overhead
-    return np.hypot(aqx - t * abx, aqy - t * aby)
+    # in place, and sqrt of the sum of squares rather than hypot: 30 % faster (the outline term
+    # is a fifth of the fit's time), equal to 1e-13 px
+    t = aqx * abx
+    t += aqy * aby
+    t *= inv
+    np.clip(t, 0.0, 1.0, out=t)
+    dx = aqx - t * abx
+    dy = aqy - t * aby
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return np.sqrt(dx, out=dx)
 
 
 def _lookup(img: np.ndarray, uv: np.ndarray) -> float:

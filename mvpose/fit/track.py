@@ -288,36 +288,25 @@ class Tracker:
 
     def _lost(self, q: FitQuality) -> bool:
         """Whether the self-check says the track may be lost: the mean IoU far below the upper
-        quartile of the recent frames' (:meth:`_iou_dropped`), or a stage's cost per sample jumped
-        (see ``FitConfig.reinit``)."""
+        quartile of the recent frames', or a stage's cost per sample jumped (see ``FitConfig.reinit``)."""
         vals = [r.mean for r in self.recent if np.isfinite(r.mean)]
         if not vals or not np.isfinite(q.mean):
             return False
-        return self._iou_dropped(q) or bool(self._jumped(q))
-
-    def _jumped(self, q: FitQuality) -> list[str]:
-        """The stages whose cost per sample rose above ``reinit_jump`` times its recent median."""
-        out = []
+        base = float(np.percentile(vals, 75))
+        if q.mean < base - self.config.reinit_drop:
+            return True
         for name, v in q.cost_per_sample.items():
             prev = [r.cost_per_sample[name] for r in self.recent if name in r.cost_per_sample]
             if prev and v > self.config.reinit_jump * max(float(np.median(prev)), 0.5):
-                out.append(name)
-        return out
-
-    def _iou_dropped(self, q: FitQuality) -> bool:
-        """Whether the mean IoU fell more than ``reinit_drop`` below the upper quartile of the
-        recent frames'."""
-        vals = [r.mean for r in self.recent if np.isfinite(r.mean)]
-        if not vals or not np.isfinite(q.mean):
-            return False
-        return bool(q.mean < float(np.percentile(vals, 75)) - self.config.reinit_drop)
+                return True
+        return False
 
     def _multi_start(self, views, ff: FrameFit, q: FitQuality, frame: int):
         """Refit the frame from several starts and keep the best explained (by the mean IoU of
         :func:`mvpose.fit.quality.fit_quality`): the previous pose (no velocity), the fit with
         the legs or the arms exchanged, turned round (kept only as :meth:`_turn_allowed` says),
-        and -- only if none of these explains the views again (the mean IoU still dropped,
-        :meth:`_iou_dropped`) -- a fresh initialisation from the keypoints at the current facing (and its opposite
+        and -- only if none of these explains the views again (:meth:`_lost` still says
+        so) -- a fresh initialisation from the keypoints at the current facing (and its opposite
         when a turn would be kept). Returns (fit, quality, start label)."""
         from .init import initialise
 
@@ -328,19 +317,11 @@ class Tracker:
         # compares with the tracked fit's (which carries the prior) on equal terms
         cands = [("previous", prev, prev), ("legs_exchanged", swap_leg_params(ff.params), swap_leg_params(pred)),
                  ("arms_exchanged", swap_arm_params(ff.params), swap_arm_params(pred)), ("turned", turned, None)]
-        if not self._iou_dropped(q):
-            # only a stage's cost jumped, the body model still covers the silhouettes: the
-            # previous pose and the exchange of the limbs that jumped (a body turned round or
-            # limbs that kept their cost would not explain the views better)
-            jumped = " ".join(self._jumped(q))
-            keep = {"previous"} | ({"legs_exchanged"} if "leg" in jumped else set()) | \
-                ({"arms_exchanged"} if "arm" in jumped else set())
-            cands = [c for c in cands if c[0] in keep]
         best = self._best_start(views, cands, frame, (ff, q, "prediction"))
-        if not self._iou_dropped(best[1]):
-            # the views are explained (a stage's cost jumped, the body model still covers the
-            # silhouettes): no fresh start, which names the legs at random (the 4-camera suite
-            # case lost its legs for five frames to one) and costs as much as a first frame
+        if not self._lost(best[1]):
+            # (a fresh start only after a stage's cost jumped, with the IoU fine, was tried: it
+            # kept the 4-camera suite case's legs named right -- 48.9 -> 39.2 mm -- but lost
+            # more elsewhere: radius_2.5 53.9 -> 56.1, arc_120 35.3 -> 40.1, the default 33.1 -> 35.9)
             return best
         may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
         try:

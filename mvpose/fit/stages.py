@@ -280,14 +280,13 @@ ROBUST_ANCHORS = {"pelvis": 0.2, "neck": 0.5, "head": 1.0, "left_ankle": 0.5, "r
 #: The clavicles (Ry, Rz) stay near rest unless the images insist (sigma 0.15 rad): the
 #: shoulders are hardly determined by the silhouettes.
 CLAVICLE_PRIOR = {17: 0.15, 18: 0.15, 23: 0.15, 24: 0.15}
-#: While tracking, also the thighs' Rz (the leg's swing plane turned about the pelvis's vertical): a torso yawed
-#:   the wrong way can otherwise be undone by both thighs' Rz, leaving the legs where the
-#:   silhouettes are but the hips and shoulders turned 20-50 degrees with every stride.
-#:   Walking turns the hip by about 10 degrees; the prior lets the leg's swing plane fix the
-#:   pelvis's yaw. (Default sequence 35.5 -> 30.6 mm; suite radius_2.5 62.1 -> 50.0.) Not while
-#:   initialising, where no torso yaw is known yet: a first frame whose torso yaw hypothesis
-#:   is off cannot then be corrected by the legs (the real demo's first frames: 359 mm with
-#:   the thigh prior in the initialisation, 69 mm without).
+#: While tracking, also the thighs' Rz (the leg's swing plane turned about the pelvis's
+#: vertical): a torso yawed the wrong way can otherwise be undone by both thighs' Rz, leaving
+#: the legs where the silhouettes are but the hips and shoulders turned 20-50 degrees with every
+#: stride. (Default sequence 35.45 -> 33.07 mm; the suite's worst case, radius_2.5, 62.1 -> 53.9.)
+#: Not while initialising (``init_rest_prior``), where no torso yaw is known yet: a first frame
+#: whose yaw hypothesis is off cannot then be corrected by the legs (the real demo's first
+#: frames at half size: 359 mm with the thighs' prior in the initialisation, 69 mm without).
 REST_PRIOR = {**CLAVICLE_PRIOR, 8: 0.15, 12: 0.15}
 
 FitConfig.NAMED.update({
@@ -300,8 +299,8 @@ FitConfig.NAMED.update({
                                   anchors=1.0, anchor_weights=ROBUST_ANCHORS, context=True, min_side_ratio=0.3,
                                   temporal=0.5, resplit=True, outline=1.0, outline_points=120, lookup="dt",
                                   rest_prior=REST_PRIOR, rest_weight=1.0),
-        xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2, swap_legs_margin=0.03,
-        init_rest_prior=CLAVICLE_PRIOR,
+        xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2,
+        swap_legs_margin=0.03, init_rest_prior=CLAVICLE_PRIOR,
         init_face=True, init_limb_starts=True, facing_from_motion=True,
         init_feet=True, arm_search_every_s=1.0, limb_search_on_loss=True, reinit=True, init_poses=True),
 })

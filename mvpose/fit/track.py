@@ -227,9 +227,7 @@ class Tracker:
         clavicles' prior in the initialisation (246 mm; reflected 52 mm, IoU 0.76 against
         0.72), the real demo at half size with the thighs' prior as well (359 mm). Returns
         (Initialisation, FrameFit, FitQuality)."""
-        from .init import initialise
-
-        from .init import reflected_params
+        from .init import initialise, reflected_params
 
         init = initialise(views, self.rig, config=self.config, relabel=self.relabel, skeleton=self.skeleton)
         self.skeleton = init.skeleton

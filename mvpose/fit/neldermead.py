@@ -17,6 +17,10 @@ reflection ``rho = 1``, expansion ``chi = 2``, contraction ``gamma = 0.5``, shri
 The search stops when the simplex diameter -- the largest distance of a vertex from the best
 vertex -- falls to ``xtol`` or below (and, if ``ftol`` is given, the spread of the costs to
 ``ftol`` or below), or when ``max_iter`` iterations or ``max_evals`` evaluations are used up.
+With ``embed`` (a map of a vertex to points, e.g. the joints a pose places) it also stops when no
+vertex places any point farther than ``etol`` from where the best vertex does: a direction of the
+parameters that moves nothing (an upper arm's twist with the elbow straight) then no longer keeps
+the search going until its budget is spent.
 """
 from __future__ import annotations
 
@@ -59,6 +63,8 @@ def minimize(
     max_iter: int = 1000,
     max_evals: int | None = None,
     record: bool = True,
+    embed: Callable[[np.ndarray], np.ndarray] | None = None,
+    etol: float = 0.0,
 ) -> NelderMeadResult:
     """Minimise ``f`` by the Nelder-Mead simplex method, recording every iteration.
 
@@ -81,6 +87,11 @@ def minimize(
         is checked before each iteration, so it may be exceeded by up to ``n + 2``.
     record : bool
         Keep the simplex and costs of every iteration (default). If False only the last is kept.
+    embed : callable, optional
+        ``embed(x) -> (k, d) array`` of points; with it the search also stops when every vertex's
+        points lie within ``etol`` (Euclidean, per point) of the best vertex's.
+    etol : float
+        Tolerance of the ``embed`` test (units of the points).
 
     Returns
     -------
@@ -102,6 +113,8 @@ def minimize(
     fs = np.array([fe(v) for v in sim])
     order = np.argsort(fs, kind="stable")
     sim, fs = sim[order], fs[order]
+    # the embedded vertices, kept in the simplex's order (one new embedding per iteration)
+    emb = None if embed is None else np.stack([np.asarray(embed(v), float) for v in sim])
     sims = [sim.copy()]
     costs = [fs.copy()]
     kinds = ["init"]
@@ -111,7 +124,8 @@ def minimize(
 
     def done() -> bool:
         diam = np.max(np.linalg.norm(sim[1:] - sim[0], axis=1)) if n else 0.0
-        if diam > xtol:
+        if diam > xtol and not (emb is not None and n and float(np.sqrt(
+                np.max(np.sum((emb[1:] - emb[0]) ** 2, axis=-1)))) <= etol):
             return False
         if ftol is not None and np.max(np.abs(fs[1:] - fs[0])) > ftol:
             return False
@@ -149,8 +163,14 @@ def minimize(
             sim[1:] = sim[0] + SIGMA * (sim[1:] - sim[0])
             for i in range(1, n + 1):
                 fs[i] = fe(sim[i])
+            if emb is not None:
+                emb[1:] = np.stack([np.asarray(embed(v), float) for v in sim[1:]])
+        elif emb is not None:
+            emb[-1] = embed(sim[-1])
         order = np.argsort(fs, kind="stable")
         sim, fs = sim[order], fs[order]
+        if emb is not None:
+            emb = emb[order]
         if record:
             sims.append(sim.copy())
             costs.append(fs.copy())

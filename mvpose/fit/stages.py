@@ -76,6 +76,10 @@ class FitConfig:
     apart: :data:`mvpose.fit.track.POSE_HYPOTHESES`) from the initialisation's position and
     facing, and keep the best explained (a start in mid-stride is otherwise 85 mm off on frame 20
     of the default sequence).
+    joint_tol: a stage's search also stops when no vertex of its simplex places a joint the
+    stage moves more than this (metres) from where the best vertex does (None: only ``xtol``).
+    Parameters that move no joint -- an upper arm's twist with the elbow straight -- otherwise
+    keep the simplex from shrinking, and the arm stages ran to ``max_evals`` in 70 % of frames.
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -113,6 +117,7 @@ class FitConfig:
     reinit_margin: float = 0.01
     reinit_swap_margin: float = 0.04
     init_poses: bool = False
+    joint_tol: float | None = None
 
     #: Named presets (filled below the class): ``FitConfig.named(name)``.
     NAMED: ClassVar[dict[str, "FitConfig"]] = {}
@@ -137,10 +142,14 @@ def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, s
     t0 = time.perf_counter()
     idx = stage_params(stage)
     obj = StageObjective(prepared, skeleton, params, stage, idx, config.objective, reference=reference)
+    embed = None
+    if config.joint_tol:
+        moved = obj.moved_joints()
+        embed = lambda x: obj.joints(x)[moved]  # noqa: E731
     res = minimize(obj, np.asarray(params, float)[list(idx)], step=_steps(idx, config), xtol=config.xtol,
-                   ftol=config.ftol, max_iter=config.max_iter, max_evals=config.max_evals)
-    out = np.asarray(params, float).copy()
-    out[list(idx)] = res.x
+                   ftol=config.ftol, max_iter=config.max_iter, max_evals=config.max_evals,
+                   embed=embed, etol=config.joint_tol or 0.0)
+    out = obj.full_params(res.x)
     samples = obj.samples(res.x) if want_samples else ()
     sf = StageFit(stage, tuple(dict(STAGES)[stage]), tuple(idx), res, samples, obj.views_used,
                   time.perf_counter() - t0)
@@ -302,5 +311,6 @@ FitConfig.NAMED.update({
         xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2,
         swap_legs_margin=0.03, init_rest_prior=CLAVICLE_PRIOR,
         init_face=True, init_limb_starts=True, facing_from_motion=True,
-        init_feet=True, arm_search_every_s=1.0, limb_search_on_loss=True, reinit=True, init_poses=True),
+        init_feet=True, arm_search_every_s=1.0, limb_search_on_loss=True, reinit=True, init_poses=True,
+        joint_tol=0.003),
 })

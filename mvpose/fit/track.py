@@ -302,7 +302,8 @@ class Tracker:
     def _multi_start(self, views, ff: FrameFit, q: FitQuality, frame: int):
         """Refit the frame from several starts and keep the best explained (by the mean IoU of
         :func:`mvpose.fit.quality.fit_quality`): the previous pose (no velocity), the fit with
-        the legs or the arms exchanged, turned round (kept only as :meth:`_turn_allowed` says),
+        the legs or the arms exchanged (only those limbs refitted), turned round (only where
+        :meth:`_turn_allowed` would keep a turn),
         and -- only if none of these explains the views again (:meth:`_lost` still says
         so) -- a fresh initialisation from the keypoints at the current facing (and its opposite
         when a turn would be kept). Returns (fit, quality, start label)."""
@@ -312,16 +313,21 @@ class Tracker:
         pred = self.predicted_params()
         turned = turned_params(ff.params)
         # an exchange's temporal prior is the prediction exchanged alike: its fit cost then
-        # compares with the tracked fit's (which carries the prior) on equal terms
-        cands = [("previous", prev, prev), ("legs_exchanged", swap_leg_params(ff.params), swap_leg_params(pred)),
-                 ("arms_exchanged", swap_arm_params(ff.params), swap_arm_params(pred)), ("turned", turned, None)]
+        # compares with the tracked fit's (which carries the prior) on equal terms; the
+        # exchanged limbs are refitted alone (the rest of the body stays as tracked), and the
+        # turned start is fitted only where a turn could be kept (it ends facing the other way)
+        cands = [("previous", prev, prev),
+                 ("legs_exchanged", swap_leg_params(ff.params), swap_leg_params(pred), ("left_leg", "right_leg")),
+                 ("arms_exchanged", swap_arm_params(ff.params), swap_arm_params(pred), ("left_arm", "right_arm"))]
+        may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
+        if may_turn:
+            cands.append(("turned", turned, None))
         best = self._best_start(views, cands, frame, (ff, q, "prediction"))
         if not self._lost(best[1]):
             # (a fresh start only after a stage's cost jumped, with the IoU fine, was tried: it
             # kept the 4-camera suite case's legs named right -- 48.9 -> 39.2 mm -- but lost
             # more elsewhere: radius_2.5 53.9 -> 56.1, arc_120 35.3 -> 40.1, the default 33.1 -> 35.9)
             return best
-        may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
         try:
             yaw = float(ff.params[5])
             init = initialise(views, self.rig, config=replace(self.config, init_face=False), relabel=self.relabel,
@@ -396,11 +402,14 @@ class Tracker:
         that ends facing the other way from ``current`` is kept only as :meth:`_turn_allowed` says."""
         best = current
         self.tried.append((frame, current[2], current[1].mean, current[0].cost))
-        for label, start, reference in candidates:
+        for label, start, reference, *only in candidates:
             rel = views
             if self.relabel is not None:
                 rel = [self.relabel(v, predicted_joints_2d(start, self.skeleton, self.rig[v.camera])) for v in views]
-            f = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame, reference=reference)
+            if only:
+                f = self._refit_stages(rel, current[0], start, only[0], frame, reference)
+            else:
+                f = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame, reference=reference)
             qf = self._quality(rel, f, frame)
             self.tried.append((frame, label, qf.mean, f.cost))
             if not self._turn_allowed(f, current[0]):
@@ -413,6 +422,17 @@ class Tracker:
             if better:
                 best = (f, qf, label)
         return best
+
+    def _refit_stages(self, views, ff: FrameFit, start, stages, frame: int, reference) -> FrameFit:
+        """``ff`` with ``stages`` refitted from ``start`` (everything else held at ``start``,
+        which should agree with ``ff`` outside those stages); its cost is the refitted stages'
+        plus ``ff``'s others."""
+        alt = fit_frame(views, self.rig, self.skeleton, start, frame=frame, reference=reference,
+                        config=replace(self.config, stages=tuple(stages), swap_legs=False))
+        keep = tuple(s for s in ff.stages if s.name not in stages)
+        return replace(ff, params=alt.params, joints=alt.joints, stages=keep + alt.stages,
+                       seconds={**ff.seconds, "refit": alt.seconds.get("total", 0.0)},
+                       cost=float(sum(s.search.cost for s in keep) + alt.cost))
 
     def _relabelled_leg_swap(self, views, ff: FrameFit, start, frame: int) -> FrameFit:
         """The legs exchanged, the views relabelled with that pose, the legs refitted: kept if

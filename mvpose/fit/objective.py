@@ -773,7 +773,20 @@ class StageObjective:
         return p
 
     def joints(self, x) -> np.ndarray:
-        """(15, 3) joints for stage parameters ``x`` (only the stage's subtree is recomputed)."""
+        """(15, 3) joints for stage parameters ``x`` (only the stage's subtree is recomputed);
+        the last few are remembered (the search's convergence test asks for the joints of points
+        just evaluated). Read-only."""
+        key = np.asarray(x, float).tobytes()
+        cache = self.__dict__.setdefault("_joints_cache", {})
+        J = cache.get(key)
+        if J is None:
+            J = self._joints(x)
+            if len(cache) >= 4:
+                del cache[next(iter(cache))]
+            cache[key] = J
+        return J
+
+    def _joints(self, x) -> np.ndarray:
         plan = getattr(self, "_fk_plan", None)
         if plan is None:
             plan = self._fk_plan = [

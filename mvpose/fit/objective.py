@@ -74,12 +74,6 @@ objective:
 ``context``
     evaluate in the torso stage also the limbs below it (legs, arms, head) at their current local
     angles, so the torso's yaw and its position along its own axis become observable.
-``torso_holds_legs``
-    in the torso stage (with ``context``), the thighs keep their orientation in the world while
-    the torso turns (they still move with the hips), and the stage's result re-expresses them in
-    the turned torso's frame (:meth:`StageObjective.full_params`). Otherwise a torso yawed the
-    wrong way cannot turn back alone: its legs, at their local angles, would swing off the
-    silhouettes with it.
 """
 from __future__ import annotations
 
@@ -131,7 +125,6 @@ class ObjectiveConfig:
     rest_prior: dict | None = None
     temporal_scale_legs: float | None = None
     rest_weight: float = 0.0
-    torso_holds_legs: bool = False
 
 
 #: Keypoint roles for the anchors: joint -> groups of keypoint names that may mark it. The first
@@ -568,9 +561,6 @@ class StageObjective:
         self.t = np.linspace(0.0, 1.0, self.n)
         # bones whose frames must be recomputed: the stage's bones and, for context, everything below
         self.moving = _descendants(stage_bones) if (config.context and stage == "torso") else list(stage_bones)
-        # the thighs held in the world while the torso turns (ObjectiveConfig.torso_holds_legs)
-        self.held = (("left_thigh", "right_thigh") if (config.torso_holds_legs and config.context
-                                                         and stage == "torso") else ())
         need = set(self.moving)
         for b in fitted:  # make sure parents of fitted bones are available
             need.add(b)
@@ -787,11 +777,25 @@ class StageObjective:
         return J
 
     def _joints(self, x) -> np.ndarray:
+        if self.stage == "torso":
+            # the torso is the root bone and its stage changes no other angle: every joint it
+            # moves turns rigidly with it about the pelvis
+            rigid = getattr(self, "_rigid", None)
+            if rigid is None:
+                m = self.moved_joints()
+                R0 = self.base_frames["torso"]
+                rigid = self._rigid = (m, (self.base_joints[m] - self.base_joints[0]) @ R0)
+            m, L = rigid
+            p = self.base.copy()
+            p[self.index] = x
+            J = self.base_joints.copy()
+            J[m] = p[0:3] + L @ _rot(p[3], p[4], p[5]).T
+            return J
         plan = getattr(self, "_fk_plan", None)
         if plan is None:
             plan = self._fk_plan = [
                 (b.name, JOINT_INDEX[b.parent], JOINT_INDEX[b.child], b.parent_bone, self.offsets[b.name],
-                 tuple((_AXIS[a], i) for a, i in zip(b.axes, b.params)), b.name in self.held)
+                 tuple((_AXIS[a], i) for a, i in zip(b.axes, b.params)))
                 for b in self.order if b.name in set(self.moving)]
         p = self.base.copy()
         p[self.index] = x
@@ -799,10 +803,8 @@ class StageObjective:
         frames = self.base_frames.copy()
         if self.stage == "torso":
             J[0] = p[0:3]
-        for name, ja, jb, parent, off, axes, held in plan:
-            if held:
-                R = self.base_frames[name]
-            elif axes:
+        for name, ja, jb, parent, off, axes in plan:
+            if axes:
                 a = [0.0, 0.0, 0.0]
                 for k, i in axes:
                     a[k] = p[i]
@@ -821,19 +823,6 @@ class StageObjective:
         if self.stage == "torso":
             idx.add(JOINT_INDEX["pelvis"])
         return np.array(sorted(idx), int)
-
-    def full_params(self, x) -> np.ndarray:
-        """The 29-vector of stage parameters ``x``: :meth:`params`, with the held thighs
-        (``torso_holds_legs``) re-expressed in the turned torso's frame."""
-        p = self.params(x)
-        if self.held:
-            from ..skeleton import euler_xyz
-
-            Rt = _rot(p[3], p[4], p[5])
-            for name in self.held:
-                b = BONES[BONE_INDEX[name]]
-                p[list(b.params)] = euler_xyz(Rt.T @ self.base_frames[name])
-        return p
 
     def sample_points(self, J: np.ndarray) -> np.ndarray:
         """(B, N, 3) sample points on the fitted bones."""

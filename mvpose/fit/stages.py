@@ -149,7 +149,8 @@ def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, s
     res = minimize(obj, np.asarray(params, float)[list(idx)], step=_steps(idx, config), xtol=config.xtol,
                    ftol=config.ftol, max_iter=config.max_iter, max_evals=config.max_evals,
                    embed=embed, etol=config.joint_tol or 0.0)
-    out = obj.full_params(res.x)
+    out = np.asarray(params, float).copy()
+    out[list(idx)] = res.x
     samples = obj.samples(res.x) if want_samples else ()
     sf = StageFit(stage, tuple(dict(STAGES)[stage]), tuple(idx), res, samples, obj.views_used,
                   time.perf_counter() - t0)

@@ -62,6 +62,19 @@ def test_neldermead_same_path_as_scipy_on_rosenbrock():
     np.testing.assert_allclose(r.simplices[1:k, 0], np.asarray(s.allvecs)[1:k], atol=1e-10)
 
 
+def test_neldermead_stops_when_the_embedded_points_stop_moving():
+    # x[1] moves nothing: without the embedding the simplex never shrinks along it to xtol
+    f = lambda x: float((x[0] - 1.0) ** 2)  # noqa: E731
+    plain = minimize(f, [0.0, 0.0], step=0.5, xtol=1e-6, max_evals=400)
+    emb = minimize(f, [0.0, 0.0], step=0.5, xtol=1e-6, max_evals=400,
+                   embed=lambda x: np.array([[x[0], 0.0]]), etol=1e-4)
+    assert emb.converged and emb.n_evals < plain.n_evals
+    assert abs(emb.x[0] - 1.0) < 1e-4
+    # the embedded test only adds a way to stop: with etol 0 the search is the plain one
+    same = minimize(f, [0.0, 0.0], step=0.5, xtol=1e-6, max_evals=400, embed=lambda x: x[None], etol=0.0)
+    np.testing.assert_array_equal(same.simplices, plain.simplices)
+
+
 def test_neldermead_limits_and_steps():
     r = minimize(lambda x: float(x @ x), np.ones(3), step=[0.5, 0.2, 0.1], xtol=1e-12, max_iter=5)
     assert not r.converged and r.n_iterations == 6
@@ -171,6 +184,22 @@ def test_stage_kinematics_equal_full_forward_kinematics(world, stage):
         q = p.copy()
         q[idx] += rng.normal(0, 0.3, len(idx))
         np.testing.assert_allclose(obj.joints(q[idx]), forward_kinematics(q, sk), atol=1e-12)
+
+
+def test_torso_stage_without_context_moves_only_its_own_joints(world):
+    # the paper's objective: the torso stage places the pelvis and the neck; the rest stays put
+    rig, sk, p, J, feats = world
+    cfg = FitConfig.named("paper").objective
+    idx = list(stage_params("torso"))
+    obj = StageObjective(prepare_frame(feats, rig, cfg), sk, p, "torso", idx, cfg)
+    q = p.copy()
+    q[idx] += [0.05, -0.02, 0.03, 0.2, -0.1, 0.4]
+    got, full = obj.joints(q[idx]), forward_kinematics(q, sk)
+    moved = obj.moved_joints()
+    assert sorted(JOINTS[i] for i in moved) == ["neck", "pelvis"]
+    np.testing.assert_allclose(got[moved], full[moved], atol=1e-12)
+    rest = [i for i in range(len(JOINTS)) if i not in moved]
+    np.testing.assert_array_equal(got[rest], J[rest])
 
 
 def test_fit_recovers_pose_from_perturbed_start(world):

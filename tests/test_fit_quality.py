@@ -184,3 +184,23 @@ def test_the_first_frame_keeps_the_better_explained_of_the_initialisation_and_it
     ious = {t[1]: t[2] for t in tr.tried[:2]}
     assert abs(ious["initialisation"] - ious["initialisation reflected"]) > 0.1, ious
     assert abs(float(ff.params[5]) - poses[kept][5]) < 0.05, (start, margin, ff.params[5], tr.tried[:2])
+
+
+def test_an_exchanged_start_refits_only_the_exchanged_limbs(world):
+    """The multi-start's limbs-exchanged starts refit those limbs alone: the rest of the pose,
+    its stage results and costs stay as tracked, and the cost adds up."""
+    from mvpose.skeleton import stage_params
+
+    rig, sk, p, feats = world
+    tr = Tracker(rig, config=FitConfig.named("robust"), skeleton=sk)
+    tr.history = [p.copy()]
+    ff = tr.step(feats, frame=0)
+    legs = ("left_leg", "right_leg")
+    alt = tr._refit_stages(feats, ff, swap_leg_params(ff.params), legs, 0, None)
+    idx = sorted(set(stage_params("left_leg")) | set(stage_params("right_leg")))
+    rest = [i for i in range(len(p)) if i not in idx]
+    np.testing.assert_array_equal(alt.params[rest], ff.params[rest])
+    assert [s.name for s in alt.stages][-2:] == list(legs)
+    kept = [s for s in alt.stages if s.name not in legs]
+    assert kept == [s for s in ff.stages if s.name not in legs]
+    assert alt.cost == pytest.approx(sum(s.search.cost for s in alt.stages))

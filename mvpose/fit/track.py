@@ -302,8 +302,8 @@ class Tracker:
     def _multi_start(self, views, ff: FrameFit, q: FitQuality, frame: int):
         """Refit the frame from several starts and keep the best explained (by the mean IoU of
         :func:`mvpose.fit.quality.fit_quality`): the previous pose (no velocity), the fit with
-        the legs or the arms exchanged (only those limbs refitted), turned round (only where
-        :meth:`_turn_allowed` would keep a turn),
+        the legs or the arms exchanged (only those limbs refitted), turned round (kept only as
+        :meth:`_turn_allowed` says),
         and -- only if none of these explains the views again (:meth:`_lost` still says
         so) -- a fresh initialisation from the keypoints at the current facing (and its opposite
         when a turn would be kept). Returns (fit, quality, start label)."""
@@ -314,14 +314,14 @@ class Tracker:
         turned = turned_params(ff.params)
         # an exchange's temporal prior is the prediction exchanged alike: its fit cost then
         # compares with the tracked fit's (which carries the prior) on equal terms; the
-        # exchanged limbs are refitted alone (the rest of the body stays as tracked), and the
-        # turned start is fitted only where a turn could be kept (it ends facing the other way)
+        # exchanged limbs are refitted alone (the rest of the body stays as tracked). The turned
+        # start is fitted even where a turn could not be kept: its fit may swing back by up to
+        # 90 degrees (a track knocked 86 degrees off recovers from it, tests/test_fit_quality.py)
         cands = [("previous", prev, prev),
                  ("legs_exchanged", swap_leg_params(ff.params), swap_leg_params(pred), ("left_leg", "right_leg")),
-                 ("arms_exchanged", swap_arm_params(ff.params), swap_arm_params(pred), ("left_arm", "right_arm"))]
+                 ("arms_exchanged", swap_arm_params(ff.params), swap_arm_params(pred), ("left_arm", "right_arm")),
+                 ("turned", turned, None)]
         may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
-        if may_turn:
-            cands.append(("turned", turned, None))
         best = self._best_start(views, cands, frame, (ff, q, "prediction"))
         if not self._lost(best[1]):
             # (a fresh start only after a stage's cost jumped, with the IoU fine, was tried: it

@@ -27,10 +27,10 @@ def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
     # eq. 4 point by point (capped), with what a per-point cost needs to work at all: fewer,
     # evenly spread samples, the limbs below the torso as context, sides re-split by the
     # predicted pose, degenerate sides skipped, the distance-transform lookup, the robust
-    # preset's search budget and the face-based first facing
+    # preset's search budget and stopping tests and the face-based first facing
     pointwise = objective(paper, "n_samples", "pointwise", "pointwise_cap",
                           "context", "min_side_ratio", "resplit", "lookup")
-    pointwise = fit(pointwise, "xtol", "max_evals", "init_face")
+    pointwise = fit(pointwise, "xtol", "max_evals", "joint_tol", "init_face")
     anchors = objective(pointwise, "anchors", "anchor_weights")
     silhouette = objective(anchors, "outline", "outline_points", "inside")
     limits = fit(objective(silhouette, "limits", "rest_prior", "rest_weight"), "init_rest_prior")

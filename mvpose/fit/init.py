@@ -427,10 +427,10 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
             feats = features
             if relabel is not None:
                 feats = [relabel(vf, predicted_joints_2d(p0, sk, rig[vf.camera])) for vf in features]
-            # the improved limbs put in place, as while tracking, not refitted in full: first
-            # frames of the suite's cases and the default (frames 0-40) 548 -> 534 mm summed
-            # (the real demo's 74.8 -> 79.0), 0.25 s less per hypothesis
-            ff2 = limb_multistart(feats, rig, sk, ff, config, refit=False)
+            # refitted in full from the improved limbs (putting them in place alone, as while
+            # tracking, was 0.25 s faster per hypothesis and as good on the suite's first frames,
+            # but turned the real demo's half-size first frames round: 67 -> 428 mm, tests/test_real.py)
+            ff2 = limb_multistart(feats, rig, sk, ff, config)
             redo.append((ff2.cost, yaw, p0, ff2))
         hyps = hyps + redo
         info["limb_multistart"] = [(float(np.rad2deg(y)), c) for c, y, _, _ in redo]

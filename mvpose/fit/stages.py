@@ -80,6 +80,9 @@ class FitConfig:
     stage moves more than this (metres) from where the best vertex does (None: only ``xtol``).
     Parameters that move no joint -- an upper arm's twist with the elbow straight -- otherwise
     keep the simplex from shrinking, and the arm stages ran to ``max_evals`` in 70 % of frames.
+    limb_scout_evals: while tracking, a limb searched again (``arm_search_every_s``,
+    ``limb_search_on_loss``) is searched from each start with this many evaluations only, and
+    the best start then with the full budget (None: every start with the full budget).
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -118,6 +121,7 @@ class FitConfig:
     reinit_swap_margin: float = 0.04
     init_poses: bool = False
     joint_tol: float | None = None
+    limb_scout_evals: int | None = None
 
     #: Named presets (filled below the class): ``FitConfig.named(name)``.
     NAMED: ClassVar[dict[str, "FitConfig"]] = {}
@@ -313,5 +317,5 @@ FitConfig.NAMED.update({
         swap_legs_margin=0.03, init_rest_prior=CLAVICLE_PRIOR,
         init_face=True, init_limb_starts=True, facing_from_motion=True,
         init_feet=True, arm_search_every_s=1.0, limb_search_on_loss=True, reinit=True, init_poses=True,
-        joint_tol=0.003),
+        joint_tol=0.003, limb_scout_evals=60),
 })

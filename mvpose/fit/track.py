@@ -197,7 +197,7 @@ class Tracker:
                 for name in search:
                     self._searched[name] = self._steps
                 found = limb_multistart(views, self.rig, self.skeleton, ff, self.config, stages=search,
-                                        reference=start, refit=False)
+                                        reference=start, refit=False, scout_evals=self.config.limb_scout_evals)
                 if found is not ff:
                     ff, q = found, self._quality(views, found, frame)
             if self.config.reinit and self._lost(q):

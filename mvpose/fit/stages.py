@@ -77,12 +77,15 @@ class FitConfig:
     facing, and keep the best explained (a start in mid-stride is otherwise 85 mm off on frame 20
     of the default sequence).
     joint_tol: a stage's search also stops when no vertex of its simplex places a joint the
-    stage moves more than this (metres) from where the best vertex does (None: only ``xtol``).
+    stage moves more than this (metres) from where the best vertex does (None: only ``xtol``;
+    the robust preset's 5 mm is a tenth of the fit's typical joint error).
     Parameters that move no joint -- an upper arm's twist with the elbow straight -- otherwise
     keep the simplex from shrinking, and the arm stages ran to ``max_evals`` in 70 % of frames.
     limb_scout_evals: while tracking, a limb searched again (``arm_search_every_s``,
     ``limb_search_on_loss``) is searched from each start with this many evaluations only, and
-    the best start then with the full budget (None: every start with the full budget).
+    the best start then with the full budget (None: every start with the full budget, the
+    robust preset: 60 evaluations halved the perf input's searches but misranked a start on the
+    real demo, whose cam01+cam02+cam03 run went 57.9 -> 77.0 mm).
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -317,5 +320,5 @@ FitConfig.NAMED.update({
         swap_legs_margin=0.03, init_rest_prior=CLAVICLE_PRIOR,
         init_face=True, init_limb_starts=True, facing_from_motion=True,
         init_feet=True, arm_search_every_s=1.0, limb_search_on_loss=True, reinit=True, init_poses=True,
-        joint_tol=0.003, limb_scout_evals=60),
+        joint_tol=0.005),
 })

@@ -78,7 +78,10 @@ class FitConfig:
     of the default sequence).
     joint_tol: a stage's search also stops when no vertex of its simplex places a joint the
     stage moves more than this (metres) from where the best vertex does (None: only ``xtol``;
-    the robust preset's 5 mm is a tenth of the fit's typical joint error).
+    the robust preset's 5 mm is a tenth of the fit's typical joint error), in the stages of
+    ``joint_tol_stages`` (the head and arms: their twists are the flat directions; on the legs
+    and torso, which converge by ``xtol`` anyway, it stopped the legs early -- the suite's
+    radius_2.5 52.7 -> 62.4 mm, cams_4 46.0 -> 56.3, both worst at an ankle).
     Parameters that move no joint -- an upper arm's twist with the elbow straight -- otherwise
     keep the simplex from shrinking, and the arm stages ran to ``max_evals`` in 70 % of frames.
     limb_scout_evals: while tracking, a limb searched again (``arm_search_every_s``,
@@ -124,6 +127,7 @@ class FitConfig:
     reinit_swap_margin: float = 0.04
     init_poses: bool = False
     joint_tol: float | None = None
+    joint_tol_stages: tuple[str, ...] = ("head", "left_arm", "right_arm")
     limb_scout_evals: int | None = None
 
     #: Named presets (filled below the class): ``FitConfig.named(name)``.
@@ -150,7 +154,7 @@ def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, s
     idx = stage_params(stage)
     obj = StageObjective(prepared, skeleton, params, stage, idx, config.objective, reference=reference)
     embed = None
-    if config.joint_tol:
+    if config.joint_tol and stage in config.joint_tol_stages:
         moved = obj.moved_joints()
         embed = lambda x: obj.joints(x)[moved]  # noqa: E731
     res = minimize(obj, np.asarray(params, float)[list(idx)], step=_steps(idx, config), xtol=config.xtol,

@@ -37,7 +37,7 @@ def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
     temporal = fit(objective(limits, "temporal"), "velocity", "velocity_legs")
     swaps = fit(temporal, "swap_legs", "swap_legs_within", "swap_legs_margin", "facing_from_motion", "init_feet")
     reinit = fit(swaps, "reinit", "init_limb_starts", "arm_search_every_s", "limb_search_on_loss",
-                 "research_stages", "limb_search_ratio", "limb_search_gap_s", "limb_scout_evals", "init_poses")
+                 "research_stages", "limb_search_ratio", "limb_search_gap_s", "init_poses")
     return [
         ("paper", "the paper's eqs. 3-4 exactly (summed distances per bone and view)", paper),
         ("+pointwise", "eq. 4 point by point, capped; context limbs, re-split sides, 30 samples", pointwise),

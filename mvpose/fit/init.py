@@ -209,14 +209,11 @@ LIMB_STARTS = {
 
 
 def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, ff, config: FitConfig,
-                    stages: Sequence[str] = tuple(LIMB_STARTS), reference=None, refit: bool = True,
-                    scout_evals: int | None = None):
+                    stages: Sequence[str] = tuple(LIMB_STARTS), reference=None, refit: bool = True):
     """The frame fit ``ff`` with each limb stage also searched from the :data:`LIMB_STARTS`
     (everything else held at ``ff``'s result); a start is kept when its stage costs less. Returns
     a FrameFit of the improved pose: refitted once in full from it, or with ``refit=False`` with
-    the improved stages' results put in place of the old ones. ``scout_evals``: each start is
-    first searched with this many evaluations only, and the best of a stage's starts is then
-    searched on from where it stopped with the full budget (a limb search while tracking)."""
+    the improved stages' results put in place of the old ones."""
     from .objective import prepare_frame
     from .stages import fit_stage
 
@@ -226,11 +223,9 @@ def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skelet
     stage_cost = {s.name: s.search.cost for s in ff.stages}
     better: dict = {}
     changed = False
-    scout = replace(config, max_evals=int(scout_evals)) if scout_evals else config
     for stage, starts in LIMB_STARTS.items():
         if stage not in stages or stage not in stage_cost or stage not in config.stages:
             continue
-        found = []
         for st in starts:
             q = p.copy()
             idx = [i for i in range(N_ARM_LEG_FIRST, len(q)) if i in _STAGE_INDEX[stage]]
@@ -238,11 +233,7 @@ def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skelet
                 q[i] = 0.0
             for i, v in st.items():
                 q[i] = v
-            found.append(fit_stage(prepared, skeleton, q, stage, scout, want_samples=False, reference=reference))
-        if scout_evals:  # the best scout searched on with the full budget
-            q2, _ = min(found, key=lambda r: r[1].search.cost)
-            found = [fit_stage(prepared, skeleton, q2, stage, config, want_samples=False, reference=reference)]
-        for q2, sf in found:
+            q2, sf = fit_stage(prepared, skeleton, q, stage, config, want_samples=False, reference=reference)
             if sf.search.cost < stage_cost[stage]:
                 stage_cost[stage], p, changed = sf.search.cost, q2, True
                 better[stage] = sf

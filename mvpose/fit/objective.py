@@ -587,6 +587,7 @@ class StageObjective:
         w = config.weighted or {}
         self.weights = {l: tuple(w.get(l, (1.0, 1.0))) for l in self.limbs}
         self.n_evals = 0
+        self._joints_cache: dict[bytes, np.ndarray] = {}  # :meth:`joints`' last results
         self._seg_a = np.array([JOINT_INDEX[b.parent] for b in BONES])
         self._seg_b = np.array([JOINT_INDEX[b.child] for b in BONES])
         h = skeleton.height if np.isfinite(skeleton.height) else 1.75
@@ -767,7 +768,7 @@ class StageObjective:
         the last few are remembered (the search's convergence test asks for the joints of points
         just evaluated). Read-only."""
         key = np.asarray(x, float).tobytes()
-        cache = self.__dict__.setdefault("_joints_cache", {})
+        cache = self._joints_cache
         J = cache.get(key)
         if J is None:
             J = self._joints(x)

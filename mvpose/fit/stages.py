@@ -84,11 +84,6 @@ class FitConfig:
     radius_2.5 52.7 -> 62.4 mm, cams_4 46.0 -> 56.3, both worst at an ankle).
     Parameters that move no joint -- an upper arm's twist with the elbow straight -- otherwise
     keep the simplex from shrinking, and the arm stages ran to ``max_evals`` in 70 % of frames.
-    limb_scout_evals: while tracking, a limb searched again (``arm_search_every_s``,
-    ``limb_search_on_loss``) is searched from each start with this many evaluations only, and
-    the best start then with the full budget (None: every start with the full budget, the
-    robust preset: 60 evaluations halved the perf input's searches but misranked a start on the
-    real demo, whose cam01+cam02+cam03 run went 57.9 -> 77.0 mm).
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -128,7 +123,6 @@ class FitConfig:
     init_poses: bool = False
     joint_tol: float | None = None
     joint_tol_stages: tuple[str, ...] = ("head", "left_arm", "right_arm")
-    limb_scout_evals: int | None = None
 
     #: Named presets (filled below the class): ``FitConfig.named(name)``.
     NAMED: ClassVar[dict[str, "FitConfig"]] = {}

@@ -197,7 +197,7 @@ class Tracker:
                 for name in search:
                     self._searched[name] = self._steps
                 found = limb_multistart(views, self.rig, self.skeleton, ff, self.config, stages=search,
-                                        reference=start, refit=False, scout_evals=self.config.limb_scout_evals)
+                                        reference=start, refit=False)
                 if found is not ff:
                     ff, q = found, self._quality(views, found, frame)
             if self.config.reinit and self._lost(q):
@@ -320,13 +320,13 @@ class Tracker:
                  ("legs_exchanged", swap_leg_params(ff.params), swap_leg_params(pred), ("left_leg", "right_leg")),
                  ("arms_exchanged", swap_arm_params(ff.params), swap_arm_params(pred), ("left_arm", "right_arm")),
                  ("turned", turned, None)]
-        may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
         best = self._best_start(views, cands, frame, (ff, q, "prediction"))
         if not self._lost(best[1]):
             # (a fresh start only after a stage's cost jumped, with the IoU fine, was tried: it
             # kept the 4-camera suite case's legs named right -- 48.9 -> 39.2 mm -- but lost
             # more elsewhere: radius_2.5 53.9 -> 56.1, arc_120 35.3 -> 40.1, the default 33.1 -> 35.9)
             return best
+        may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
         try:
             yaw = float(ff.params[5])
             init = initialise(views, self.rig, config=replace(self.config, init_face=False), relabel=self.relabel,
@@ -422,36 +422,30 @@ class Tracker:
                 best = (f, qf, label)
         return best
 
-    def _refit_stages(self, views, ff: FrameFit, start, stages, frame: int, reference) -> FrameFit:
+    def _refit_stages(self, views, ff: FrameFit, start, stages, frame: int, reference,
+                      seconds_key: str = "refit") -> FrameFit:
         """``ff`` with ``stages`` refitted from ``start`` (everything else held at ``start``,
-        which should agree with ``ff`` outside those stages); its cost is the refitted stages'
-        plus ``ff``'s others."""
+        which should agree with ``ff`` outside those stages), the refitted stages last; its cost
+        is the refitted stages' plus ``ff``'s others, their time ``seconds[seconds_key]``."""
         alt = fit_frame(views, self.rig, self.skeleton, start, frame=frame, reference=reference,
                         config=replace(self.config, stages=tuple(stages), swap_legs=False))
         keep = tuple(s for s in ff.stages if s.name not in stages)
         return replace(ff, params=alt.params, joints=alt.joints, stages=keep + alt.stages,
-                       seconds={**ff.seconds, "refit": alt.seconds.get("total", 0.0)},
+                       seconds={**ff.seconds, seconds_key: alt.seconds.get("total", 0.0)},
                        cost=float(sum(s.search.cost for s in keep) + alt.cost))
 
     def _relabelled_leg_swap(self, views, ff: FrameFit, start, frame: int) -> FrameFit:
         """The legs exchanged, the views relabelled with that pose, the legs refitted: kept if
         the two leg stages cost less than the fit's (each against its own labelling)."""
-        from dataclasses import replace
-
-        legs = [s for s in ff.stages if s.name in ("left_leg", "right_leg")][-2:]
+        names = ("left_leg", "right_leg")
+        legs = [s for s in ff.stages if s.name in names][-2:]
         if len(legs) < 2:
             return ff
         q = swap_leg_params(ff.params)
         rel = [self.relabel(v, predicted_joints_2d(q, self.skeleton, self.rig[v.camera])) for v in views]
-        alt = fit_frame(rel, self.rig, self.skeleton, q, frame=frame, reference=swap_leg_params(start),
-                        config=replace(self.config, stages=("left_leg", "right_leg"), swap_legs=False))
-        if alt.cost < sum(s.search.cost for s in legs):
-            keep = tuple(s for s in ff.stages if s.name not in ("left_leg", "right_leg"))
-            secs = dict(ff.seconds)
-            secs["leg_swap"] = alt.seconds.get("total", 0.0)
-            return replace(ff, params=alt.params, joints=alt.joints, stages=keep + alt.stages, seconds=secs,
-                           cost=float(sum(s.search.cost for s in keep) + alt.cost),
-                           warnings=ff.warnings + ("legs exchanged (relabelled swap test)",))
+        alt = self._refit_stages(rel, ff, q, names, frame, swap_leg_params(start), seconds_key="leg_swap")
+        if sum(s.search.cost for s in alt.stages[-2:]) < sum(s.search.cost for s in legs):
+            return replace(alt, warnings=ff.warnings + ("legs exchanged (relabelled swap test)",))
         return ff
 
     def _update_height(self, views) -> None:

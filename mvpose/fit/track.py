@@ -304,8 +304,9 @@ class Tracker:
         :func:`mvpose.fit.quality.fit_quality`): the previous pose (no velocity), the fit with
         the legs or the arms exchanged (only those limbs refitted), turned round (kept only as
         :meth:`_turn_allowed` says), and -- only if none of these explains the views again
-        (:meth:`_lost` still says so) -- a fresh initialisation from the keypoints at the current facing (and its opposite
-        when a turn would be kept). Returns (fit, quality, start label)."""
+        (:meth:`_lost` still says so) -- a fresh initialisation from the keypoints at the
+        current facing (and its opposite when a turn would be kept). Returns (fit, quality,
+        start label)."""
         from .init import initialise
 
         prev = self.history[-1]

@@ -25,9 +25,14 @@ torso is the world frame: ``R_local = Rz(rz) @ Ry(ry) @ Rx(rx)``, and a bone's w
 its parent's world rotation times its local rotation. A 1-DOF shin or forearm therefore bends
 about the lateral axis of its thigh or upper arm, whatever way the person faces. The hips are
 rigid with the torso.
+
+:data:`CHAINS` names the four two-bone limbs; :func:`two_bone_ik` and :func:`planted_params`
+place a limb's end by inverse kinematics (the torso stage's planted arms,
+:class:`mvpose.fit.objective.ObjectiveConfig`).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -288,3 +293,105 @@ def skeleton_from_joints(joints: np.ndarray, average=np.mean) -> Skeleton:
     lengths["left_hip"] = lengths["right_hip"] = float(average(np.concatenate(lat)))
     top = g("head")[:, 2] - np.minimum(g("left_ankle")[:, 2], g("right_ankle")[:, 2])
     return Skeleton(lengths, float(average(np.concatenate(drop))), float(average(top)) + 0.1)
+
+
+#: Two-bone chains: (upper bone, lower bone, root joint, middle joint, end joint, the upper
+#: bone's parameters, the lower bone's hinge parameter). The lower bone hinges about the upper
+#: bone's x axis, as :data:`BONES` defines both the knees and the elbows.
+CHAINS: dict[str, tuple] = {
+    "left_leg": ("left_thigh", "left_shin", "left_hip", "left_knee", "left_ankle", (6, 7, 8), 9),
+    "right_leg": ("right_thigh", "right_shin", "right_hip", "right_knee", "right_ankle", (10, 11, 12), 13),
+    "left_arm": ("left_upper_arm", "left_forearm", "left_shoulder", "left_elbow", "left_hand", (19, 20, 21), 22),
+    "right_arm": ("right_upper_arm", "right_forearm", "right_shoulder", "right_elbow", "right_hand", (25, 26, 27), 28),
+}
+
+
+def chain_hinges(params: np.ndarray, skeleton: Skeleton, chains) -> list[tuple[np.ndarray, float]]:
+    """Per chain of ``chains`` (names of :data:`CHAINS`) in the pose ``params``: its hinge axis
+    in the world (the upper bone's x axis) and the side (+1 / -1) its middle joint bends to. The
+    side is the anatomical one (the knees flex to negative angles, the elbows to positive:
+    :data:`JOINT_LIMITS`), not the pose's: a straight limb's own side is noise."""
+    _, frames = forward_kinematics_with_frames(params, skeleton)
+    out = []
+    for name in chains:
+        upper, hinge = CHAINS[name][0], CHAINS[name][6]
+        lo, hi = JOINT_LIMITS[hinge]
+        out.append((frames[upper][:, 0].copy(), 1.0 if abs(lo) > abs(hi) else -1.0))
+    return out
+
+
+def _bend_normal(axis: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Unit normal of a two-bone chain's bending plane through the root-to-end direction ``e``:
+    ``axis`` made perpendicular to ``e`` (any horizontal perpendicular if ``axis`` is along it)."""
+    n = axis - (axis @ e) * e
+    nn = math.sqrt(float(n @ n))
+    if nn < 1e-9:
+        n = np.cross(e, np.array([0.0, 0.0, 1.0]))
+        nn = max(math.sqrt(float(n @ n)), 1e-12)
+    return n / nn
+
+
+def two_bone_ik(root: np.ndarray, end: np.ndarray, axis: np.ndarray, side: float, l1: float, l2: float):
+    """``(middle, end)`` world positions of a two-bone chain from ``root`` reaching for ``end``,
+    bent about a hinge as near ``axis`` as the new root-to-end direction allows, the middle joint
+    on ``side`` of that line. Out of reach: the straight chain pointing at ``end``."""
+    d_vec = end - root
+    d = math.sqrt(float(d_vec @ d_vec))
+    if d < 1e-9:
+        d_vec, d = np.array([0.0, 0.0, -1.0]), 1.0
+    e = d_vec / d
+    n = _bend_normal(axis, e)
+    f = side * np.cross(n, e)
+    d_c = min(max(d, abs(l1 - l2) + 1e-9), l1 + l2)
+    ca = min(1.0, max(-1.0, (l1 * l1 + d_c * d_c - l2 * l2) / (2.0 * l1 * d_c)))
+    mid = root + l1 * (ca * e + math.sqrt(1.0 - ca * ca) * f)
+    return mid, root + d_c * e
+
+
+def planted_params(params: np.ndarray, skeleton: Skeleton, chains, ends: np.ndarray, hinges) -> np.ndarray:
+    """The 29-vector with each chain's two bones set so that its end joint lands on ``ends[k]``
+    from where the rest of the pose puts its root (:func:`two_bone_ik`, ``hinges`` from
+    :func:`chain_hinges`)."""
+    p = np.asarray(params, float).copy()
+    J, frames = forward_kinematics_with_frames(p, skeleton)
+    for k, name in enumerate(chains):
+        upper, lower, a, _, _, up_idx, lo_idx = CHAINS[name]
+        axis, side = hinges[k]
+        l1, l2 = skeleton.lengths[upper], skeleton.lengths[lower]
+        A = J[JOINT_INDEX[a]]
+        M, E = two_bone_ik(A, np.asarray(ends[k], float), axis, side, l1, l2)
+        u = (M - A) / l1
+        d = E - A
+        x = _bend_normal(axis, d / max(np.linalg.norm(d), 1e-12))  # the hinge: the bending plane's normal
+        z = -u
+        R_world = np.column_stack([x, np.cross(z, x), z])
+        parent = BONES[BONE_INDEX[upper]].parent_bone
+        p[list(up_idx)] = _euler_near(frames[parent].T @ R_world, p[list(up_idx)])
+        sl = R_world.T @ ((E - M) / l2)
+        p[lo_idx] = math.atan2(sl[1], -sl[2])
+    return p
+
+
+def _euler_near(R: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """The x-y-z Euler angles of ``R`` nearest ``near``: :func:`_nearest_euler`'s branch, then,
+    near the gimbal lock (ry close to +-pi/2, where only rx -+ rz is fixed), the split of the
+    free combination nearest ``near`` (a least-squares refinement)."""
+    from scipy.optimize import least_squares
+
+    e = _nearest_euler(euler_xyz(R), near)
+    if abs(math.cos(e[1])) > 0.5:
+        return e
+    res = least_squares(lambda a: np.concatenate([(rotation_xyz(*a) - R).ravel(), 1e-3 * (a - near)]), e)
+    return res.x
+
+
+def _nearest_euler(angles: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """Of the two x-y-z Euler triples of one rotation (``angles`` and ``(rx + pi, pi - ry, rz + pi)``),
+    each angle wrapped to within pi of ``near``, the one closer to ``near``: a rotation's angles
+    must not jump to the other branch between frames (the temporal prior is on the angles)."""
+    a = np.asarray(angles, float)
+    near = np.asarray(near, float)
+    alt = np.array([a[0] + np.pi, np.pi - a[1], a[2] + np.pi])
+    wrap = lambda v: near + (v - near + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
+    a, alt = wrap(a), wrap(alt)
+    return a if np.sum((a - near) ** 2) <= np.sum((alt - near) ** 2) else alt

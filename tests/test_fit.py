@@ -183,7 +183,36 @@ def test_stage_kinematics_equal_full_forward_kinematics(world, stage):
     for _ in range(3):
         q = p.copy()
         q[idx] += rng.normal(0, 0.3, len(idx))
-        np.testing.assert_allclose(obj.joints(q[idx]), forward_kinematics(q, sk), atol=1e-12)
+        # (in the torso stage the planted arms' angles are the IK's: ObjectiveConfig.plant)
+        np.testing.assert_allclose(obj.joints(q[idx]), forward_kinematics(obj.full_params(q[idx]), sk), atol=1e-6)
+        if stage != "torso":
+            np.testing.assert_allclose(obj.joints(q[idx]), forward_kinematics(q, sk), atol=1e-12)
+
+
+def test_torso_stage_with_planted_arms_leaves_the_hands_unless_it_tilts(world):
+    rig, sk, p, J, feats = world
+    cfg = FitConfig.named("robust").objective
+    assert cfg.plant == ("left_arm", "right_arm")
+    idx = list(stage_params("torso"))
+    p = p.copy()
+    p[[22, 28]] = 0.8  # elbows bent: the hands within reach of a moved shoulder
+    J = forward_kinematics(p, sk)
+    obj = StageObjective(prepare_frame(feats, rig, cfg), sk, p, "torso", idx, cfg)
+    hands = [JOINTS.index("left_hand"), JOINTS.index("right_hand")]
+    x0 = p[idx].copy()
+    np.testing.assert_allclose(obj.joints(x0), J, atol=1e-6)  # unmoved: the start pose
+    q = x0 + [0.03, -0.02, -0.06, 0.0, 0.0, 0.0]  # the torso shifted and lowered 6 cm
+    got = obj.joints(q)
+    np.testing.assert_allclose(got[hands], J[hands], atol=1e-6)  # the hands stay
+    assert np.isclose(got[JOINTS.index("neck"), 2] - J[JOINTS.index("neck"), 2], -0.06)
+    q = x0 + [0.0, 0.0, 0.0, 0.0, 0.0, 0.3]  # turned about the vertical: the hands stay
+    np.testing.assert_allclose(obj.joints(q)[hands], J[hands], atol=1e-6)
+    q = x0 + [0.0, 0.0, 0.0, 0.15, 0.0, 0.0]  # tilted: the hands tilt with it about the pelvis
+    rigid = forward_kinematics(np.r_[q, p[6:]], sk)
+    np.testing.assert_allclose(obj.joints(q)[hands], rigid[hands], atol=1e-6)
+    # the fitted parameters reproduce the planted joints
+    x = x0 + [0.03, -0.02, 0.08, 0.1, -0.05, 0.2]
+    np.testing.assert_allclose(forward_kinematics(obj.full_params(x), sk), obj.joints(x), atol=1e-6)
 
 
 def test_torso_stage_without_context_moves_only_its_own_joints(world):

@@ -1,8 +1,9 @@
 """The body model of Table 1."""
 import numpy as np
 
-from mvpose.skeleton import (BONE_JOINT_PAIRS, BONES, JOINTS, N_PARAMS, STAGES, Skeleton, euler_xyz,
-                             forward_kinematics, rotation_xyz, stage_params, standing_params)
+from mvpose.skeleton import (BONE_JOINT_PAIRS, BONES, JOINT_INDEX, JOINTS, N_PARAMS, STAGES, Skeleton,
+                             chain_hinges, euler_xyz, forward_kinematics, planted_params, rotation_xyz,
+                             stage_params, standing_params, two_bone_ik)
 
 
 def test_counts():
@@ -52,3 +53,48 @@ def test_euler_round_trip():
 def test_height_scaling():
     a, b = Skeleton.default(1.5), Skeleton.default(1.9)
     assert np.isclose(b.lengths["left_thigh"] / a.lengths["left_thigh"], 1.9 / 1.5)
+
+
+def test_two_bone_ik_reaches_the_end_with_both_lengths():
+    root, end = np.array([0.0, 0.0, 1.4]), np.array([0.2, 0.3, 1.0])
+    mid, got = two_bone_ik(root, end, np.array([1.0, 0.0, 0.0]), 1.0, 0.3, 0.28)
+    assert np.allclose(got, end)
+    assert np.isclose(np.linalg.norm(mid - root), 0.3) and np.isclose(np.linalg.norm(got - mid), 0.28)
+    # the other side bends the other way: the middle joint mirrored about the root-end line
+    mid2, _ = two_bone_ik(root, end, np.array([1.0, 0.0, 0.0]), -1.0, 0.3, 0.28)
+    e = (end - root) / np.linalg.norm(end - root)
+    foot = root + ((mid - root) @ e) * e
+    assert np.allclose(mid2 - foot, -(mid - foot))
+    # out of reach: straight, pointing at the end
+    mid, got = two_bone_ik(root, root + np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]), 1.0, 0.3, 0.28)
+    assert np.allclose(mid, root + [0, 0, -0.3]) and np.allclose(got, root + [0, 0, -0.58])
+
+
+def test_planted_params_put_the_hands_where_asked_and_bend_the_elbows_within_limits():
+    sk = Skeleton.default(1.75)
+    p = standing_params(sk)
+    p[[19, 22, 25, 28]] = [0.4, 0.6, -0.3, 0.8]  # arms swung, elbows bent
+    J = forward_kinematics(p, sk)
+    hands = J[[JOINT_INDEX["left_hand"], JOINT_INDEX["right_hand"]]]
+    chains = ("left_arm", "right_arm")
+    hinges = chain_hinges(p, sk, chains)
+    moved = p.copy()
+    moved[2] -= 0.05  # the torso 5 cm lower, the hands to stay put
+    q = planted_params(moved, sk, chains, hands, hinges)
+    Jq = forward_kinematics(q, sk)
+    assert np.allclose(Jq[[JOINT_INDEX["left_hand"], JOINT_INDEX["right_hand"]]], hands, atol=1e-6)
+    assert 0.0 < q[22] < 2.6 and 0.0 < q[28] < 2.6  # elbows flexed the anatomical way
+    # the shoulders came 5 cm nearer the hands: the elbows bend more, the arms stay on their side
+    assert q[22] > p[22] + 0.1 and q[28] > p[28] + 0.1
+    assert np.allclose(q[[19, 25]], p[[19, 25]], atol=0.2)
+    # unmoved, the planted pose is the start pose
+    assert np.allclose(planted_params(p, sk, chains, hands, hinges), p, atol=1e-6)
+
+
+def test_euler_near_keeps_the_free_angle_at_the_gimbal_lock():
+    from mvpose.skeleton import _euler_near
+    a = np.array([-0.3, -np.pi / 2 + 0.01, 0.5])  # near the lock only rx - rz is well determined
+    R = rotation_xyz(*a)
+    got = _euler_near(R, a + [0.02, 0.0, 0.02])
+    assert np.allclose(rotation_xyz(*got), R, atol=1e-5)
+    assert np.abs(got - a).max() < 0.05  # not euler_xyz's split (rx = 0 or a jump of pi)

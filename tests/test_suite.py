@@ -72,7 +72,7 @@ def test_the_ablation_ladder_climbs_from_the_paper_to_the_default():
 
     ladder = ablation_ladder()
     names = [n for n, _, _ in ladder]
-    assert names[0] == "paper" and names[-1].startswith("+reinit") and len(set(names)) == len(names)
+    assert names[0] == "paper" and names[-1].endswith("(default)") and len(set(names)) == len(names)
     assert ladder[0][2] == FitConfig.named("paper") and ladder[-1][2] == FitConfig.named("robust")
     for (_, _, lower), (name, _, upper) in zip(ladder, ladder[1:]):
         assert lower != upper, name

@@ -74,6 +74,14 @@ objective:
 ``context``
     evaluate in the torso stage also the limbs below it (legs, arms, head) at their current local
     angles, so the torso's yaw and its position along its own axis become observable.
+``plant``
+    with ``context``: limbs (names of :data:`mvpose.skeleton.CHAINS`, e.g. both arms) that the
+    torso stage does not carry rigidly. Their ends (the hands) stay where the start pose has them,
+    turned only with the torso's tilt (its turn less the heading, about the start's pelvis), and
+    each limb reaches them from the moving shoulder by two-bone IK; the limb's own stage then
+    refits it. Carried rigidly, the hands' anchors hold the torso where the start pose had it (a
+    torso that sank in one frame cannot rise in the next); planted, they no longer do. Only
+    while tracking: the initialisation's hypotheses do not know where the hands are.
 """
 from __future__ import annotations
 
@@ -89,7 +97,8 @@ from ..cameras import Rig
 from ..features.silhouette import body_keypoints, cut_borders, near_border
 from ..features.types import ViewFeatures
 from ..parts import BONE_LIMB
-from ..skeleton import BONE_INDEX, BONES, JOINT_INDEX, JOINT_LIMITS, STAGES, Skeleton
+from ..skeleton import (BONE_INDEX, BONES, CHAINS, JOINT_INDEX, JOINT_LIMITS, STAGES, Skeleton, chain_hinges,
+                        planted_params, two_bone_ik)
 from .types import BoneSamples
 
 
@@ -125,6 +134,7 @@ class ObjectiveConfig:
     rest_prior: dict | None = None
     temporal_scale_legs: float | None = None
     rest_weight: float = 0.0
+    plant: tuple = ()
 
 
 #: Keypoint roles for the anchors: joint -> groups of keypoint names that may mark it. The first
@@ -497,6 +507,16 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
 # --------------------------------------------------------------------------------------------
 # fast forward kinematics over the bones a stage touches
 # --------------------------------------------------------------------------------------------
+def _tilt(R: np.ndarray) -> np.ndarray:
+    """Rotation ``R`` less its twist about the world's vertical (swing-twist decomposition): the
+    part of a turn that tilts, without the change of heading."""
+    w = 0.5 * math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2]))
+    vz = (R[1, 0] - R[0, 1]) / max(4.0 * w, 1e-12)
+    yaw = 2.0 * math.atan2(vz, w)
+    c, s = math.cos(yaw), math.sin(yaw)
+    return R @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 def _rot(rx: float, ry: float, rz: float) -> np.ndarray:
     cx, sx = math.cos(rx), math.sin(rx)
     cy, sy = math.cos(ry), math.sin(ry)
@@ -610,6 +630,16 @@ class StageObjective:
                 _, z = pr(0.5 * (A + B))
                 r = v.camera.K[0, 0] * self._radii[fx] / np.maximum(z, 0.1)
                 self._ol_fixed.append(np.min(_seg_dist(v.outline, uv[: len(fx)], uv[len(fx):]) - r[None], axis=1))
+        # plant: these limbs' ends held in the torso stage, the limbs following by IK
+        self._planted = []
+        self._plant_chains = tuple(config.plant) if (config.context and stage == "torso") else ()
+        if self._plant_chains:
+            self._hinges = chain_hinges(self.base, skeleton, self._plant_chains)
+            for name, (axis, side) in zip(self._plant_chains, self._hinges):
+                upper, lower, a, mid, b, _, _ = CHAINS[name]
+                self._planted.append((JOINT_INDEX[a], JOINT_INDEX[mid], JOINT_INDEX[b],
+                                      self.base_joints[JOINT_INDEX[b]].copy(), axis, side,
+                                      skeleton.lengths[upper], skeleton.lengths[lower]))
         self._fast = prepared.maps is not None
         if self._fast:
             self._setup_fast()
@@ -791,6 +821,12 @@ class StageObjective:
             p[self.index] = x
             J = self.base_joints.copy()
             J[m] = p[0:3] + L @ _rot(p[3], p[4], p[5]).T
+            if self._planted:
+                # the ends turn with the torso's tilt about the start's pelvis
+                T = _tilt(_rot(p[3], p[4], p[5]) @ self.base_frames["torso"].T)
+                for a, mid, b, end, axis, side, l1, l2 in self._planted:
+                    target = self.base_joints[0] + T @ (end - self.base_joints[0])
+                    J[mid], J[b] = two_bone_ik(J[a], target, axis, side, l1, l2)
             return J
         plan = getattr(self, "_fk_plan", None)
         if plan is None:
@@ -817,6 +853,18 @@ class StageObjective:
             frames[name] = R
             J[jb] = J[ja] + R @ off
         return J
+
+    def full_params(self, x) -> np.ndarray:
+        """The 29-vector of stage parameters ``x``: the start pose with ``x`` in the stage's
+        entries (and, with ``plant`` in the torso stage, the planted limbs' angles that put their
+        ends where :meth:`joints` does)."""
+        p = self.base.copy()
+        p[self.index] = x
+        if self._planted:
+            J = self.joints(x)
+            ends = np.array([J[t[2]] for t in self._planted])
+            p = planted_params(p, self.skeleton, self._plant_chains, ends, self._hinges)
+        return p
 
     def moved_joints(self) -> np.ndarray:
         """Indices of the joints this stage's parameters move (the pelvis too in the torso stage)."""

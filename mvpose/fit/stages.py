@@ -154,8 +154,7 @@ def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, s
     res = minimize(obj, np.asarray(params, float)[list(idx)], step=_steps(idx, config), xtol=config.xtol,
                    ftol=config.ftol, max_iter=config.max_iter, max_evals=config.max_evals,
                    embed=embed, etol=config.joint_tol or 0.0)
-    out = np.asarray(params, float).copy()
-    out[list(idx)] = res.x
+    out = obj.full_params(res.x)
     samples = obj.samples(res.x) if want_samples else ()
     sf = StageFit(stage, tuple(dict(STAGES)[stage]), tuple(idx), res, samples, obj.views_used,
                   time.perf_counter() - t0)
@@ -308,15 +307,20 @@ FitConfig.NAMED.update({
     # the paper's eqs. 3-4 exactly: |sum d1 - sum d2| per bone and view, six stages, one pass
     "paper": FitConfig(),
     # eq. 4 per bone (pointwise, capped), plus keypoint anchors, silhouette consistency, joint
-    # limits, a temporal prior, limbs below the torso as context, degenerate sides skipped
+    # limits, a temporal prior, limbs below the torso as context, degenerate sides skipped.
+    # The arms planted in the torso stage (ObjectiveConfig.plant): carried rigidly, the hands'
+    # anchors held a torso that had sunk 4-8 cm in mid-swing where it was (default 33.1 -> 27.6
+    # mm, the suite's radius_2.5 52.7 -> 45.7). The self-check's window of 25 frames (not 8):
+    # a leg drifting off over a second (the real demo's cam01+cam02+cam04 with the arms
+    # planted: IoU 0.75 -> 0.66 in 12 frames, ankles 0.7 m off) is caught (170.7 -> 64.2 mm).
     "robust": FitConfig(
         objective=ObjectiveConfig(n_samples=30, pointwise=True, pointwise_cap=50.0, inside=1.0, limits=1.0,
                                   anchors=1.0, anchor_weights=ROBUST_ANCHORS, context=True, min_side_ratio=0.3,
                                   temporal=0.5, resplit=True, outline=1.0, outline_points=120, lookup="dt",
-                                  rest_prior=REST_PRIOR, rest_weight=1.0),
+                                  rest_prior=REST_PRIOR, rest_weight=1.0, plant=("left_arm", "right_arm")),
         xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2,
         swap_legs_margin=0.03, init_rest_prior=CLAVICLE_PRIOR,
         init_face=True, init_limb_starts=True, facing_from_motion=True,
-        init_feet=True, arm_search_every_s=1.0, limb_search_on_loss=True, reinit=True, init_poses=True,
+        init_feet=True, arm_search_every_s=1.0, limb_search_on_loss=True, reinit=True, reinit_window=25, init_poses=True,
         joint_tol=0.005),
 })

@@ -334,18 +334,31 @@ def _bend_normal(axis: np.ndarray, e: np.ndarray) -> np.ndarray:
 def two_bone_ik(root: np.ndarray, end: np.ndarray, axis: np.ndarray, side: float, l1: float, l2: float):
     """``(middle, end)`` world positions of a two-bone chain from ``root`` reaching for ``end``,
     bent about a hinge as near ``axis`` as the new root-to-end direction allows, the middle joint
-    on ``side`` of that line. Out of reach: the straight chain pointing at ``end``."""
-    d_vec = end - root
-    d = math.sqrt(float(d_vec @ d_vec))
+    on ``side`` of that line. Out of reach: the straight chain pointing at ``end``.
+
+    (Scalar arithmetic: the torso stage calls it twice per evaluation, where numpy's per-call
+    overhead on 3-vectors cost 26 us a call against 4.)"""
+    rx, ry, rz = root.tolist()
+    ex, ey, ez = end.tolist()
+    ax, ay, az = axis.tolist()
+    dx, dy, dz = ex - rx, ey - ry, ez - rz
+    d = math.sqrt(dx * dx + dy * dy + dz * dz)
     if d < 1e-9:
-        d_vec, d = np.array([0.0, 0.0, -1.0]), 1.0
-    e = d_vec / d
-    n = _bend_normal(axis, e)
-    f = side * np.cross(n, e)
+        dx, dy, dz, d = 0.0, 0.0, -1.0, 1.0
+    dx, dy, dz = dx / d, dy / d, dz / d
+    k = ax * dx + ay * dy + az * dz  # _bend_normal, inlined
+    nx, ny, nz = ax - k * dx, ay - k * dy, az - k * dz
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if nn < 1e-9:
+        nx, ny, nz = dy, -dx, 0.0
+        nn = max(math.sqrt(nx * nx + ny * ny), 1e-12)
+    nx, ny, nz = nx / nn, ny / nn, nz / nn
+    fx, fy, fz = side * (ny * dz - nz * dy), side * (nz * dx - nx * dz), side * (nx * dy - ny * dx)
     d_c = min(max(d, abs(l1 - l2) + 1e-9), l1 + l2)
     ca = min(1.0, max(-1.0, (l1 * l1 + d_c * d_c - l2 * l2) / (2.0 * l1 * d_c)))
-    mid = root + l1 * (ca * e + math.sqrt(1.0 - ca * ca) * f)
-    return mid, root + d_c * e
+    sa = math.sqrt(1.0 - ca * ca)
+    mid = np.array([rx + l1 * (ca * dx + sa * fx), ry + l1 * (ca * dy + sa * fy), rz + l1 * (ca * dz + sa * fz)])
+    return mid, np.array([rx + d_c * dx, ry + d_c * dy, rz + d_c * dz])
 
 
 def planted_params(params: np.ndarray, skeleton: Skeleton, chains, ends: np.ndarray, hinges) -> np.ndarray:

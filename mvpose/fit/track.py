@@ -125,6 +125,7 @@ class Tracker:
         self.rig = rig
         self.fps = float(fps) if fps and np.isfinite(fps) and fps > 0 else 25.0
         self.config = at_frame_rate(config, self.fps)
+        self._unplanted = replace(self.config, objective=replace(self.config.objective, plant=()))
         self.relabel = relabel
         self.skeleton: Skeleton | None = skeleton
         self.refine_height = bool(refine_height) and skeleton is None
@@ -201,6 +202,15 @@ class Tracker:
                 if found is not ff:
                     ff, q = found, self._quality(views, found, frame)
             if self.config.reinit and self._lost(q):
+                if self.config.objective.plant:
+                    # the hands were held where a doubtful prediction put them: the multi-start
+                    # starts from the prediction's fit without that hold if it explains the views
+                    # better (ObjectiveConfig.plant; a track knocked 1.5 rad off stayed lost)
+                    alt = fit_frame(views, self.rig, self.skeleton, start, config=self._unplanted, frame=frame,
+                                    reference=start)
+                    qa = self._quality(views, alt, frame)
+                    if qa.mean > q.mean + self.config.reinit_margin:
+                        ff, q = alt, qa
                 ff, q, label = self._multi_start(views, ff, q, frame)
                 self.restarts.append((frame, label))
                 if label != "prediction":
@@ -321,7 +331,8 @@ class Tracker:
                  ("legs_exchanged", swap_leg_params(ff.params), swap_leg_params(pred), ("left_leg", "right_leg")),
                  ("arms_exchanged", swap_arm_params(ff.params), swap_arm_params(pred), ("left_arm", "right_arm")),
                  ("turned", turned, None)]
-        best = self._best_start(views, cands, frame, (ff, q, "prediction"))
+        # (a lost track's hands are no place to hold the hands at: ObjectiveConfig.plant off)
+        best = self._best_start(views, cands, frame, (ff, q, "prediction"), config=self._unplanted)
         if not self._lost(best[1]):
             # (a fresh start only after a stage's cost jumped, with the IoU fine, was tried: it
             # kept the 4-camera suite case's legs named right -- 48.9 -> 39.2 mm -- but lost
@@ -394,7 +405,7 @@ class Tracker:
         d = self.walking_direction()
         return d is not None and float(np.dot(a, d)) > FACING_COS and float(np.dot(b, d)) <= FACING_COS
 
-    def _best_start(self, views, candidates, frame: int, current):
+    def _best_start(self, views, candidates, frame: int, current, config=None):
         """Fit the frame from each (label, start, reference) of ``candidates`` (the views relabelled
         with each start) and return the best (fit, quality, label): ``current`` unless a candidate's
         mean IoU beats it by more than ``reinit_margin`` (for a start with limbs exchanged: by
@@ -409,7 +420,8 @@ class Tracker:
             if only:
                 f = self._refit_stages(rel, current[0], start, only[0], frame, reference)
             else:
-                f = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame, reference=reference)
+                f = fit_frame(rel, self.rig, self.skeleton, start, config=config or self.config, frame=frame,
+                              reference=reference)
             qf = self._quality(rel, f, frame)
             self.tried.append((frame, label, qf.mean, f.cost))
             if not self._turn_allowed(f, current[0]):

@@ -173,9 +173,11 @@ class Tracker:
             init, ff, q = self._initialise(views, frame)
             start = init.params
             if self.config.init_poses:
-                # (not turned round: with no walking seen yet, _turn_allowed would refuse it)
+                # (not turned round: with no walking seen yet, _turn_allowed would refuse it; the
+                # hands not held, ObjectiveConfig.plant: the first frame's arms are not known yet --
+                # held, three of the suite's cases lost an arm from the first frame, 79-227 mm)
                 cands = [(name, pose_hypothesis(start, name), None) for name in POSE_HYPOTHESES]
-                best = self._best_start(views, cands, frame, (ff, q, "initialisation"))
+                best = self._best_start(views, cands, frame, (ff, q, "initialisation"), config=self._unplanted)
                 ff, q, label = best
                 if label != "initialisation":
                     self.init = replace(init, params=ff.params.copy(), joints=ff.joints.copy(),

@@ -251,7 +251,8 @@ class Tracker:
             rel = views
             if self.relabel is not None:
                 rel = [self.relabel(v, predicted_joints_2d(start, self.skeleton, self.rig[v.camera])) for v in views]
-            ff = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame)
+            # (the hands not held, ObjectiveConfig.plant: the initialisation's arms are a guess)
+            ff = fit_frame(rel, self.rig, self.skeleton, start, config=self._unplanted, frame=frame)
             q = self._quality(rel, ff, frame)
             self.tried.append((frame, label, q.mean, ff.cost))
             if best is None or (np.isfinite(q.mean) and q.mean > best[2].mean + self.config.reinit_margin):

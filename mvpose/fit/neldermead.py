@@ -24,6 +24,7 @@ the search going until its budget is spent.
 """
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
@@ -108,7 +109,7 @@ def minimize(
         nonlocal n_evals
         n_evals += 1
         v = float(f(x))
-        return v if np.isfinite(v) else np.inf
+        return v if math.isfinite(v) else math.inf
 
     fs = np.array([fe(v) for v in sim])
     order = np.argsort(fs, kind="stable")
@@ -123,7 +124,8 @@ def minimize(
     max_evals = np.inf if max_evals is None else max_evals
 
     def done() -> bool:
-        diam = np.max(np.linalg.norm(sim[1:] - sim[0], axis=1)) if n else 0.0
+        d = sim[1:] - sim[0]  # (np.linalg.norm's own sum, without its wrappers)
+        diam = np.max(np.sqrt(np.add.reduce(d * d, axis=1))) if n else 0.0
         if diam > xtol and not (emb is not None and n and float(np.sqrt(
                 np.max(np.sum((emb[1:] - emb[0]) ** 2, axis=-1)))) <= etol):
             return False
@@ -134,7 +136,7 @@ def minimize(
     converged = done()
     while not converged and it < max_iter and n_evals < max_evals:
         it += 1
-        xbar = sim[:-1].mean(axis=0)
+        xbar = np.add.reduce(sim[:-1], axis=0) / n  # (the mean of the n best, as ndarray.mean computes it)
         worst = sim[-1]
         xr = (1 + RHO) * xbar - RHO * worst
         fr = fe(xr)

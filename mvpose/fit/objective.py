@@ -218,6 +218,18 @@ class DistanceMaps:
     outline: np.ndarray
     outline_w: np.ndarray
 
+    def __post_init__(self):
+        # the outline's x and y apart, (V, 1, Q) each: the layout of _seg_dist_vs
+        self.outline_x = np.ascontiguousarray(self.outline[:, None, :, 0])
+        self.outline_y = np.ascontiguousarray(self.outline[:, None, :, 1])
+
+    def outline_gap(self, a: np.ndarray, b: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """(V, Q): each outline point's least distance to the capsules a -> b (V, S, 2) of radii r
+        (V, S) (negative inside one)."""
+        d = _seg_dist_vs(self.outline_x, self.outline_y, a, b)
+        d -= r[:, :, None]
+        return d.min(axis=1)
+
     def project(self, X: np.ndarray):
         """(M, 3) -> uv (V, M, 2) (NaN behind a camera), z (V, M)."""
         z = X @ self.Rz.T + self.tz  # (M, V)
@@ -521,16 +533,19 @@ def _rot(rx: float, ry: float, rz: float) -> np.ndarray:
     cx, sx = math.cos(rx), math.sin(rx)
     cy, sy = math.cos(ry), math.sin(ry)
     cz, sz = math.cos(rz), math.sin(rz)
-    return np.array(
-        [
-            [cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx],
-            [sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx],
-            [-sy, cy * sx, cy * cx],
-        ]
-    )
+    # (a flat tuple reshaped: a quarter faster than nested lists, the same numbers)
+    return np.array((cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx,
+                     sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx,
+                     -sy, cy * sx, cy * cx)).reshape(3, 3)
 
 
 _AXIS = {"x": 0, "y": 1, "z": 2}
+
+
+def _sum(a: np.ndarray):
+    """``a.sum()`` itself (the same reduction, bit for bit) without its Python wrappers: the
+    objective's many sums of small arrays spent more in those than in adding."""
+    return np.add.reduce(a, axis=None)
 
 
 def _descendants(bone_names) -> list[str]:
@@ -694,7 +709,7 @@ class StageObjective:
                 uv, z = M.project(np.concatenate([A, B, 0.5 * (A + B)]))
                 f = len(fx)
                 r = M.focal[:, None] * self._radii[fx][None] / np.maximum(z[:, 2 * f:], 0.1)
-                self._ol_fixed_v = np.min(_seg_dist_v(M.outline, uv[:, :f], uv[:, f:2 * f]) - r[:, None, :], axis=2)
+                self._ol_fixed_v = M.outline_gap(uv[:, :f], uv[:, f:2 * f], r)
 
     def _evaluate_fast(self, x) -> float:
         M = self.prepared.maps
@@ -722,14 +737,15 @@ class StageObjective:
         if nb:
             ns = nb * n
             pin = uv[:, :ns].reshape(-1, 2)
-            if cfg.inside > 0 and len(self._sv) and math.isfinite(float(pin.sum())):
+            finite = math.isfinite(float(_sum(pin)))
+            if cfg.inside > 0 and len(self._sv) and finite:
                 # the usual case, in one pass: the bilinear terms of every sample point serve
                 # the inside term and, selected, the side terms
                 terms = M.bilinear(self._tab_in, pin)
                 (din,) = M.gather(terms, self._tab_in[4])
                 d1, d2 = M.gather(tuple(t[self._side_k] for t in terms), self._tab_sides[4])
                 total += self._side_cost(d1, d2)
-                total += cfg.inside * float(din.sum())
+                total += cfg.inside * float(_sum(din))
             elif len(self._sv):
                 pts = uv[self._sv, self._si]
                 if not math.isfinite(float(pts.sum())):
@@ -738,12 +754,12 @@ class StageObjective:
                     pts = np.where(bad[:, None], 0.0, pts)
                 d1, d2 = M.lookup_table(self._tab_sides, pts)
                 total += self._side_cost(d1, d2)
-            if cfg.inside > 0 and not (len(self._sv) and math.isfinite(float(pin.sum()))):
-                if not math.isfinite(float(pin.sum())):
+            if cfg.inside > 0 and not (len(self._sv) and finite):
+                if not finite:
                     ok = np.all(np.isfinite(pin), axis=1)
                     total += cfg.inside * float(M.lookup(self._in_v[ok], pin[ok], (0,))[0].sum())
                 else:
-                    total += cfg.inside * float(M.lookup_table(self._tab_in, pin)[0].sum())
+                    total += cfg.inside * float(_sum(M.lookup_table(self._tab_in, pin)[0]))
             off = ns
         else:
             off = 0
@@ -753,25 +769,25 @@ class StageObjective:
             e = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
             e = np.where(np.isnan(e), np.inf, e).min(axis=2)  # (V, A)
             ok = np.isfinite(e)
-            total += cfg.anchors * n * float((np.minimum(np.where(ok, e, 0.0), cfg.anchor_cap) * self._an_w).sum())
+            total += cfg.anchors * n * float(_sum(np.minimum(np.where(ok, e, 0.0), cfg.anchor_cap) * self._an_w))
             off += na
         if no:
             a = uv[:, off:off + no]
             b = uv[:, off + no:off + 2 * no]
             r = M.focal[:, None] * self._radii[mv][None] / np.maximum(z[:, off + 2 * no:off + 3 * no], 0.1)
-            dmin = np.min(_seg_dist_v(M.outline, a, b) - r[:, None, :], axis=2)  # (V, Q)
+            dmin = M.outline_gap(a, b, r)  # (V, Q)
             if self._ol_fixed_v is not None:
                 dmin = np.minimum(dmin, self._ol_fixed_v)
             dmin = np.where(np.isnan(dmin), cfg.outline_cap, dmin)
-            total += cfg.outline * n * len(BONES) * float((np.minimum(np.abs(dmin), cfg.outline_cap) * M.outline_w).sum())
+            total += cfg.outline * n * len(BONES) * float(_sum(np.minimum(np.abs(dmin), cfg.outline_cap) * M.outline_w))
         if cfg.limits > 0 and len(self._lim_k):
             xv = np.asarray(x, float)[self._lim_k]
-            viol = float(np.maximum(self._lim_lo - xv, 0).sum() + np.maximum(xv - self._lim_hi, 0).sum())
+            viol = float(_sum(np.maximum(self._lim_lo - xv, 0)) + _sum(np.maximum(xv - self._lim_hi, 0)))
             total += cfg.limits * n * math.degrees(viol)
         if cfg.temporal > 0 and self.reference is not None:
-            total += cfg.temporal * n * float(np.sum(((np.asarray(x, float) - self.reference) / self.ref_scale) ** 2))
+            total += cfg.temporal * n * float(_sum(((np.asarray(x, float) - self.reference) / self.ref_scale) ** 2))
         if cfg.rest_weight > 0 and len(self._rest_k):
-            total += cfg.rest_weight * n * float(np.sum((np.asarray(x, float)[self._rest_k] / self._rest_s) ** 2))
+            total += cfg.rest_weight * n * float(_sum((np.asarray(x, float)[self._rest_k] / self._rest_s) ** 2))
         return total
 
     def _side_cost(self, d1: np.ndarray, d2: np.ndarray) -> float:
@@ -784,7 +800,7 @@ class StageObjective:
             dd = np.abs(d1 - d2)
             if cfg.pointwise_cap > 0:
                 dd = np.minimum(dd, cfg.pointwise_cap)
-            return float(dd.sum())
+            return float(_sum(dd))
         return float(np.abs((d1 - d2).reshape(-1, self.n).sum(axis=1)).sum())
 
     # -- kinematics -------------------------------------------------------------------------
@@ -820,10 +836,11 @@ class StageObjective:
             p = self.base.copy()
             p[self.index] = x
             J = self.base_joints.copy()
-            J[m] = p[0:3] + L @ _rot(p[3], p[4], p[5]).T
+            R = _rot(p[3], p[4], p[5])
+            J[m] = p[0:3] + L @ R.T
             if self._planted:
                 # the ends turn with the torso's tilt about the start's pelvis
-                T = _tilt(_rot(p[3], p[4], p[5]) @ self.base_frames["torso"].T)
+                T = _tilt(R @ self.base_frames["torso"].T)
                 for a, mid, b, end, axis, side, l1, l2 in self._planted:
                     target = self.base_joints[0] + T @ (end - self.base_joints[0])
                     J[mid], J[b] = two_bone_ik(J[a], target, axis, side, l1, l2)
@@ -1046,20 +1063,25 @@ def _seg_dist(Q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.hypot(aqx - t * ab[None, :, 0], aqy - t * ab[None, :, 1])
 
 
-def _seg_dist_v(Q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(V, Q, S) distances of points Q (V, Q, 2) to segments a -> b (V, S, 2), per view."""
+def _seg_dist_vs(Qx: np.ndarray, Qy: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(V, S, Q) distances of points (Qx, Qy) (each (V, 1, Q)) to segments a -> b (V, S, 2).
+
+    The segments on the middle axis and the points on the last: the few segments of a limb
+    stage (2) made the innermost loop of every operation two elements long, and a call cost
+    twice as much (the outline term was a quarter of an evaluation). In place, and the sqrt of
+    the sum of squares rather than hypot. Elementwise the same operations in the same order as
+    in the (V, Q, S) layout it replaced, so bit for bit the same distances."""
     ab = b - a
-    inv = 1.0 / np.maximum(ab[..., 0] ** 2 + ab[..., 1] ** 2, 1e-9)[:, None, :]
-    aqx = Q[:, :, 0:1] - a[:, None, :, 0]
-    aqy = Q[:, :, 1:2] - a[:, None, :, 1]
-    abx = ab[:, None, :, 0]
-    aby = ab[:, None, :, 1]
-    # in place, and sqrt of the sum of squares rather than hypot: 30 % faster (the outline term
-    # is a fifth of the fit's time), equal to 1e-13 px
+    abx = ab[..., 0:1]  # (V, S, 1)
+    aby = ab[..., 1:2]
+    inv = 1.0 / np.maximum(ab[..., 0] ** 2 + ab[..., 1] ** 2, 1e-9)[:, :, None]
+    aqx = Qx - a[..., 0:1]
+    aqy = Qy - a[..., 1:2]
     t = aqx * abx
     t += aqy * aby
     t *= inv
-    np.clip(t, 0.0, 1.0, out=t)
+    np.maximum(t, 0.0, out=t)  # (np.clip's wrappers cost more than the clipping here)
+    np.minimum(t, 1.0, out=t)
     dx = aqx - t * abx
     dy = aqy - t * aby
     dx *= dx

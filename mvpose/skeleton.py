@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -295,15 +296,27 @@ def skeleton_from_joints(joints: np.ndarray, average=np.mean) -> Skeleton:
     return Skeleton(lengths, float(average(np.concatenate(drop))), float(average(top)) + 0.1)
 
 
-#: Two-bone chains: (upper bone, lower bone, root joint, middle joint, end joint, the upper
-#: bone's parameters, the lower bone's hinge parameter). The lower bone hinges about the upper
-#: bone's x axis, as :data:`BONES` defines both the knees and the elbows.
-CHAINS: dict[str, tuple] = {
-    "left_leg": ("left_thigh", "left_shin", "left_hip", "left_knee", "left_ankle", (6, 7, 8), 9),
-    "right_leg": ("right_thigh", "right_shin", "right_hip", "right_knee", "right_ankle", (10, 11, 12), 13),
-    "left_arm": ("left_upper_arm", "left_forearm", "left_shoulder", "left_elbow", "left_hand", (19, 20, 21), 22),
-    "right_arm": ("right_upper_arm", "right_forearm", "right_shoulder", "right_elbow", "right_hand", (25, 26, 27), 28),
-}
+class Chain(NamedTuple):
+    """A limb's two-bone chain, as :data:`BONES` and :data:`STAGES` define it: its stage's last
+    two bones, the lower hinged to the upper about the upper's x axis (knees and elbows alike)."""
+
+    upper: str  # bone
+    lower: str  # bone
+    root: str  # joint
+    mid: str  # joint
+    end: str  # joint
+    upper_params: tuple[int, ...]  # the upper bone's parameters
+    hinge: int  # the lower bone's one parameter
+
+
+def _chain(stage: str) -> Chain:
+    upper, lower = (BONES[BONE_INDEX[b]] for b in dict(STAGES)[stage][-2:])
+    assert lower.parent_bone == upper.name and len(lower.params) == 1, stage
+    return Chain(upper.name, lower.name, upper.parent, upper.child, lower.child, upper.params, lower.params[0])
+
+
+#: The two-bone chain of each limb stage (arms and legs).
+CHAINS: dict[str, Chain] = {name: _chain(name) for name, _ in STAGES if name not in ("torso", "head")}
 
 
 def chain_hinges(params: np.ndarray, skeleton: Skeleton, chains) -> list[tuple[np.ndarray, float]]:
@@ -314,7 +327,7 @@ def chain_hinges(params: np.ndarray, skeleton: Skeleton, chains) -> list[tuple[n
     _, frames = forward_kinematics_with_frames(params, skeleton)
     out = []
     for name in chains:
-        upper, hinge = CHAINS[name][0], CHAINS[name][6]
+        upper, hinge = CHAINS[name].upper, CHAINS[name].hinge
         lo, hi = JOINT_LIMITS[hinge]
         out.append((frames[upper][:, 0].copy(), 1.0 if abs(lo) > abs(hi) else -1.0))
     return out
@@ -368,7 +381,8 @@ def planted_params(params: np.ndarray, skeleton: Skeleton, chains, ends: np.ndar
     p = np.asarray(params, float).copy()
     J, frames = forward_kinematics_with_frames(p, skeleton)
     for k, name in enumerate(chains):
-        upper, lower, a, _, _, up_idx, lo_idx = CHAINS[name]
+        c = CHAINS[name]
+        upper, lower, a, up_idx, lo_idx = c.upper, c.lower, c.root, c.upper_params, c.hinge
         axis, side = hinges[k]
         l1, l2 = skeleton.lengths[upper], skeleton.lengths[lower]
         A = J[JOINT_INDEX[a]]

@@ -367,8 +367,6 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
     info: dict = {}
     if config.init_rest_prior is not None:
         config = replace(config, objective=replace(config.objective, rest_prior=config.init_rest_prior))
-    if config.objective.plant:  # a hypothesis's hands are not where the person's are: none held
-        config = replace(config, objective=replace(config.objective, plant=()))
     height = estimate_height(features, rig, floor_z)
     info["height"] = height
     sk = skeleton if skeleton is not None else Skeleton.default(float(np.clip(height / _CROWN, 1.0, 2.4)))

@@ -81,7 +81,8 @@ objective:
     each limb reaches them from the moving shoulder by two-bone IK; the limb's own stage then
     refits it. Carried rigidly, the hands' anchors hold the torso where the start pose had it (a
     torso that sank in one frame cannot rise in the next); planted, they no longer do. Only
-    while tracking: the initialisation's hypotheses do not know where the hands are.
+    from a tracked start (:func:`mvpose.fit.stages.fit_frame`'s ``tracked``): any other start
+    guesses at the hands.
 """
 from __future__ import annotations
 
@@ -651,10 +652,10 @@ class StageObjective:
         if self._plant_chains:
             self._hinges = chain_hinges(self.base, skeleton, self._plant_chains)
             for name, (axis, side) in zip(self._plant_chains, self._hinges):
-                upper, lower, a, mid, b, _, _ = CHAINS[name]
-                self._planted.append((JOINT_INDEX[a], JOINT_INDEX[mid], JOINT_INDEX[b],
-                                      self.base_joints[JOINT_INDEX[b]].copy(), axis, side,
-                                      skeleton.lengths[upper], skeleton.lengths[lower]))
+                c = CHAINS[name]
+                self._planted.append((JOINT_INDEX[c.root], JOINT_INDEX[c.mid], JOINT_INDEX[c.end],
+                                      self.base_joints[JOINT_INDEX[c.end]].copy(), axis, side,
+                                      skeleton.lengths[c.upper], skeleton.lengths[c.lower]))
         self._fast = prepared.maps is not None
         if self._fast:
             self._setup_fast()

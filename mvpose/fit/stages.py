@@ -8,7 +8,7 @@ starts from the previous frame's result (:func:`fit_sequence`).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, ClassVar, Iterable, Sequence
 
 import numpy as np
@@ -200,7 +200,7 @@ def _legs_close(p, skeleton, config) -> bool:
 
 def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, start_params, *,
               config: FitConfig = FitConfig(), frame: int = 0, prepared: PreparedFrame | None = None,
-              want_samples: bool = True, reference=None) -> FrameFit:
+              want_samples: bool = True, reference=None, tracked: bool = False) -> FrameFit:
     """Fit one frame: the six stages in order, each from the result of the ones before.
 
     Parameters
@@ -217,6 +217,13 @@ def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, st
         Frame number stored in the result.
     prepared : PreparedFrame, optional
         Precomputed trees (built from ``features`` if not given).
+    tracked : bool
+        Whether ``start_params`` is a tracked prediction (the previous frames' pose carried on):
+        only then are the limbs of ``ObjectiveConfig.plant`` held where the start has them.
+        Any other start -- an initialisation, a pose hypothesis, a multi-start's candidate, a
+        reflection -- guesses at the hands, and holding them there kept a track lost (a track
+        knocked 1.5 rad off stayed 0.43 m off) or lost an arm from the first frame (79-227 mm
+        on three of the suite's cases).
 
     Returns
     -------
@@ -230,6 +237,8 @@ def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, st
     if start.shape != (N_PARAMS,):
         raise ValueError(f"start_params must have {N_PARAMS} entries, got {start.shape}")
     seconds: dict[str, float] = {}
+    if config.objective.plant and not tracked:
+        config = replace(config, objective=replace(config.objective, plant=()))
     if prepared is None:
         tp = time.perf_counter()
         pose_2d = None
@@ -273,7 +282,8 @@ def fit_sequence(frames: Iterable[Sequence[ViewFeatures]], rig: Rig, skeleton: S
     for k, feats in enumerate(frames):
         if features_for is not None:
             feats = features_for(feats, p)
-        ff = fit_frame(feats, rig, skeleton, p, config=config, frame=first_frame + k, want_samples=want_samples)
+        ff = fit_frame(feats, rig, skeleton, p, config=config, frame=first_frame + k, want_samples=want_samples,
+                       tracked=k > 0)
         out.append(ff)
         p = ff.params
     return out
@@ -309,10 +319,12 @@ FitConfig.NAMED.update({
     # eq. 4 per bone (pointwise, capped), plus keypoint anchors, silhouette consistency, joint
     # limits, a temporal prior, limbs below the torso as context, degenerate sides skipped.
     # The arms planted in the torso stage (ObjectiveConfig.plant): carried rigidly, the hands'
-    # anchors held a torso that had sunk 4-8 cm in mid-swing where it was (default 33.1 -> 27.6
-    # mm, the suite's radius_2.5 52.7 -> 45.7). The self-check's window of 25 frames (not 8):
-    # a leg drifting off over a second (the real demo's cam01+cam02+cam04 with the arms
-    # planted: IoU 0.75 -> 0.66 in 12 frames, ankles 0.7 m off) is caught (170.7 -> 64.2 mm).
+    # anchors held a torso that had sunk 4-8 cm in mid-swing where it was (default 33.14 -> 28.65
+    # mm; the suite's mean of its case means 39.1 -> 33.7, its worst case, radius_2.5, 52.7 ->
+    # 51.4; the real demo's four cameras 54.0 -> 52.7). The self-check's window of 25 frames (not
+    # 8): a leg drifting off over a second (the real demo's cam01+cam02+cam04 with the arms
+    # planted: IoU 0.75 -> 0.66 in 12 frames, ankles 0.7 m off) is caught (that run 170.7 -> 64.2
+    # mm; 54.7 with the whole preset).
     "robust": FitConfig(
         objective=ObjectiveConfig(n_samples=30, pointwise=True, pointwise_cap=50.0, inside=1.0, limits=1.0,
                                   anchors=1.0, anchor_weights=ROBUST_ANCHORS, context=True, min_side_ratio=0.3,

@@ -125,7 +125,6 @@ class Tracker:
         self.rig = rig
         self.fps = float(fps) if fps and np.isfinite(fps) and fps > 0 else 25.0
         self.config = at_frame_rate(config, self.fps)
-        self._unplanted = replace(self.config, objective=replace(self.config.objective, plant=()))
         self.relabel = relabel
         self.skeleton: Skeleton | None = skeleton
         self.refine_height = bool(refine_height) and skeleton is None
@@ -173,11 +172,9 @@ class Tracker:
             init, ff, q = self._initialise(views, frame)
             start = init.params
             if self.config.init_poses:
-                # (not turned round: with no walking seen yet, _turn_allowed would refuse it; the
-                # hands not held, ObjectiveConfig.plant: the first frame's arms are not known yet --
-                # held, three of the suite's cases lost an arm from the first frame, 79-227 mm)
+                # (not turned round: with no walking seen yet, _turn_allowed would refuse it)
                 cands = [(name, pose_hypothesis(start, name), None) for name in POSE_HYPOTHESES]
-                best = self._best_start(views, cands, frame, (ff, q, "initialisation"), config=self._unplanted)
+                best = self._best_start(views, cands, frame, (ff, q, "initialisation"))
                 ff, q, label = best
                 if label != "initialisation":
                     self.init = replace(init, params=ff.params.copy(), joints=ff.joints.copy(),
@@ -186,7 +183,7 @@ class Tracker:
         else:
             start = self.predicted_params()
             ff = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame,
-                           reference=start)
+                           reference=start, tracked=True)
             if self.relabel is not None and self.config.relabel_swap and _legs_close(ff.params, self.skeleton, self.config):
                 ff = self._relabelled_leg_swap(views, ff, start, frame)
             self._steps += 1
@@ -206,9 +203,9 @@ class Tracker:
             if self.config.reinit and self._lost(q):
                 if self.config.objective.plant:
                     # the hands were held where a doubtful prediction put them: the multi-start
-                    # starts from the prediction's fit without that hold if it explains the views
-                    # better (ObjectiveConfig.plant; a track knocked 1.5 rad off stayed lost)
-                    alt = fit_frame(views, self.rig, self.skeleton, start, config=self._unplanted, frame=frame,
+                    # starts from the prediction refitted without that hold (not ``tracked``) if
+                    # that explains the views better (a track knocked 1.5 rad off stayed lost)
+                    alt = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame,
                                     reference=start)
                     qa = self._quality(views, alt, frame)
                     if qa.mean > q.mean + self.config.reinit_margin:
@@ -251,8 +248,7 @@ class Tracker:
             rel = views
             if self.relabel is not None:
                 rel = [self.relabel(v, predicted_joints_2d(start, self.skeleton, self.rig[v.camera])) for v in views]
-            # (the hands not held, ObjectiveConfig.plant: the initialisation's arms are a guess)
-            ff = fit_frame(rel, self.rig, self.skeleton, start, config=self._unplanted, frame=frame)
+            ff = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame)
             q = self._quality(rel, ff, frame)
             self.tried.append((frame, label, q.mean, ff.cost))
             if best is None or (np.isfinite(q.mean) and q.mean > best[2].mean + self.config.reinit_margin):
@@ -334,8 +330,7 @@ class Tracker:
                  ("legs_exchanged", swap_leg_params(ff.params), swap_leg_params(pred), ("left_leg", "right_leg")),
                  ("arms_exchanged", swap_arm_params(ff.params), swap_arm_params(pred), ("left_arm", "right_arm")),
                  ("turned", turned, None)]
-        # (a lost track's hands are no place to hold the hands at: ObjectiveConfig.plant off)
-        best = self._best_start(views, cands, frame, (ff, q, "prediction"), config=self._unplanted)
+        best = self._best_start(views, cands, frame, (ff, q, "prediction"))
         if not self._lost(best[1]):
             # (a fresh start only after a stage's cost jumped, with the IoU fine, was tried: it
             # kept the 4-camera suite case's legs named right -- 48.9 -> 39.2 mm -- but lost
@@ -408,7 +403,7 @@ class Tracker:
         d = self.walking_direction()
         return d is not None and float(np.dot(a, d)) > FACING_COS and float(np.dot(b, d)) <= FACING_COS
 
-    def _best_start(self, views, candidates, frame: int, current, config=None):
+    def _best_start(self, views, candidates, frame: int, current):
         """Fit the frame from each (label, start, reference) of ``candidates`` (the views relabelled
         with each start) and return the best (fit, quality, label): ``current`` unless a candidate's
         mean IoU beats it by more than ``reinit_margin`` (for a start with limbs exchanged: by
@@ -423,7 +418,7 @@ class Tracker:
             if only:
                 f = self._refit_stages(rel, current[0], start, only[0], frame, reference)
             else:
-                f = fit_frame(rel, self.rig, self.skeleton, start, config=config or self.config, frame=frame,
+                f = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame,
                               reference=reference)
             qf = self._quality(rel, f, frame)
             self.tried.append((frame, label, qf.mean, f.cost))

@@ -25,10 +25,16 @@ torso is the world frame: ``R_local = Rz(rz) @ Ry(ry) @ Rx(rx)``, and a bone's w
 its parent's world rotation times its local rotation. A 1-DOF shin or forearm therefore bends
 about the lateral axis of its thigh or upper arm, whatever way the person faces. The hips are
 rigid with the torso.
+
+:data:`CHAINS` names the four two-bone limbs; :func:`two_bone_ik` and :func:`planted_params`
+place a limb's end by inverse kinematics (the torso stage's planted arms,
+:class:`mvpose.fit.objective.ObjectiveConfig`).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -288,3 +294,131 @@ def skeleton_from_joints(joints: np.ndarray, average=np.mean) -> Skeleton:
     lengths["left_hip"] = lengths["right_hip"] = float(average(np.concatenate(lat)))
     top = g("head")[:, 2] - np.minimum(g("left_ankle")[:, 2], g("right_ankle")[:, 2])
     return Skeleton(lengths, float(average(np.concatenate(drop))), float(average(top)) + 0.1)
+
+
+class Chain(NamedTuple):
+    """A limb's two-bone chain, as :data:`BONES` and :data:`STAGES` define it: its stage's last
+    two bones, the lower hinged to the upper about the upper's x axis (knees and elbows alike)."""
+
+    upper: str  # bone
+    lower: str  # bone
+    root: str  # joint
+    mid: str  # joint
+    end: str  # joint
+    upper_params: tuple[int, ...]  # the upper bone's parameters
+    hinge: int  # the lower bone's one parameter
+
+
+def _chain(stage: str) -> Chain:
+    upper, lower = (BONES[BONE_INDEX[b]] for b in dict(STAGES)[stage][-2:])
+    assert lower.parent_bone == upper.name and len(lower.params) == 1, stage
+    return Chain(upper.name, lower.name, upper.parent, upper.child, lower.child, upper.params, lower.params[0])
+
+
+#: The two-bone chain of each limb stage (arms and legs).
+CHAINS: dict[str, Chain] = {name: _chain(name) for name, _ in STAGES if name not in ("torso", "head")}
+
+
+def chain_hinges(params: np.ndarray, skeleton: Skeleton, chains) -> list[tuple[np.ndarray, float]]:
+    """Per chain of ``chains`` (names of :data:`CHAINS`) in the pose ``params``: its hinge axis
+    in the world (the upper bone's x axis) and the side (+1 / -1) its middle joint bends to. The
+    side is the anatomical one (the knees flex to negative angles, the elbows to positive:
+    :data:`JOINT_LIMITS`), not the pose's: a straight limb's own side is noise."""
+    _, frames = forward_kinematics_with_frames(params, skeleton)
+    out = []
+    for name in chains:
+        upper, hinge = CHAINS[name].upper, CHAINS[name].hinge
+        lo, hi = JOINT_LIMITS[hinge]
+        out.append((frames[upper][:, 0].copy(), 1.0 if abs(lo) > abs(hi) else -1.0))
+    return out
+
+
+def _bend_normal(axis: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Unit normal of a two-bone chain's bending plane through the root-to-end direction ``e``:
+    ``axis`` made perpendicular to ``e`` (any horizontal perpendicular if ``axis`` is along it)."""
+    n = axis - (axis @ e) * e
+    nn = math.sqrt(float(n @ n))
+    if nn < 1e-9:
+        n = np.cross(e, np.array([0.0, 0.0, 1.0]))
+        nn = max(math.sqrt(float(n @ n)), 1e-12)
+    return n / nn
+
+
+def two_bone_ik(root: np.ndarray, end: np.ndarray, axis: np.ndarray, side: float, l1: float, l2: float):
+    """``(middle, end)`` world positions of a two-bone chain from ``root`` reaching for ``end``,
+    bent about a hinge as near ``axis`` as the new root-to-end direction allows, the middle joint
+    on ``side`` of that line. Out of reach: the straight chain pointing at ``end``.
+
+    (Scalar arithmetic: the torso stage calls it twice per evaluation, where numpy's per-call
+    overhead on 3-vectors cost 26 us a call against 4.)"""
+    rx, ry, rz = root.tolist()
+    ex, ey, ez = end.tolist()
+    ax, ay, az = axis.tolist()
+    dx, dy, dz = ex - rx, ey - ry, ez - rz
+    d = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if d < 1e-9:
+        dx, dy, dz, d = 0.0, 0.0, -1.0, 1.0
+    dx, dy, dz = dx / d, dy / d, dz / d
+    k = ax * dx + ay * dy + az * dz  # _bend_normal, inlined
+    nx, ny, nz = ax - k * dx, ay - k * dy, az - k * dz
+    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if nn < 1e-9:
+        nx, ny, nz = dy, -dx, 0.0
+        nn = max(math.sqrt(nx * nx + ny * ny), 1e-12)
+    nx, ny, nz = nx / nn, ny / nn, nz / nn
+    fx, fy, fz = side * (ny * dz - nz * dy), side * (nz * dx - nx * dz), side * (nx * dy - ny * dx)
+    d_c = min(max(d, abs(l1 - l2) + 1e-9), l1 + l2)
+    ca = min(1.0, max(-1.0, (l1 * l1 + d_c * d_c - l2 * l2) / (2.0 * l1 * d_c)))
+    sa = math.sqrt(1.0 - ca * ca)
+    mid = np.array([rx + l1 * (ca * dx + sa * fx), ry + l1 * (ca * dy + sa * fy), rz + l1 * (ca * dz + sa * fz)])
+    return mid, np.array([rx + d_c * dx, ry + d_c * dy, rz + d_c * dz])
+
+
+def planted_params(params: np.ndarray, skeleton: Skeleton, chains, ends: np.ndarray, hinges) -> np.ndarray:
+    """The 29-vector with each chain's two bones set so that its end joint lands on ``ends[k]``
+    from where the rest of the pose puts its root (:func:`two_bone_ik`, ``hinges`` from
+    :func:`chain_hinges`)."""
+    p = np.asarray(params, float).copy()
+    J, frames = forward_kinematics_with_frames(p, skeleton)
+    for k, name in enumerate(chains):
+        c = CHAINS[name]
+        upper, lower, a, up_idx, lo_idx = c.upper, c.lower, c.root, c.upper_params, c.hinge
+        axis, side = hinges[k]
+        l1, l2 = skeleton.lengths[upper], skeleton.lengths[lower]
+        A = J[JOINT_INDEX[a]]
+        M, E = two_bone_ik(A, np.asarray(ends[k], float), axis, side, l1, l2)
+        u = (M - A) / l1
+        d = E - A
+        x = _bend_normal(axis, d / max(np.linalg.norm(d), 1e-12))  # the hinge: the bending plane's normal
+        z = -u
+        R_world = np.column_stack([x, np.cross(z, x), z])
+        parent = BONES[BONE_INDEX[upper]].parent_bone
+        p[list(up_idx)] = _euler_near(frames[parent].T @ R_world, p[list(up_idx)])
+        sl = R_world.T @ ((E - M) / l2)
+        p[lo_idx] = math.atan2(sl[1], -sl[2])
+    return p
+
+
+def _euler_near(R: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """The x-y-z Euler angles of ``R`` nearest ``near``: :func:`_nearest_euler`'s branch, then,
+    near the gimbal lock (ry close to +-pi/2, where only rx -+ rz is fixed), the split of the
+    free combination nearest ``near`` (a least-squares refinement)."""
+    from scipy.optimize import least_squares
+
+    e = _nearest_euler(euler_xyz(R), near)
+    if abs(math.cos(e[1])) > 0.5:
+        return e
+    res = least_squares(lambda a: np.concatenate([(rotation_xyz(*a) - R).ravel(), 1e-3 * (a - near)]), e)
+    return res.x
+
+
+def _nearest_euler(angles: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """Of the two x-y-z Euler triples of one rotation (``angles`` and ``(rx + pi, pi - ry, rz + pi)``),
+    each angle wrapped to within pi of ``near``, the one closer to ``near``: a rotation's angles
+    must not jump to the other branch between frames (the temporal prior is on the angles)."""
+    a = np.asarray(angles, float)
+    near = np.asarray(near, float)
+    alt = np.array([a[0] + np.pi, np.pi - a[1], a[2] + np.pi])
+    wrap = lambda v: near + (v - near + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
+    a, alt = wrap(a), wrap(alt)
+    return a if np.sum((a - near) ** 2) <= np.sum((alt - near) ** 2) else alt

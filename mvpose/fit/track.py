@@ -183,7 +183,7 @@ class Tracker:
         else:
             start = self.predicted_params()
             ff = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame,
-                           reference=start)
+                           reference=start, tracked=True)
             if self.relabel is not None and self.config.relabel_swap and _legs_close(ff.params, self.skeleton, self.config):
                 ff = self._relabelled_leg_swap(views, ff, start, frame)
             self._steps += 1
@@ -201,6 +201,15 @@ class Tracker:
                 if found is not ff:
                     ff, q = found, self._quality(views, found, frame)
             if self.config.reinit and self._lost(q):
+                if self.config.objective.plant:
+                    # the hands were held where a doubtful prediction put them: the multi-start
+                    # starts from the prediction refitted without that hold (not ``tracked``) if
+                    # that explains the views better (a track knocked 1.5 rad off stayed lost)
+                    alt = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame,
+                                    reference=start)
+                    qa = self._quality(views, alt, frame)
+                    if qa.mean > q.mean + self.config.reinit_margin:
+                        ff, q = alt, qa
                 ff, q, label = self._multi_start(views, ff, q, frame)
                 self.restarts.append((frame, label))
                 if label != "prediction":
@@ -409,7 +418,8 @@ class Tracker:
             if only:
                 f = self._refit_stages(rel, current[0], start, only[0], frame, reference)
             else:
-                f = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame, reference=reference)
+                f = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame,
+                              reference=reference)
             qf = self._quality(rel, f, frame)
             self.tried.append((frame, label, qf.mean, f.cost))
             if not self._turn_allowed(f, current[0]):

@@ -125,9 +125,9 @@ def minimize(
 
     def done() -> bool:
         d = sim[1:] - sim[0]  # (np.linalg.norm's own sum, without its wrappers)
-        diam = np.max(np.sqrt(np.add.reduce(d * d, axis=1))) if n else 0.0
+        diam = np.maximum.reduce(np.sqrt(np.add.reduce(d * d, axis=1)), axis=None) if n else 0.0
         if diam > xtol and not (emb is not None and n and float(np.sqrt(
-                np.max(np.sum((emb[1:] - emb[0]) ** 2, axis=-1)))) <= etol):
+                np.maximum.reduce(np.add.reduce((emb[1:] - emb[0]) ** 2, axis=-1), axis=None))) <= etol):
             return False
         if ftol is not None and np.max(np.abs(fs[1:] - fs[0])) > ftol:
             return False

@@ -229,7 +229,7 @@ class DistanceMaps:
         (V, S) (negative inside one)."""
         d = _seg_dist_vs(self.outline_x, self.outline_y, a, b)
         d -= r[:, :, None]
-        return d.min(axis=1)
+        return np.minimum.reduce(d, axis=1)
 
     def project(self, X: np.ndarray):
         """(M, 3) -> uv (V, M, 2) (NaN behind a camera), z (V, M)."""
@@ -240,7 +240,7 @@ class DistanceMaps:
             return uv, z
         H = X[None] @ self.A + self.b[:, None, :]
         w = H[..., 2:3]
-        if w.min() > 1e-9:  # (NaN: the comparison fails, the general path below)
+        if np.minimum.reduce(w, axis=None) > 1e-9:  # (NaN: the comparison fails, the general path below)
             return H[..., :2] / w, z
         with np.errstate(divide="ignore", invalid="ignore"):
             uv = H[..., :2] / w
@@ -701,7 +701,10 @@ class StageObjective:
         self._an_idx = np.array([JOINT_INDEX[j] for j in self.anchor_joints], int)
         self._an_c = M.anchors[:, aj] if aj else None  # (V, A, K, 2)
         self._an_w = np.array([self.anchor_w[j] for j in self.anchor_joints], float)
-        # outline: the fixed bones' signed distances, once
+        # outline: the moving bones' ends and focal-scaled radii indexed once; the fixed bones'
+        # signed distances, once
+        self._ol_a, self._ol_b = self._seg_a[self._ol_move], self._seg_b[self._ol_move]
+        self._ol_fr = M.focal[:, None] * self._radii[self._ol_move][None]  # (V, S)
         self._ol_fixed_v = None
         if cfg.outline > 0:
             fx = np.array([k for k in range(len(BONES)) if k not in set(self._ol_move.tolist())], int)
@@ -729,8 +732,8 @@ class StageObjective:
         mv = self._ol_move
         no = len(mv) if cfg.outline > 0 else 0
         if no:
-            A = J[self._seg_a[mv]]
-            B = J[self._seg_b[mv]]
+            A = J[self._ol_a]
+            B = J[self._ol_b]
             parts += [A, B, 0.5 * (A + B)]
         total = 0.0
         if parts:
@@ -768,27 +771,28 @@ class StageObjective:
             u = uv[:, off:off + na]  # (V, A, 2)
             d = self._an_c - u[:, :, None, :]
             e = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
-            e = np.where(np.isnan(e), np.inf, e).min(axis=2)  # (V, A)
+            e = np.fmin.reduce(e, axis=2)  # (V, A): the nearest candidate, NaN where none is (padding, behind)
             ok = np.isfinite(e)
             total += cfg.anchors * n * float(_sum(np.minimum(np.where(ok, e, 0.0), cfg.anchor_cap) * self._an_w))
             off += na
         if no:
             a = uv[:, off:off + no]
             b = uv[:, off + no:off + 2 * no]
-            r = M.focal[:, None] * self._radii[mv][None] / np.maximum(z[:, off + 2 * no:off + 3 * no], 0.1)
+            r = self._ol_fr / np.maximum(z[:, off + 2 * no:off + 3 * no], 0.1)
             dmin = M.outline_gap(a, b, r)  # (V, Q)
             if self._ol_fixed_v is not None:
                 dmin = np.minimum(dmin, self._ol_fixed_v)
             dmin = np.where(np.isnan(dmin), cfg.outline_cap, dmin)
             total += cfg.outline * n * len(BONES) * float(_sum(np.minimum(np.abs(dmin), cfg.outline_cap) * M.outline_w))
+        x = np.asarray(x, float)
         if cfg.limits > 0 and len(self._lim_k):
-            xv = np.asarray(x, float)[self._lim_k]
+            xv = x[self._lim_k]
             viol = float(_sum(np.maximum(self._lim_lo - xv, 0)) + _sum(np.maximum(xv - self._lim_hi, 0)))
             total += cfg.limits * n * math.degrees(viol)
         if cfg.temporal > 0 and self.reference is not None:
-            total += cfg.temporal * n * float(_sum(((np.asarray(x, float) - self.reference) / self.ref_scale) ** 2))
+            total += cfg.temporal * n * float(_sum(((x - self.reference) / self.ref_scale) ** 2))
         if cfg.rest_weight > 0 and len(self._rest_k):
-            total += cfg.rest_weight * n * float(_sum((np.asarray(x, float)[self._rest_k] / self._rest_s) ** 2))
+            total += cfg.rest_weight * n * float(_sum((x[self._rest_k] / self._rest_s) ** 2))
         return total
 
     def _side_cost(self, d1: np.ndarray, d2: np.ndarray) -> float:

@@ -204,3 +204,24 @@ def test_an_exchanged_start_refits_only_the_exchanged_limbs(world):
     kept = [s for s in alt.stages if s.name not in legs]
     assert kept == [s for s in ff.stages if s.name not in legs]
     assert alt.cost == pytest.approx(sum(s.search.cost for s in alt.stages))
+
+
+def test_a_recheck_refits_from_the_other_starts_a_track_wrong_from_its_start(world):
+    """FitConfig.recheck_s: a track wrong from its first frame is as wrong in the recent past the
+    self-check compares with, so the early steps named there are refitted from the multi-start's
+    starts whatever the self-check says. Here the track starts with the legs exchanged: without
+    the recheck nothing notices and it stays so; with it the exchange is undone at that step."""
+    rig, sk, p, feats = world
+    true_joints = forward_kinematics(p, sk)
+    out = {}
+    for recheck in ((), (0.12,)):
+        cfg = replace(FitConfig.named("robust"), recheck_s=recheck)
+        tr = Tracker(rig, config=cfg, skeleton=sk, fps=25.0)
+        tr.history = [swap_leg_params(p), swap_leg_params(p)]  # tracking from a wrong start
+        for k in range(4):
+            ff = tr.step(feats, frame=k)
+        out[recheck] = (list(tr.restarts), np.linalg.norm(ff.joints - true_joints, axis=1).mean())
+    assert out[()][0] == [] and out[()][1] > 0.08, out
+    # 0.12 s at 25 fps is the third tracked step (here frame 2: frame 0 is tracked too)
+    assert out[(0.12,)][0] == [(2, "legs_exchanged")], out
+    assert out[(0.12,)][1] < 0.03, out

@@ -36,7 +36,7 @@ def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
     limits = fit(objective(silhouette, "limits", "rest_prior", "rest_weight"), "init_rest_prior")
     temporal = fit(objective(limits, "temporal"), "velocity", "velocity_legs")
     swaps = fit(temporal, "swap_legs", "swap_legs_within", "swap_legs_margin", "facing_from_motion", "init_feet")
-    reinit = fit(swaps, "reinit", "reinit_window", "init_limb_starts", "arm_search_every_s", "limb_search_on_loss",
+    reinit = fit(swaps, "reinit", "reinit_window", "recheck_s", "init_limb_starts", "arm_search_every_s", "limb_search_on_loss",
                  "research_stages", "limb_search_ratio", "limb_search_gap_s", "init_poses")
     planted = objective(reinit, "plant")
     return [
@@ -47,6 +47,7 @@ def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
         ("+limits", "joint limits and the rest prior (clavicles; the thighs' Rz while tracking)", limits),
         ("+temporal", "temporal prior and a damped constant-velocity prediction", temporal),
         ("+swaps", "leg swap tests, front/back from the walking and the feet", swaps),
-        ("+reinit", "self-check re-initialisation (multi-start) and the limbs searched again", reinit),
+        ("+reinit", "self-check re-initialisation (multi-start, also at early rechecks) and the limbs searched again",
+         reinit),
         ("+planted (default)", "the arms planted in the torso stage (hands held, arms by IK)", planted),
     ]

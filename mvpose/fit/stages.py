@@ -72,6 +72,11 @@ class FitConfig:
     a start replaces the tracked fit only if its mean IoU is higher by ``reinit_margin`` (the
     limbs exchanged, which silhouettes hardly tell apart, also need a lower fit cost, or an IoU
     higher by ``reinit_swap_margin``).
+    recheck_s: with ``reinit``, the times (seconds after the first frame) at which a frame is
+    refitted from those starts whatever its self-check says (the fresh initialisation only if
+    none of the others explains the views as well as the recent frames). The self-check compares
+    a frame with its own recent past: a track wrong from its first frame is as wrong in that
+    past, and only another start tells.
     init_poses: in the first frame, also fit a few pose hypotheses (mid-stride either way, legs
     apart: :data:`mvpose.fit.track.POSE_HYPOTHESES`) from the initialisation's position and
     facing, and keep the best explained (a start in mid-stride is otherwise 85 mm off on frame 20
@@ -120,6 +125,7 @@ class FitConfig:
     reinit_window: int = 8
     reinit_margin: float = 0.01
     reinit_swap_margin: float = 0.04
+    recheck_s: tuple[float, ...] = ()
     init_poses: bool = False
     joint_tol: float | None = None
     joint_tol_stages: tuple[str, ...] = ("head", "left_arm", "right_arm")
@@ -324,7 +330,9 @@ FitConfig.NAMED.update({
     # 51.4; the real demo's four cameras 54.0 -> 52.7). The self-check's window of 25 frames (not
     # 8): a leg drifting off over a second (the real demo's cam01+cam02+cam04 with the arms
     # planted: IoU 0.75 -> 0.66 in 12 frames, ankles 0.7 m off) is caught (that run 170.7 -> 64.2
-    # mm; 54.7 with the whole preset).
+    # mm; 54.7 with the whole preset). Rechecks at 0.12 and 0.32 s: the suite's radius_2.5, wrong
+    # from its first frame, has its arms exchanged back at the first (51.4 -> 44.5 mm); at 0.2 s
+    # alone it was not caught (the exchange's IoU gain 0.009 against the 0.01 margin).
     "robust": FitConfig(
         objective=ObjectiveConfig(n_samples=30, pointwise=True, pointwise_cap=50.0, inside=1.0, limits=1.0,
                                   anchors=1.0, anchor_weights=ROBUST_ANCHORS, context=True, min_side_ratio=0.3,
@@ -333,6 +341,7 @@ FitConfig.NAMED.update({
         xtol=5e-3, max_evals=200, velocity=0.3, velocity_legs=0.8, swap_legs=True, swap_legs_within=0.2,
         swap_legs_margin=0.03, init_rest_prior=CLAVICLE_PRIOR,
         init_face=True, init_limb_starts=True, facing_from_motion=True,
-        init_feet=True, arm_search_every_s=1.0, limb_search_on_loss=True, reinit=True, reinit_window=25, init_poses=True,
+        init_feet=True, arm_search_every_s=1.0, limb_search_on_loss=True, reinit=True, reinit_window=25,
+        recheck_s=(0.12, 0.32), init_poses=True,
         joint_tol=0.005),
 })

@@ -134,6 +134,9 @@ class Tracker:
         self._first_frame = 0
         self._facing_decided = False
         self._steps = 0
+        #: the tracked steps (1 = the frame after the first) refitted from the multi-start's starts whatever the
+        #: self-check says (FitConfig.recheck_s)
+        self._recheck_steps = {max(1, int(round(t * self.fps))) for t in self.config.recheck_s}
         self.recent: deque[FitQuality] = deque(maxlen=max(3, int(config.reinit_window)))  # the self-checks
         self.restarts: list[tuple[int, str]] = []  # (frame, start kept) of every multi-start
         self.tried: list[tuple[int, str, float, float]] = []  # (frame, start, mean IoU, cost) of every start tried
@@ -164,7 +167,8 @@ class Tracker:
     def step(self, views: Sequence[ViewFeatures], frame: int = 0) -> FrameFit:
         """Fit one frame (initialising first if this is the first frame). The result carries
         its self-check (``FrameFit.quality``); with ``FitConfig.reinit`` a frame whose
-        self-check drops is refitted from several starts (:meth:`_multi_start`)."""
+        self-check drops, and the early steps of ``FitConfig.recheck_s``, are refitted from
+        several starts (:meth:`_multi_start`)."""
         views = list(views)
         if self.history and self.refine_height:
             self._update_height(views)
@@ -200,8 +204,9 @@ class Tracker:
                                         reference=start, refit=False)
                 if found is not ff:
                     ff, q = found, self._quality(views, found, frame)
-            if self.config.reinit and self._lost(q):
-                if self.config.objective.plant:
+            lost = self.config.reinit and self._lost(q)
+            if lost or (self.config.reinit and self._steps in self._recheck_steps):
+                if lost and self.config.objective.plant:
                     # the hands were held where a doubtful prediction put them: the multi-start
                     # starts from the prediction refitted without that hold (not ``tracked``) if
                     # that explains the views better (a track knocked 1.5 rad off stayed lost)
@@ -213,7 +218,8 @@ class Tracker:
                 ff, q, label = self._multi_start(views, ff, q, frame)
                 self.restarts.append((frame, label))
                 if label != "prediction":
-                    ff = replace(ff, warnings=ff.warnings + (f"self-check dropped: refitted, kept the start {label!r}",))
+                    why = "self-check dropped" if lost else f"recheck at step {self._steps}"
+                    ff = replace(ff, warnings=ff.warnings + (f"{why}: refitted, kept the start {label!r}",))
                     self.history = []  # no velocity carried over from the lost track
         if self.config.facing_from_motion:
             flipped = self._check_facing(views, ff, frame)

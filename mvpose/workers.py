@@ -225,6 +225,16 @@ def _yield_to_the_fit() -> None:
 CHILD_NICENESS = 5
 
 
+def _let_go(q, parent: int) -> None:
+    """A stopped child's queue at exit: abandoned only when the main process is gone. While it
+    lives it drains the queue (:meth:`ProcessSource.close`), so the items already queued are
+    written out in full: a child that exited mid-item left half a message in the pipe, and the
+    main process's read of it waited for the rest for ever (Ctrl-C hung a run, once in a full
+    test run under load). A main process that stops draining terminates the child."""
+    if _orphaned(parent):
+        q.cancel_join_thread()
+
+
 def _child(options, q, stop, image_mode: str, threads: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides when to stop
     _yield_to_the_fit()
@@ -233,7 +243,7 @@ def _child(options, q, stop, image_mode: str, threads: int) -> None:
     def put(item) -> bool:
         if put_until_stopped(q, item, stop, gone=lambda: _orphaned(parent)):
             return True
-        q.cancel_join_thread()
+        _let_go(q, parent)
         return False
 
     def prepare(fr):
@@ -263,7 +273,7 @@ def _child(options, q, stop, image_mode: str, threads: int) -> None:
         put(_End(_portable(e)))
     finally:
         if stop.is_set():
-            q.cancel_join_thread()  # nobody reads any more: do not block on the queue at exit
+            _let_go(q, parent)
         if pool is not None:
             pool.shutdown(wait=False)
         if source is not None:
@@ -331,19 +341,31 @@ class ProcessSource:
 
     def close(self) -> None:
         self._stop.set()
-        # drain, so that a child blocked on a full queue sees the stop
-        deadline = time.monotonic() + 10.0
-        while self._proc.is_alive() and time.monotonic() < deadline:
-            try:
-                self._q.get(timeout=0.05)
-            except queue.Empty:
-                pass
-            except (EOFError, OSError):
-                break
+        # drain, so that a child blocked on a full queue sees the stop and its last items are
+        # written out; on a thread of its own, which waits for the child only: a read can wait
+        # for ever on half an item (this thread's own read cut short by Ctrl-C, or a child
+        # terminated mid-write -- the pipe's writing end is open here too, so no end of file)
+        done = threading.Event()
+
+        def drain():
+            while not done.is_set():
+                try:
+                    self._q.get(timeout=0.05)
+                except queue.Empty:
+                    pass
+                except Exception:  # noqa: BLE001 - a closed or garbled pipe: nothing more to drain
+                    return
+
+        reader = threading.Thread(target=drain, name="mvpose-drain", daemon=True)
+        reader.start()
+        self._proc.join(timeout=10.0)
         if self._proc.is_alive():
             self._proc.terminate()
-        self._proc.join(timeout=5)
-        self._q.close()
+            self._proc.join(timeout=5)
+        done.set()
+        reader.join(timeout=1.0)
+        if not reader.is_alive():  # (a reader stuck on half an item keeps the pipe: it is a daemon)
+            self._q.close()
         self._q.cancel_join_thread()
 
 

@@ -61,6 +61,29 @@ def test_close_stops_the_child_mid_sequence():
     assert not src._proc.is_alive()
 
 
+def test_close_returns_when_half_an_item_is_left_in_the_pipe():
+    """A read of half an item (a child terminated mid-write, or the main process's own read cut
+    short by Ctrl-C) waits for the rest for ever: the pipe's writing end is open in the main
+    process too. close() must still return, and stop the child (Ctrl-C once hung a run here)."""
+    import os
+    import struct
+    import threading
+    import time
+
+    src = ProcessSource(RunOptions(synth=SynthOptions(frames=(0, 40, 1), cameras=8, size=(160, 90),
+                                                      select=("cam3", "cam5"), seed=3)), image_mode="none", depth=2)
+    next(iter(src.frames()))
+    time.sleep(1.0)  # the queue full again: the child waits to put more
+    os.write(src._q._writer.fileno(), struct.pack("!i", 1 << 24) + b"half")  # a header, 4 bytes of 16 MiB
+    closing = threading.Thread(target=src.close, daemon=True)
+    t0 = time.monotonic()
+    closing.start()
+    closing.join(timeout=40.0)
+    assert not closing.is_alive(), "close() hung on half an item"
+    assert time.monotonic() - t0 < 20.0
+    assert not src._proc.is_alive()
+
+
 def test_unwritable_recording_fails_cleanly_and_exits(tmp_path):
     """The recorder process reports the error; the run ends with it, promptly (no process or
     queue thread left waiting at exit)."""

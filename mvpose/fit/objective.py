@@ -634,9 +634,10 @@ class StageObjective:
         if self.stage == "torso":
             mv = list(range(len(BONES))) if config.context else mv
         self._ol_move = np.array(mv, int)
+        self._ol_still = np.array([k for k in range(len(BONES)) if k not in set(mv)], int)
         self._ol_fixed = []
         if config.outline > 0 and prepared.maps is None:
-            fx = np.array([k for k in range(len(BONES)) if k not in set(mv)], int)
+            fx = self._ol_still
             for v, pr in zip(prepared.views, self._proj):
                 if v.outline is None or not len(fx):
                     self._ol_fixed.append(None)
@@ -703,11 +704,11 @@ class StageObjective:
         self._an_w = np.array([self.anchor_w[j] for j in self.anchor_joints], float)
         # outline: the moving bones' ends and focal-scaled radii indexed once; the fixed bones'
         # signed distances, once
-        self._ol_a, self._ol_b = self._seg_a[self._ol_move], self._seg_b[self._ol_move]
-        self._ol_fr = M.focal[:, None] * self._radii[self._ol_move][None]  # (V, S)
         self._ol_fixed_v = None
         if cfg.outline > 0:
-            fx = np.array([k for k in range(len(BONES)) if k not in set(self._ol_move.tolist())], int)
+            self._ol_a, self._ol_b = self._seg_a[self._ol_move], self._seg_b[self._ol_move]
+            self._ol_fr = M.focal[:, None] * self._radii[self._ol_move][None]  # (V, S)
+            fx = self._ol_still
             if len(fx):
                 A, B = self.base_joints[self._seg_a[fx]], self.base_joints[self._seg_b[fx]]
                 uv, z = M.project(np.concatenate([A, B, 0.5 * (A + B)]))
@@ -729,8 +730,7 @@ class StageObjective:
         na = len(self._an_idx) if (cfg.anchors > 0 and self._an_c is not None) else 0
         if na:
             parts.append(J[self._an_idx])
-        mv = self._ol_move
-        no = len(mv) if cfg.outline > 0 else 0
+        no = len(self._ol_move) if cfg.outline > 0 else 0
         if no:
             A = J[self._ol_a]
             B = J[self._ol_b]

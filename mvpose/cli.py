@@ -9,7 +9,7 @@ from typing import Optional
 import typer
 
 from .errors import MvposeError
-from .options import OptionError, parse_cameras, parse_frames, parse_size
+from .options import OptionError, parse_cameras, parse_detail, parse_frames, parse_size
 
 app = typer.Typer(
     help="Markerless multi-camera 3D human pose estimation; every intermediate recorded in Rerun.",
@@ -104,7 +104,9 @@ def run(
     c3d: Optional[Path] = typer.Option(None, "--c3d", help="Write the estimated joints as C3D points named as the joints (mm, Z up)."),
     bvh: Optional[Path] = typer.Option(None, "--bvh", help="Write the fitted skeleton as an animated BVH (Blender, MotionBuilder; Y up, metres)."),
     fps: Optional[float] = typer.Option(None, "--fps", min=0.1, max=10000.0, help="The capture's frame rate (default: the data's capture.json or videos, else 25)."),
-    raw_images: bool = typer.Option(False, "--raw-images", help="Log images uncompressed (default: JPEG quality 85)."),
+    raw_images: bool = typer.Option(False, "--raw-images", help="Log images uncompressed (default: JPEG quality 85; MP4 videos are logged as they are)."),
+    detail: str = typer.Option("default", "--detail", callback=_parsed(parse_detail),
+                               help="What the recording holds: 'full' (every Nelder-Mead iteration of every frame), 'default' (the searches of every 10th frame and of flagged ones), 'light' (images, silhouette outlines, skeletons, errors and the self-check)."),
     no_fit: bool = typer.Option(False, "--no-fit", help="Stop after feature extraction."),
     objective: str = typer.Option("robust", "--objective", help="Fitting preset: 'robust' (eq. 4 per bone plus keypoint anchors, silhouette terms, tracking prior; the default) or 'paper' (eqs. 3-4 exactly). See README."),
     threads: int = typer.Option(2, "--threads", min=1, max=64, help="Threads for per-view feature extraction."),
@@ -141,7 +143,8 @@ def run(
     opts = RunOptions(data=data, calibration=calibration, cameras=cameras, frames=frames,
                       background_frames=background_frames, save=save, connect=url if connect else None, spawn=spawn, summary=summary,
                       csv=csv, trc=trc, c3d=c3d, bvh=bvh, fps=fps, raw_images=raw_images, fit=not no_fit, objective=objective, threads=threads,
-                      feature_process=feature_process, seed=seed, height=height, masks=masks, reference=reference)
+                      feature_process=feature_process, seed=seed, height=height, masks=masks, reference=reference,
+                      detail=detail)
     if quiet:
         result = run_pipeline(opts)
     else:

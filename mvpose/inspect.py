@@ -27,8 +27,9 @@ def inspect(path: str | os.PathLike) -> dict:
     ``path``, ``size_bytes``, ``application_id``, ``recording_id``, ``blueprint`` (embedded
     default blueprint present), ``frames`` (count), ``frame_range`` ([first, last] or None),
     ``iterations`` (number of iteration ticks), ``cameras`` ({name: {"resolution": [w, h]}}),
-    ``entities`` ({path: {"archetypes": [...], "static": bool, "rows": n, "pattern": table
-    pattern or None}}), ``table`` (the entity table rows present: pattern -> count of entities),
+    ``entities`` ({path: {"archetypes": [...], "static": bool, "rows": n, "bytes": size of its
+    Arrow data (what a viewer holds in memory), "stored_bytes": about its share of the file (its
+    chunks LZ4-compressed), "pattern": table pattern or None}}), ``table`` (the entity table rows present: pattern -> count of entities),
     ``unknown_entities`` (paths not in the table), ``summary`` (the stored summary dict or None).
     """
     from .record import RecordingReadError, entity_rows, match_entity, read_recording
@@ -54,10 +55,13 @@ def inspect(path: str | os.PathLike) -> dict:
     for ch in chunks:
         if not ch.columns:
             continue
-        e = entities.setdefault(ch.entity.lstrip("/") or "/", {"archetypes": set(), "static": True, "rows": 0})
+        e = entities.setdefault(ch.entity.lstrip("/") or "/", {"archetypes": set(), "static": True, "rows": 0, "bytes": 0,
+                                                                 "stored_bytes": 0})
         e["archetypes"].update(_archetype(c) for c in ch.columns)
         e["static"] = e["static"] and ch.static
         e["rows"] += ch.num_rows
+        e["bytes"] += ch.nbytes
+        e["stored_bytes"] += ch.stored_bytes
         if "frame" in ch.times:
             frames.update(int(x) for x in ch.times["frame"])
         if "iteration" in ch.times:
@@ -122,6 +126,10 @@ def _fmt_summary(summary: dict) -> list[str]:
             lines.append("  per joint (mm): " + ", ".join(f"{k} {v}" for k, v in pj.items()))
     if summary.get("frame_rate"):
         lines.append(f"  frame rate: {summary['frame_rate']:g} fps (from {summary.get('frame_rate_source', '?')})")
+    rec = summary.get("recording")
+    if isinstance(rec, dict):
+        lines.append(f"  level of detail: {rec.get('detail', '?')}; cameras logged as video: "
+                     + (", ".join(rec.get("video_cameras") or []) or "none"))
     for k in ("frames", "cameras", "source", "interrupted"):
         if k in summary:
             lines.append(f"  {k}: {summary[k] if not isinstance(summary[k], list) else ', '.join(map(str, summary[k]))}")
@@ -131,6 +139,13 @@ def _fmt_summary(summary: dict) -> list[str]:
     if isinstance(q, dict) and q:
         lines.append("  feature quality: " + json.dumps(q, sort_keys=True)[:400])
     return lines
+
+
+def _fmt_bytes(n: int) -> str:
+    """``123 B``, ``45.6 KB``, ``7.8 MB`` (powers of 1000, as the file size above)."""
+    if n < 1000:
+        return f"{n} B"
+    return f"{n / 1e3:.1f} KB" if n < 1e6 else f"{n / 1e6:.1f} MB"
 
 
 def format_inspect(info: dict) -> str:
@@ -145,7 +160,9 @@ def format_inspect(info: dict) -> str:
         f"embedded default blueprint: {'yes' if info['blueprint'] else 'no'}",
         "cameras: " + (", ".join(f"{n} ({'x'.join(map(str, c['resolution'])) if c['resolution'] else '?'})" for n, c in info["cameras"].items()) or "none"),
         "",
-        "entities (layout of mvpose.record.entity_table):",
+        "entities (layout of mvpose.record.entity_table): count, archetypes, rows, bytes in the file (about: "
+        f"LZ4-compressed chunks, {_fmt_bytes(sum(e['stored_bytes'] for e in info['entities'].values()))} in all) "
+        f"and in the viewer's memory (Arrow data, {_fmt_bytes(sum(e['bytes'] for e in info['entities'].values()))} in all):",
     ]
     by_pat: dict[str, list[str]] = {}
     for path, e in info["entities"].items():
@@ -159,8 +176,10 @@ def format_inspect(info: dict) -> str:
         else:
             mark = f"{len(paths):>4} "
         rows = sum(info["entities"][p]["rows"] for p in paths)
+        stored = _fmt_bytes(sum(info["entities"][p]["stored_bytes"] for p in paths)) if paths else "-"
+        memory = _fmt_bytes(sum(info["entities"][p]["bytes"] for p in paths)) if paths else "-"
         logged = sorted({a for p in paths for a in info["entities"][p]["archetypes"]})
-        out.append(f"  {mark}{pat:<{w}}  {', '.join(logged) if logged else arch:<40} {rows:>7} rows  {what}")
+        out.append(f"  {mark}{pat:<{w}}  {', '.join(logged) if logged else arch:<40} {rows:>7} rows {stored:>9} {memory:>9}  {what}")
     if info["unknown_entities"]:
         out.append("  not in the table: " + ", ".join(info["unknown_entities"]))
     out.append("")

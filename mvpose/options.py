@@ -13,6 +13,11 @@ from typing import Optional, Sequence
 from .errors import MvposeError
 
 
+#: How much of the pipeline's intermediates a recording holds (``mvpose run --detail``); what
+#: each level logs is :data:`mvpose.record.DETAIL_LEVELS`'s business.
+DETAIL_NAMES = ("full", "default", "light")
+
+
 class OptionError(MvposeError, ValueError):
     """A bad option value; ``option`` is its name as the user typed it (``--frames``)."""
 
@@ -50,6 +55,7 @@ class RunOptions:
     seed: int = 0
     recording_id: str = "mvpose"
     log_search: bool = True
+    detail: str = "default"  # the recording's level of detail, one of DETAIL_NAMES
     synth: object = None  # SynthOptions for the embedded source (tests, benchmarks); None = the default
     parallel: bool = True  # False: the unoptimised sequential path (same results, slower)
     feature_process: bool = True  # with parallel: read and extract features in a child process
@@ -96,6 +102,16 @@ def parse_frames(text: Optional[str], option: str = "--frames") -> Optional[tupl
     if a < 0 or step < 1 or (b != -1 and b <= a):
         raise OptionError(option, f"{text!r}: need 0 <= A < B and STEP >= 1")
     return (a, b, step)
+
+
+def parse_detail(text: Optional[str], option: str = "--detail") -> Optional[str]:
+    """One of :data:`DETAIL_NAMES` (case-insensitive)."""
+    if text is None:
+        return None
+    name = str(text).strip().lower()
+    if name not in DETAIL_NAMES:
+        raise OptionError(option, f"{text!r}: choose one of {', '.join(DETAIL_NAMES)}")
+    return name
 
 
 def parse_cameras(text: Optional[str], option: str = "--cameras") -> Optional[list[str]]:

@@ -173,6 +173,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     summary = build_summary(source.rig, source.description(), timings, time.perf_counter() - t_start, quality,
                             evaluation, log, interrupted, (source.fps, source.fps_source))
     summary["fit_quality"] = fit_quality.figures()  # the self-check (mvpose.fit.quality)
+    summary["recording"] = {"detail": options.detail, "video_cameras": sorted(source.videos)}
     recording.finish(summary, evaluation.table2_text(), interrupted)
     summary["warnings"] += exports.write()
     if options.summary:

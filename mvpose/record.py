@@ -80,9 +80,11 @@ import math
 import os
 import re
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+import cv2
 import numpy as np
 import pyarrow as pa
 import rerun as rr
@@ -128,39 +130,76 @@ SIDE1_COLOR = (255, 40, 40)
 SIDE2_COLOR = (40, 230, 40)
 SIMPLEX_COLOR = (255, 255, 255, 70)
 BEST_COLOR = (255, 0, 255)
-
-#: Limb id -> RGB: contour points carry explicit colours too, so that unlabelled ones (class 0,
-#: transparent in the annotation context) stay visible.
-_LIMB_LUT = np.array([LIMB_COLORS[LIMBS[i]] for i in range(max(LIMBS) + 1)] + [(255, 255, 255)], np.uint8)
+#: the skin ellipses: faint, thin and under the skeleton, so that the bare torso's large
+#: ellipse does not hide the fit
+ELLIPSE_COLOR = (255, 170, 0, 140)
+ELLIPSE_END_COLOR = (255, 90, 0, 200)
 
 #: no time-based chunk flushing (a day): see :class:`Recorder`
 DETERMINISTIC_FLUSH_TICK_S = 86400.0
 ELLIPSE_POINTS = 48
+#: How far (px) a mask's logged outline may stray from the mask's boundary (Douglas-Peucker):
+#: a 1080x1920 silhouette's 1700 boundary vertices become about 300.
+OUTLINE_TOLERANCE_PX = 1.0
+
+
+@dataclass(frozen=True)
+class Detail:
+    """What a recording holds, per level of ``mvpose run --detail`` (:data:`DETAIL_LEVELS`).
+
+    Every level logs the images (the video itself, for video input), the silhouettes' outlines,
+    the skeletons (projected per view, the 3D estimate, the ground truth), the errors, the
+    fit's self-check and the log. ``search_every``: the searches (the simplex and best bone of
+    every Nelder-Mead iteration per view, the cost per iteration, the final samples with their
+    lines to the boundary) of every n-th frame of the run, the first included, and of every
+    frame whose fit carries a warning (the self-check flagged it, the tracker refitted it);
+    1: every frame; 0: none. ``features``: the skin outlines, skin ellipses, contour labels and
+    keypoints. ``optimizer``: each stage's statistics and final cost per frame.
+    """
+
+    name: str
+    search_every: int
+    features: bool
+    optimizer: bool
+
+    def searches(self, index: int, flagged: bool) -> bool:
+        """Whether the ``index``-th frame of the run (0-based) gets its searches logged."""
+        return self.search_every > 0 and (index % self.search_every == 0 or flagged)
+
+
+#: The levels of detail, by name (:data:`mvpose.options.DETAIL_NAMES`). ``default`` holds
+#: about a tenth of ``full``'s searches; ``light`` what a user of the joints looks at.
+DETAIL_LEVELS: dict[str, Detail] = {
+    "full": Detail("full", search_every=1, features=True, optimizer=True),
+    "default": Detail("default", search_every=10, features=True, optimizer=True),
+    "light": Detail("light", search_every=0, features=False, optimizer=False),
+}
 
 _ENTITY_TABLE: tuple[tuple[str, str, str], ...] = (
     ("world", "ViewCoordinates, AnnotationContext", "static: world frame (right-handed, Z up, metres); class ids of limbs, parts, joints"),
     ("world/floor", "LineStrips3D", "static: a 1 m grid on the floor z = 0 around the capture volume"),
     ("world/cameras/<cam>", "Transform3D, Pinhole", "static: world-to-camera pose (OpenCV R, t), intrinsics K, image size"),
     ("world/cameras/<cam>/background", "EncodedImage", "static: the empty-scene background plate (when given)"),
-    ("world/cameras/<cam>/image", "EncodedImage or Image", "the input image (JPEG quality 85; raw RGB with raw_images=True)"),
-    ("world/cameras/<cam>/silhouette", "SegmentationImage", "the silhouette mask, uint8, lossless (class 40 = person, 0 = none)"),
-    ("world/cameras/<cam>/skin", "SegmentationImage", "the skin mask, uint8, lossless (class 41 = skin, 0 = none)"),
-    ("world/cameras/<cam>/keypoints", "Points2D", "silhouette keypoints and skin joints, labelled by name"),
+    ("world/cameras/<cam>/image", "AssetVideo, VideoFrameReference or EncodedImage or Image",
+     "video input: the camera's own video file (static) and per frame the reference to its frame; else the image (JPEG quality 85; raw RGB with raw_images=True)"),
+    ("world/cameras/<cam>/silhouette", "LineStrips2D", "the silhouette mask's outline: closed polygons within 1 px of its boundary, outer ones before the holes they hold"),
+    ("world/cameras/<cam>/skin", "LineStrips2D", "the skin mask's outline, as the silhouette's (detail full / default)"),
+    ("world/cameras/<cam>/keypoints", "Points2D", "silhouette keypoints and skin joints, labelled by name (detail full / default)"),
     ("world/cameras/<cam>/skin_ellipses", "LineStrips2D, Points2D, mvpose.EllipseParams",
-     "skin ellipse outlines, major-axis end points, and their parameters"),
-    ("world/cameras/<cam>/contour", "Points2D", "labelled contour pixels, class id = limb id (mvpose.parts.LIMBS)"),
+     "skin ellipse outlines, major-axis end points, and their parameters (detail full / default)"),
+    ("world/cameras/<cam>/contour", "Points2D", "labelled contour pixels, class id = limb id (mvpose.parts.LIMBS) (detail full / default)"),
     ("world/cameras/<cam>/skeleton", "LineStrips2D", "the estimated skeleton projected into the view, one strip per bone"),
-    ("world/cameras/<cam>/search/simplex", "LineStrips2D", "per iteration: the current stage's bones for every simplex vertex"),
-    ("world/cameras/<cam>/search/best_bone", "LineStrips2D", "per iteration: the current stage's bones for the best vertex"),
+    ("world/cameras/<cam>/search/simplex", "LineStrips2D", "per iteration: the current stage's bones for every simplex vertex (frames with searches)"),
+    ("world/cameras/<cam>/search/best_bone", "LineStrips2D", "per iteration: the current stage's bones for the best vertex (frames with searches)"),
     ("world/cameras/<cam>/search/samples", "Points2D, LineStrips2D",
-     "final-iteration bone samples and lines to the nearest side-1 (red) / side-2 (green) points"),
+     "final-iteration bone samples and lines to the nearest side-1 (red) / side-2 (green) points (frames with searches)"),
     ("world/skeleton/estimate", "Points3D", "the fitted 15 joints, keypoint ids, connected by the bones"),
     ("world/skeleton/ground_truth", "Points3D", "the ground-truth joints (when known)"),
     ("errors/<joint>", "Scalars, SeriesLines", "per-joint 3D error, mm"),
     ("errors/mean", "Scalars, SeriesLines", "mean 3D joint error of the frame, mm"),
-    ("optimizer/<stage>", "mvpose.StageStats", "per frame: iterations, evaluations, converged, final cost"),
-    ("optimizer/<stage>/cost", "Scalars, SeriesLines", "the best cost after every iteration (iteration timeline only)"),
-    ("optimizer/<stage>/final_cost", "Scalars, SeriesLines", "the final cost of the stage per frame"),
+    ("optimizer/<stage>", "mvpose.StageStats", "per frame: iterations, evaluations, converged, final cost (detail full / default)"),
+    ("optimizer/<stage>/cost", "Scalars, SeriesLines", "the best cost after every iteration (iteration timeline only; frames with searches)"),
+    ("optimizer/<stage>/final_cost", "Scalars, SeriesLines", "the final cost of the stage per frame (detail full / default)"),
     ("fit_quality/<cam>/iou", "Scalars, SeriesLines", "the fit's self-check: IoU of the projected body model with the view's silhouette"),
     ("fit_quality/mean", "Scalars, SeriesLines", "the frame's mean body-model IoU over the views (no ground truth needed)"),
     ("fit_quality/<stage>/cost_per_sample", "Scalars, SeriesLines", "the stage's final cost per bone sample, px"),
@@ -328,6 +367,56 @@ def ellipse_outline(center, axes, angle_deg, n: int = ELLIPSE_POINTS) -> np.ndar
     return np.stack([center[0] + c * x - s * y, center[1] + s * x + c * y], axis=1)
 
 
+def mask_outline(mask: np.ndarray, tolerance: float = OUTLINE_TOLERANCE_PX) -> list[np.ndarray]:
+    """A binary mask's boundary as closed polygons, each (n + 1, 2) float32 pixel coordinates
+    (the first point repeated at the end), within ``tolerance`` px of the boundary
+    (``cv2.approxPolyDP``).
+
+    Ordered by nesting depth (the outer boundaries of the pieces, then the holes in them, then
+    pieces inside holes...); outer boundaries turn one way (positive shoelace area in image
+    coordinates) and holes the other, so that :func:`outline_mask` fills them back in.
+    """
+    m = np.ascontiguousarray(_as_u8(mask))
+    if not m.any():
+        return []
+    contours, hierarchy = cv2.findContours(m, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE)
+    parent = hierarchy[0][:, 3]
+    depth = np.zeros(len(contours), int)
+    for i in range(len(contours)):
+        j = parent[i]
+        while j >= 0:
+            depth[i] += 1
+            j = parent[j]
+    out = []
+    for i in sorted(range(len(contours)), key=lambda k: (depth[k], k)):
+        poly = cv2.approxPolyDP(contours[i], tolerance, True).reshape(-1, 2).astype(np.float32)
+        area = _signed_area(poly)
+        if (area < 0) if depth[i] % 2 == 0 else (area > 0):
+            poly = poly[::-1]
+        out.append(np.concatenate([poly, poly[:1]]))
+    return out
+
+
+def _signed_area(poly: np.ndarray) -> float:
+    x, y = np.asarray(poly, float).T
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+
+
+def outline_mask(polygons: Iterable[np.ndarray], size: tuple[int, int]) -> np.ndarray:
+    """The mask (h, w) bool that the polygons of :func:`mask_outline` outline (``size`` = (w, h)),
+    to within the outline's tolerance: each polygon filled in turn, an outer one with True, a
+    hole with False."""
+    w, h = size
+    out = np.zeros((h, w), np.uint8)
+    for poly in polygons:
+        p = np.asarray(poly, float).reshape(-1, 2)
+        if len(p) > 1 and np.allclose(p[0], p[-1]):
+            p = p[:-1]
+        if len(p):
+            cv2.fillPoly(out, [np.round(p).astype(np.int32)], 0 if _signed_area(p) < 0 else 1)
+    return out.astype(bool)
+
+
 def _jpeg(img) -> bytes:
     """JPEG bytes of an image (an already encoded :class:`mvpose.io.images.JpegImage` is kept)."""
     if isinstance(img, JpegImage):
@@ -363,52 +452,53 @@ def _finite_rows(a: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------------------------------
 # The blueprint
 # ------------------------------------------------------------------------------------------
-def default_blueprint(rig) -> rrb.Blueprint:
-    """One 2D view per camera on top; below, the 3D world (cameras, both skeletons), the joint
-    errors, the optimiser cost, and the log above the run description. Every view is visible
-    (no tabs) and named differently from its origin. ``rig``: a Rig, or a list of camera names."""
+def default_blueprint(rig, detail: Detail | None = None) -> rrb.Blueprint:
+    """The fit first: on the left one 2D view per camera with the image, the silhouette's outline
+    and the projected skeleton (tab "Fit"); the features (masks' outlines, skin ellipses,
+    contour labels, keypoints) and the searches (simplex, best bone, samples) in views of their
+    own one tab away ("Features", "Search"; only the tabs that ``detail`` logs). On the right
+    the 3D view (cameras, both skeletons), as tall as the cameras. Below, one unit per plot: the
+    joint errors (mm), the self-check's IoU (0-1), the cost per sample (px), the optimiser's
+    costs, and the log beside the run description. Every view is named differently from its
+    origin. ``rig``: a Rig, or a list of camera names."""
+    detail = detail or DETAIL_LEVELS["default"]
     names = [c if isinstance(c, str) else c.name for c in rig]
-    cam_views = [
-        rrb.Spatial2DView(
-            origin=f"world/cameras/{c}",
-            name=f"Camera {c}",
-            contents=["$origin/**", f"- world/cameras/{c}/background"],
-        )
-        for c in names
-    ]
-    cams = rrb.Grid(*cam_views, grid_columns=min(4, max(1, math.ceil(math.sqrt(len(cam_views)) * 1.5)))) \
-        if len(cam_views) > 4 else rrb.Horizontal(*cam_views)
-    hide_3d = ["+ world/**"]
+    sizes = [(1920, 1080) if isinstance(c, str) else tuple(c.size) for c in rig]
+
+    def grid(name: str, title: str, contents: list[str]) -> rrb.Grid:
+        views = [rrb.Spatial2DView(origin=f"world/cameras/{c}", name=title.format(c),
+                                   contents=["$origin/image"] + [f"$origin/{e}" for e in contents]) for c in names]
+        return rrb.Grid(*views, grid_columns=_grid_columns(len(views), sizes[0] if sizes else (1920, 1080)), name=name)
+
+    tabs = [grid("Fit", "Camera {}", ["silhouette", "skeleton"])]
+    if detail.features:
+        tabs.append(grid("Features", "{} features", ["silhouette", "skin", "skin_ellipses", "contour", "keypoints"]))
+    if detail.search_every:
+        tabs.append(grid("Search", "{} search", ["skeleton", "search/**"]))
+    cams = rrb.Tabs(*tabs, active_tab=0, name="Cameras") if len(tabs) > 1 else tabs[0]
+    in_3d = ["+ world/**"]
     for c in names:
-        hide_3d += [f"- world/cameras/{c}/background", f"- world/cameras/{c}/search/**", f"- world/cameras/{c}/contour",
-                    f"- world/cameras/{c}/skin_ellipses", f"- world/cameras/{c}/keypoints",
-                    f"- world/cameras/{c}/skin", f"- world/cameras/{c}/silhouette"]
-    eye = None
-    centres = [c.center for c in rig if not isinstance(c, str)]
-    if centres:
-        C = np.array(centres)
-        target = np.array([C[:, 0].mean(), C[:, 1].mean(), 0.9])
-        r = float(np.median(np.linalg.norm(C[:, :2] - target[:2], axis=1))) or 3.0
-        d = C[0, :2] - target[:2]
-        ang = math.atan2(d[1], d[0]) + math.pi / max(2, len(C))  # between the first two cameras
-        pos = target + np.array([1.5 * r * math.cos(ang), 1.5 * r * math.sin(ang), 0.9 * r])
-        eye = rrb.EyeControls3D(position=pos.tolist(), look_target=target.tolist(), eye_up=[0.0, 0.0, 1.0])
-    bottom = rrb.Horizontal(
-        rrb.Spatial3DView(origin="world", name="3D: cameras and skeletons", contents=hide_3d, eye_controls=eye),
-        rrb.Vertical(
-            rrb.TimeSeriesView(origin="errors", name="Joint errors (mm)", plot_legend=rrb.PlotLegend(visible=False)),
-            rrb.TimeSeriesView(origin="fit_quality", name="Fit self-check (IoU, cost / sample)",
-                               plot_legend=rrb.PlotLegend(visible=False)),
-        ),
-        rrb.TimeSeriesView(origin="optimizer", name="Optimiser cost", plot_legend=rrb.PlotLegend(visible=False)),
-        rrb.Vertical(
-            rrb.TextLogView(origin="log", name="Run log"),
-            rrb.TextDocumentView(origin="description", name="About this run"),
-        ),
-        column_shares=[3, 3, 2, 2],
-    )
+        in_3d += [f"- world/cameras/{c}/background", f"- world/cameras/{c}/search/**", f"- world/cameras/{c}/contour",
+                  f"- world/cameras/{c}/skin_ellipses", f"- world/cameras/{c}/keypoints", f"- world/cameras/{c}/skin"]
+    view_3d = rrb.Spatial3DView(origin="world", name="3D: cameras and skeletons", contents=in_3d,
+                                eye_controls=_eye(rig))
+    plots = [
+        rrb.TimeSeriesView(origin="errors", name="Joint errors (mm)", plot_legend=rrb.PlotLegend(visible=False)),
+        rrb.TimeSeriesView(origin="fit_quality", name="Fit self-check: IoU (0-1)",
+                           contents=[f"$origin/{c}/iou" for c in names] + ["$origin/mean"],
+                           axis_y=rrb.ScalarAxis(range=(0.0, 1.0)), plot_legend=rrb.PlotLegend(visible=False)),
+        rrb.TimeSeriesView(origin="fit_quality", name="Cost per sample (px)",
+                           contents=[f"$origin/{stage}/cost_per_sample" for stage, _ in STAGES],
+                           plot_legend=rrb.PlotLegend(visible=False)),
+    ]
+    if detail.optimizer or detail.search_every:
+        plots.append(rrb.TimeSeriesView(origin="optimizer", name="Optimiser cost", plot_legend=rrb.PlotLegend(visible=False)))
+    text = rrb.Vertical(rrb.TextLogView(origin="log", name="Run log"),
+                        rrb.TextDocumentView(origin="description", name="About this run"))
     return rrb.Blueprint(
-        rrb.Vertical(cams, bottom, row_shares=[3, 2]),
+        rrb.Vertical(rrb.Horizontal(cams, view_3d, column_shares=[3, 2]),
+                     rrb.Horizontal(*plots, text, column_shares=[2] * len(plots) + [3]),
+                     row_shares=[5, 2]),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(state="collapsed", timeline="frame"),
@@ -416,14 +506,38 @@ def default_blueprint(rig) -> rrb.Blueprint:
     )
 
 
+def _grid_columns(n: int, image_size: tuple[int, int], area: tuple[float, float] = (3.0, 2.5)) -> int:
+    """The number of columns that shows ``n`` images of ``image_size`` (w, h) largest in a
+    grid cell area of aspect ``area`` (w, h): portrait footage side by side, landscape stacked."""
+    w, h = (float(v) for v in image_size)
+
+    def scale(cols: int) -> float:
+        rows = math.ceil(n / cols)
+        return min(area[0] / cols / w, area[1] / rows / h)
+
+    return max(range(1, max(1, n) + 1), key=lambda cols: (scale(cols), -cols))
+
+
+def _eye(rig) -> rrb.EyeControls3D | None:
+    """A 3D eye between the first two cameras, above and behind them, looking at the centre."""
+    centres = [c.center for c in rig if not isinstance(c, str)]
+    if not centres:
+        return None
+    C = np.array(centres)
+    target = np.array([C[:, 0].mean(), C[:, 1].mean(), 0.9])
+    r = float(np.median(np.linalg.norm(C[:, :2] - target[:2], axis=1))) or 3.0
+    d = C[0, :2] - target[:2]
+    ang = math.atan2(d[1], d[0]) + math.pi / max(2, len(C))  # between the first two cameras
+    pos = target + np.array([1.2 * r * math.cos(ang), 1.2 * r * math.sin(ang), 0.7 * r])
+    return rrb.EyeControls3D(position=pos.tolist(), look_target=target.tolist(), eye_up=[0.0, 0.0, 1.0])
+
+
 def annotation_context() -> rr.AnnotationContext:
     """Limbs (ids 0..8), fine parts (20 + part id), the masks (40, 41) and the two skeletons
     (50 estimate, 51 ground truth, keypoint id = joint index, connected by the bones)."""
     classes: list[Any] = []
     for i, name in LIMBS.items():
-        # class 0 is also the background of the segmentation images: it must be transparent there
-        color = LIMB_COLORS[name] if i != 0 else (*LIMB_COLORS[name], 0)
-        classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=i, label=name, color=color)))
+        classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=i, label=name, color=LIMB_COLORS[name])))
     for i, name in PARTS.items():
         classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=PART_CLASS_OFFSET + i, label=name, color=part_color(name))))
     classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=SILHOUETTE_CLASS, label="silhouette", color=SILHOUETTE_COLOR)))
@@ -451,15 +565,25 @@ class Recorder:
     two runs compare equal. description_md: Markdown shown in the description view.
     record_timing: also log wall-clock seconds (``timing/<stage>`` scalars, and in the log
     lines); off by default because it makes recordings differ between identical runs.
-    log_search: draw the Nelder-Mead simplex / best bones per iteration in every view (the cost
-    per iteration, the stage statistics and the final samples are logged either way).
+    log_search: draw the Nelder-Mead simplex / best bones and the cost per iteration (on the
+    frames that ``detail`` gives searches; the final samples are logged there either way).
     fps: the capture's frame rate: frames also carry the ``time`` timeline (``frame / fps`` s).
+    videos: camera -> video file (MP4, a codec the viewer decodes): the file is logged once as
+    the camera's ``image`` (an ``AssetVideo``, the user's own bytes) and frame ``f`` as a
+    reference to the video's ``f``-th frame (its presentation timestamp); the images given for
+    these cameras are not logged. detail: the level of detail, a name of :data:`DETAIL_LEVELS`.
     """
 
     def __init__(self, rig, *, save: str | os.PathLike | None = None, connect: str | None = None, spawn: bool = False,
                  raw_images: bool = False, recording_id: str = "mvpose", description_md: str = "",
                  app_id: str = "mvpose", record_timing: bool = False, log_search: bool = True,
-                 fps: float | None = None):
+                 fps: float | None = None, videos: Mapping[str, str | os.PathLike] | None = None,
+                 detail: str = "default"):
+        if detail not in DETAIL_LEVELS:
+            raise ValueError(f"detail {detail!r}: choose one of {', '.join(DETAIL_LEVELS)}")
+        self.detail = DETAIL_LEVELS[detail]
+        self.videos = {c: Path(p) for c, p in (videos or {}).items()}
+        self._video_times: dict[str, np.ndarray] = {}  # camera -> presentation time (ns) of each video frame
         self.rig = rig
         self.fps = float(fps) if fps else None
         self.cameras = [c.name for c in rig]
@@ -480,7 +604,7 @@ class Recorder:
                                         flush_num_rows=64)
         self.rec = rr.RecordingStream(app_id, recording_id=recording_id, send_properties=False, batcher_config=batcher)
         self.rec.set_log_time_enabled(False)
-        self.blueprint = default_blueprint(rig)
+        self.blueprint = default_blueprint(rig, self.detail)
         sinks: list[Any] = []
         if self.target is not None:
             try:
@@ -584,6 +708,8 @@ class Recorder:
             )
             if backgrounds and cam.name in backgrounds and backgrounds[cam.name] is not None:
                 rec.log(f"{path}/background", self._image(backgrounds[cam.name]), static=True)
+            if cam.name in self.videos:
+                self._log_video(cam.name, self.videos[cam.name])
         for name in JOINTS:
             rec.log(f"errors/{name}", rr.SeriesLines(colors=[LIMB_COLORS[JOINT_LIMB[name]]], names=[name], widths=[1.0]), static=True)
         rec.log("errors/mean", rr.SeriesLines(colors=[(255, 255, 255)], names=["mean"], widths=[3.0]), static=True)
@@ -598,6 +724,20 @@ class Recorder:
             rec.log(f"fit_quality/{cam.name}/iou", rr.SeriesLines(names=[f"{cam.name} IoU"]), static=True)
         rec.log("fit_quality/mean", rr.SeriesLines(colors=[(255, 255, 255)], names=["mean IoU"], widths=[3.0]), static=True)
         rec.log("description", rr.TextDocument(self._description(), media_type=rr.MediaType.MARKDOWN), static=True)
+
+    def _log_video(self, cam: str, path: Path) -> None:
+        """The camera's video file as its static ``image`` (the file's own bytes), and the
+        presentation times of its frames for the per-frame references."""
+        try:
+            asset = rr.AssetVideo(path=path)
+            times = np.asarray(asset.read_frame_timestamps_nanos(), np.int64)
+        except Exception as e:  # noqa: BLE001 - rerun's demuxer: a file it cannot read is logged as such
+            self.rec.log("log", rr.TextLog(f"{path}: the viewer cannot read this video ({e}); camera {cam} has no images",
+                                           level=rr.TextLogLevel.WARN), static=True)
+            self._video_times[cam] = np.zeros(0, np.int64)
+            return
+        self.rec.log(f"world/cameras/{cam}/image", asset, static=True)
+        self._video_times[cam] = np.sort(times)
 
     def _description(self, summary_md: str = "") -> str:
         md = self.description_md or f"# mvpose run\n\nCameras: {', '.join(self.cameras)}\n"
@@ -642,22 +782,27 @@ class Recorder:
         self._iteration = it_end + 1
         self._frames += 1
 
+        searches = fit is not None and self.detail.searches(self._frames - 1, flagged=bool(fit.warnings))
+
         self._set_frame_time(frame)
         rec.set_time("iteration", sequence=it0)
-        imgs = [(c, im) for c, im in (images or {}).items() if im is not None]
+        self._log_video_frames(frame)
+        imgs = [(c, im) for c, im in (images or {}).items() if im is not None and c not in self.videos]
         for cam_name, arch in zip([c for c, _ in imgs], self._images([im for _, im in imgs])):
             rec.log(f"world/cameras/{cam_name}/image", arch)
         for cam_name, vf in (features or {}).items():
             if vf is not None:
                 self._log_features(f"world/cameras/{cam_name}", vf)
 
-        if fit is not None and skeleton is not None and self.log_search:
+        if searches and skeleton is not None and self.log_search:
             self._log_search(fit, skeleton, it0)
 
         self._set_frame_time(frame)
         rec.set_time("iteration", sequence=it_end)
         if fit is not None:
             self._log_fit_results(fit, skeleton)
+            if searches:
+                self._log_samples(fit)
         if gt_joints is not None:
             g = np.asarray(gt_joints, float)
             ok = _finite_rows(g)
@@ -692,6 +837,15 @@ class Recorder:
         for w in warnings:
             rec.log("log", rr.TextLog(f"frame {frame}: {w}", level=rr.TextLogLevel.WARN))
 
+    def _log_video_frames(self, frame: int) -> None:
+        """Frame ``frame`` of every camera with a video: a reference to the video's frame."""
+        for cam, times in self._video_times.items():
+            if 0 <= frame < len(times):
+                self.rec.log(f"world/cameras/{cam}/image", rr.VideoFrameReference(nanoseconds=int(times[frame])))
+            elif len(times):
+                self.rec.log("log", rr.TextLog(f"frame {frame}: not in the video of camera {cam} ({len(times)} frames)",
+                                               level=rr.TextLogLevel.WARN))
+
     def _set_frame_time(self, frame: int) -> None:
         self.rec.set_time("frame", sequence=int(frame))
         if self.fps:
@@ -703,11 +857,13 @@ class Recorder:
         skin = getattr(vf, "skin", None)
         contour = getattr(vf, "contour", None)
         if sil is not None and sil.mask is not None:
-            m = np.asarray(sil.mask)
-            rec.log(f"{path}/silhouette", rr.SegmentationImage(_as_u8(m) * np.uint8(SILHOUETTE_CLASS), opacity=0.35))
+            rec.log(f"{path}/silhouette", rr.LineStrips2D(mask_outline(sil.mask), class_ids=SILHOUETTE_CLASS,
+                                                          radii=rr.Radius.ui_points(1.5), draw_order=5.0))
+        if not self.detail.features:
+            return
         if skin is not None and skin.mask is not None:
-            m = np.asarray(skin.mask)
-            rec.log(f"{path}/skin", rr.SegmentationImage(_as_u8(m) * np.uint8(SKIN_CLASS), opacity=0.55, draw_order=1.5))
+            rec.log(f"{path}/skin", rr.LineStrips2D(mask_outline(skin.mask), class_ids=SKIN_CLASS,
+                                                    radii=rr.Radius.ui_points(1.0), draw_order=6.0))
         # keypoints: silhouette keypoints and skin joints
         names, pts, colors = [], [], []
         for src, color in ((getattr(sil, "keypoints", None), (255, 255, 0)), (getattr(skin, "joints", None), (0, 255, 255))):
@@ -743,16 +899,15 @@ class Recorder:
                 })]  # no ellipses: nothing to log (an empty DynamicArchetype is an error in rerun)
             rec.log(
                 f"{path}/skin_ellipses",
-                rr.LineStrips2D(outlines, colors=[(255, 170, 0)], labels=[e.role for e in ells], show_labels=False,
-                                radii=rr.Radius.ui_points(1.5), draw_order=20.0),
-                rr.Points2D(np.concatenate(ends) if ends else np.zeros((0, 2)), colors=[(255, 90, 0)],
-                            radii=rr.Radius.ui_points(3.0), draw_order=21.0),
+                rr.LineStrips2D(outlines, colors=[ELLIPSE_COLOR], labels=[e.role for e in ells], show_labels=False,
+                                radii=rr.Radius.ui_points(1.0), draw_order=20.0),
+                rr.Points2D(np.concatenate(ends) if ends else np.zeros((0, 2)), colors=[ELLIPSE_END_COLOR],
+                            radii=rr.Radius.ui_points(2.5), draw_order=21.0),
                 *params,
             )
         if contour is not None and contour.points is not None and len(contour.points):
             labels = np.asarray(contour.labels, np.uint16)
-            rec.log(f"{path}/contour", rr.Points2D(np.asarray(contour.points, np.float32),
-                                                   class_ids=labels, colors=_LIMB_LUT[np.minimum(labels, len(_LIMB_LUT) - 1)],
+            rec.log(f"{path}/contour", rr.Points2D(np.asarray(contour.points, np.float32), class_ids=labels,
                                                    radii=rr.Radius.ui_points(1.5), draw_order=10.0))
 
     def _log_search(self, fit, skeleton: Skeleton, it0: int) -> None:
@@ -830,7 +985,7 @@ class Recorder:
                                     labels=[b.name for b, g in zip(BONES, good) if g], radii=rr.Radius.ui_points(2.5),
                                     draw_order=35.0, show_labels=False))
         # per-stage statistics and the final cost
-        for st in fit.stages:
+        for st in (fit.stages if self.detail.optimizer else ()):
             rec.log(f"optimizer/{st.name}", rr.DynamicArchetype("mvpose.StageStats", components={
                 "iterations": np.array([st.search.n_iterations], np.int64),
                 "evaluations": np.array([st.search.n_evals], np.int64),
@@ -850,7 +1005,9 @@ class Recorder:
             for name, v in q.cost_per_sample.items():
                 if np.isfinite(v):
                     rec.log(f"fit_quality/{name}/cost_per_sample", rr.Scalars(float(v)))
-        # final-iteration samples, lines to the nearest boundary points (Fig. 9)
+    def _log_samples(self, fit) -> None:
+        """The final iteration's bone samples, with lines to the nearest boundary points (Fig. 9)."""
+        rec = self.rec
         by_cam: dict[str, list] = {}
         for st in fit.stages:
             for s in st.samples:
@@ -902,12 +1059,16 @@ class RecordingReadError(ValueError):
 class ChunkData:
     """One chunk of a recording read back: entity path, static flag, timeline columns (numpy
     int64 per timeline), component columns (pyarrow, one list entry per row, keyed by
-    ``Archetype:component``), and the rows' ids (for ordering)."""
+    ``Archetype:component``), the rows' ids (for ordering), ``nbytes``: the size of its Arrow
+    data (what a viewer holds in memory for it), and ``stored_bytes``: about what it takes in
+    the file (its Arrow IPC message LZ4-compressed, as ``.rrd`` files store chunks)."""
 
-    __slots__ = ("entity", "static", "times", "columns", "row_ids")
+    __slots__ = ("entity", "static", "times", "columns", "row_ids", "nbytes", "stored_bytes")
 
-    def __init__(self, entity: str, static: bool, times: dict, columns: dict, row_ids: list):
+    def __init__(self, entity: str, static: bool, times: dict, columns: dict, row_ids: list, nbytes: int = 0,
+                 stored_bytes: int = 0):
         self.entity, self.static, self.times, self.columns, self.row_ids = entity, static, times, columns, row_ids
+        self.nbytes, self.stored_bytes = nbytes, stored_bytes
 
     @property
     def num_rows(self) -> int:
@@ -950,9 +1111,19 @@ def read_recording(path: str | os.PathLike) -> tuple[dict, list[ChunkData]]:
                 cols[f.name] = col
         if not rows:
             rows = list(range(rb.num_rows))
-        out.append(ChunkData(ch.entity_path, bool(ch.is_static), times, cols, rows))
+        out.append(ChunkData(ch.entity_path, bool(ch.is_static), times, cols, rows, int(rb.nbytes), _stored_bytes(rb)))
     info = {"application_id": recs[0].application_id, "recording_id": recs[0].recording_id, "blueprints": n_bp}
     return info, out
+
+
+def _stored_bytes(rb: pa.RecordBatch) -> int:
+    """About the bytes a chunk takes in an ``.rrd`` file: its Arrow IPC stream, LZ4-compressed
+    (the file's own framing and the rerun version's details aside: the sum over a recording's
+    chunks comes within a few per cent of the file's size)."""
+    sink = pa.BufferOutputStream()
+    with pa.ipc.new_stream(sink, rb.schema) as w:
+        w.write_batch(rb)
+    return len(pa.compress(sink.getvalue(), codec="lz4_raw", asbytes=True))
 
 
 def entity_rows(chunks: list[ChunkData], entity: str, column: str, timeline: str = "frame") -> list[tuple[int | None, Any]]:

@@ -2,7 +2,8 @@
 prior-free feature extraction every frame gets before the fit.
 
 A source has ``kind``, ``rig``, ``frame_ids``, ``backgrounds``, ``warnings``, ``fps`` (frames per
-second; frame ``f`` is at ``f / fps`` s) and ``fps_source`` (where the rate came from), ``description()``,
+second; frame ``f`` is at ``f / fps`` s) and ``fps_source`` (where the rate came from), ``videos``
+(camera -> the video file the recording carries as it is, instead of one JPEG a frame), ``description()``,
 ``frames()`` (an iterator of :class:`Frame`) and ``close()``. :func:`extract_frame` fills a
 frame's prior-free views (silhouette, skin, a first contour labelling) and, where ground-truth
 maps exist, the quality figures measured on them. How sources and extraction are spread over
@@ -61,6 +62,7 @@ class SyntheticSource:
         self.warnings: list[str] = []
         self.fps = float(opts.fps)
         self.fps_source = "synthetic"
+        self.videos: dict = {}  # rendered frames: logged as JPEG images
 
     def description(self) -> str:
         o = self.options
@@ -95,6 +97,7 @@ class DiskSource:
         self.backgrounds = self.footage.backgrounds
         self.warnings = list(self.footage.warnings)
         self.fps, self.fps_source = self.footage.fps, self.footage.fps_source
+        self.videos = self.footage.videos()
         from .io.check import ensure_rig_usable
 
         ensure_rig_usable(self.rig, str(self.footage.calibration_path))

@@ -126,6 +126,7 @@ class _Header:
     description: str
     fps: float = 25.0
     fps_source: str = "default"
+    videos: dict | None = None
 
 
 @dataclass
@@ -184,9 +185,12 @@ def until_end(get) -> Iterator:
         yield item
 
 
-def _encode_images(images: dict | None, mode: str, pool) -> tuple[dict | None, float]:
+def _encode_images(images: dict | None, mode: str, pool, skip=()) -> tuple[dict | None, float]:
     """Images as they travel: JPEG (``mode="jpeg"``), raw arrays (``"raw"``) or not at all
-    (``"none"``); returns them and the CPU seconds the encoding took."""
+    (``"none"``); returns them and the CPU seconds the encoding took. The cameras in ``skip``
+    (those whose video the recording carries) travel as None in every mode."""
+    if images and skip:
+        images = {k: (None if k in skip else v) for k, v in images.items()}
     if not images or mode == "none":
         return ({k: None for k in images} if images else images), 0.0
     if mode == "raw":
@@ -250,7 +254,7 @@ def _child(options, q, stop, image_mode: str, threads: int) -> None:
         fr = extract_frame(fr, rig, pool, extract)
         if fr.views:  # the skin likelihood stays here: nothing after skin.detect reads it
             fr.views = [pack_view(v, likelihood=False) for v in fr.views]
-        fr.images, enc = _encode_images(fr.images, image_mode, pool)
+        fr.images, enc = _encode_images(fr.images, image_mode, pool, skip=videos)
         if enc:
             fr.seconds["record"] = enc  # JPEG encoding is part of the logging
         fr.cpu = []
@@ -262,10 +266,11 @@ def _child(options, q, stop, image_mode: str, threads: int) -> None:
 
         source = open_source(options)
         rig = source.rig
+        videos = dict(source.videos)  # their frames need not travel: the recording carries the file
         pool = view_pool(threads, len(rig))
         backgrounds, _ = _encode_images(source.backgrounds, image_mode, pool)
         if not put(_Header(source.kind, rig, list(source.frame_ids), backgrounds, list(source.warnings),
-                           source.description(), source.fps, source.fps_source)):
+                           source.description(), source.fps, source.fps_source, videos)):
             return
         extract = make_extractor(source.backgrounds, load_default())
         produce(source.frames(), prepare, put, stop, portable=True)
@@ -293,7 +298,7 @@ class ProcessSource:
     """A frame source whose frames arrive with their prior-free features, from a child process.
 
     Has the attributes of the sources in :mod:`mvpose.sources` (``kind``, ``rig``,
-    ``frame_ids``, ``backgrounds``, ``warnings``, ``fps``, ``fps_source``, ``description()``,
+    ``frame_ids``, ``backgrounds``, ``warnings``, ``fps``, ``fps_source``, ``videos``, ``description()``,
     ``frames()``, ``close()``).
     ``image_mode``: ``"jpeg"`` (images arrive as :class:`mvpose.io.images.JpegImage`),
     ``"raw"`` or ``"none"`` (no images: nothing is recorded).
@@ -321,6 +326,7 @@ class ProcessSource:
         self._description = head.description
         self.fps = head.fps
         self.fps_source = head.fps_source
+        self.videos = head.videos or {}
 
     def description(self) -> str:
         return self._description
@@ -552,7 +558,7 @@ class LocalSource:
         from .features.skin import load_default
 
         self._source = open_source(options)
-        for name in ("kind", "rig", "frame_ids", "backgrounds", "warnings", "description", "fps", "fps_source"):
+        for name in ("kind", "rig", "frame_ids", "backgrounds", "warnings", "description", "fps", "fps_source", "videos"):
             setattr(self, name, getattr(self._source, name))
         self._prefetch, self._depth = prefetch, depth
         self._pool = view_pool(options.threads, len(self.rig)) if prefetch else None
@@ -685,7 +691,7 @@ def start(options, description: Callable) -> tuple:
     try:
         kw = dict(save=options.save, connect=options.connect, spawn=options.spawn, raw_images=options.raw_images,
                   recording_id=options.recording_id, description_md=description(source),
-                  log_search=options.log_search, fps=source.fps)
+                  log_search=options.log_search, fps=source.fps, videos=source.videos, detail=options.detail)
         if remote is not None:
             recorder = remote.open(source.rig, **kw)
         else:  # rerun is imported only where it is needed

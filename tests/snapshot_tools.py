@@ -2,7 +2,8 @@
 
 :func:`extract` reads a recording (through :func:`mvpose.record.read_recording`, i.e. rerun's
 ``RrdReader``) and pulls out, per view and frame: the silhouette area and a SHA-1 of the mask
-bytes, the skin area and hash, the skin ellipses' parameters, the contour's label counts; per
+bytes (the mask filled back in from its logged outline, :func:`mvpose.record.outline_mask`),
+the skin area and hash, the skin ellipses' parameters, the contour's label counts; per
 stage and frame: the Nelder-Mead iteration and evaluation counts and the final cost; per frame:
 the estimated and ground-truth 3D joints and the per-joint errors. :func:`compare` compares two
 such dicts (exact for ints, strings, hashes and list lengths; floats within a tolerance) and
@@ -49,7 +50,7 @@ def _sha1(a: np.ndarray) -> str:
 
 def extract(path: str | os.PathLike) -> dict[str, Any]:
     """The snapshot figures of a recording (JSON-serialisable; see the module docstring)."""
-    from mvpose.record import JOINTS, LIMBS, entity_arrays, entity_rows, read_recording
+    from mvpose.record import JOINTS, LIMBS, entity_arrays, entity_rows, outline_mask, read_recording
 
     _, chunks = read_recording(path)
     entities = sorted({c.entity.lstrip("/") for c in chunks})
@@ -66,12 +67,15 @@ def extract(path: str | os.PathLike) -> dict[str, Any]:
             frames.add(f)
             return view.setdefault(str(f), {})
 
-        for kind in ("silhouette", "skin"):
-            for f, buf in entity_arrays(chunks, f"{base}/{kind}", "SegmentationImage:buffer"):
+        res = entity_rows(chunks, base, "Pinhole:resolution")
+        size = tuple(int(round(v)) for v in res[-1][1][0]) if res else (1, 1)
+        for kind in ("silhouette", "skin"):  # the masks drawn back from their logged outlines
+            for f, strips in entity_rows(chunks, f"{base}/{kind}", "LineStrips2D:strips"):
                 if f is None:
                     continue
-                slot(f)[f"{kind}_area"] = int(np.count_nonzero(buf))
-                slot(f)[f"{kind}_sha1"] = _sha1(buf.astype(np.uint8))
+                mask = outline_mask([np.asarray(p, float).reshape(-1, 2) for p in strips], size)
+                slot(f)[f"{kind}_area"] = int(np.count_nonzero(mask))
+                slot(f)[f"{kind}_sha1"] = _sha1(mask.astype(np.uint8))
         cols = {k: entity_rows(chunks, f"{base}/skin_ellipses", f"mvpose.EllipseParams:{k}")
                 for k in ("center_x", "center_y", "major", "minor", "angle_deg", "area", "role")}
         for i, (f, _) in enumerate(cols["center_x"]):

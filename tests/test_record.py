@@ -31,9 +31,9 @@ RERUN = shutil.which("rerun", path=os.path.dirname(sys.executable)) or shutil.wh
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _record(path, frames=3, iterations=12, size=(320, 240), perturb=None, **kw):
+def _record(path, frames=3, iterations=12, size=(320, 240), perturb=None, detail="full", **kw):
     rig = fake_run.make_rig(3, size)
-    rec = record.Recorder(rig, save=path, description_md="# test run\n", **kw)
+    rec = record.Recorder(rig, save=path, description_md="# test run\n", detail=detail, **kw)
     times = fake_run.run_fake(rec, rig, frames=frames, iterations=iterations, perturb=perturb)
     rec.close()
     return times

@@ -52,6 +52,11 @@ CALIBRATION_NAMES = ("calibration.toml", "Calib.toml", "calib.toml", "camera_cal
 CAPTURE_FILE = "capture.json"
 #: the rate assumed for image folders that say nothing
 DEFAULT_FPS = 25.0
+#: Videos that the recording carries as they are (a video asset, see :meth:`Footage.videos`):
+#: MP4 files (Rerun demuxes MP4 only) with a codec the Rerun viewer decodes (H.264, H.265, AV1,
+#: VP9; OpenCV's FOURCC names). Any other video is logged one JPEG a frame, as image folders are.
+RECORDABLE_VIDEO_EXTS = (".mp4", ".m4v")
+RECORDABLE_VIDEO_CODECS = ("avc1", "h264", "H264", "hev1", "hvc1", "hevc", "av01", "AV01", "vp09", "VP90")
 
 
 def read_image(path: Path, expected_size: tuple[int, int] | None = None) -> np.ndarray:
@@ -117,6 +122,7 @@ class CameraStream:
     files: dict[int, Path] | None = None  # frame id -> image path (folders)
     video_frames: int = 0
     video_fps: float | None = None  # the video's own frame rate (CAP_PROP_FPS), when it has one
+    video_codec: str = ""  # the video's FOURCC (``avc1`` for H.264), when OpenCV says
     _cap: object = None
     _next: int = 0
 
@@ -188,10 +194,12 @@ def _open_stream(root: Path, name: str) -> CameraStream:
                     cap = cv2.VideoCapture(str(cand))
                     n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0
                     fps = float(cap.get(cv2.CAP_PROP_FPS)) if cap.isOpened() else 0.0
+                    fourcc = int(cap.get(cv2.CAP_PROP_FOURCC)) if cap.isOpened() else 0
                     cap.release()
                     if n <= 0:
                         raise InputError(f"{cand}: not a readable video")
-                    return CameraStream(name, cand, None, n, fps if 0.5 < fps < 10000 else None)
+                    codec = "".join(chr((fourcc >> (8 * k)) & 0xFF) for k in range(4)).strip("\0 ")
+                    return CameraStream(name, cand, None, n, fps if 0.5 < fps < 10000 else None, codec)
     raise InputError(f"{root}: no image folder or video for camera {name} (looked for images/{name}/, {name}/, videos/{name}.mp4)")
 
 
@@ -245,6 +253,13 @@ class Footage:
             return {c.name: self.streams[c.name].read(frame, c.size) for c in self.rig}
         futs = [(c.name, pool.submit(self.streams[c.name].read, frame, c.size)) for c in self.rig]
         return {n: f.result() for n, f in futs}
+
+    def videos(self) -> dict[str, Path]:
+        """The cameras whose video the recording can carry as it is (camera name -> file): an MP4
+        with a codec the viewer decodes (:data:`RECORDABLE_VIDEO_CODECS`). Video frame ``f`` is
+        the ``f``-th frame the video presents (as OpenCV decodes them), i.e. frame id ``f``."""
+        return {c.name: s.path for c in self.rig for s in [self.streams[c.name]]
+                if s.is_video and s.path.suffix.lower() in RECORDABLE_VIDEO_EXTS and s.video_codec in RECORDABLE_VIDEO_CODECS}
 
     def read_masks(self, frame: int, images: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The person masks of one frame for the cameras that have a mask folder (bool, the

@@ -22,37 +22,37 @@ Entity layout
 (``<cam>``: camera name, ``<joint>``: :data:`mvpose.skeleton.JOINTS`, ``<stage>``: the stage
 names of :data:`mvpose.skeleton.STAGES`; the same table is returned by :func:`entity_table`)
 
-=========================================  ==========================  ======================================================================
-entity                                     archetype                   what
-=========================================  ==========================  ======================================================================
-``world``                                  ViewCoordinates, AnnotationContext  static: world frame (right-handed, Z up, metres); class ids of limbs, parts, joints
-``world/floor``                            LineStrips3D                static: a 1 m grid on the floor z = 0 around the capture volume
-``world/cameras/<cam>``                    Transform3D, Pinhole        static: world-to-camera pose (OpenCV R, t), intrinsics K, image size
-``world/cameras/<cam>/background``         EncodedImage                static: the empty-scene background plate (when given)
-``world/cameras/<cam>/image``              EncodedImage or Image       the input image (JPEG quality 85; raw RGB with raw_images=True)
-``world/cameras/<cam>/silhouette``         SegmentationImage           the silhouette mask, uint8, lossless (class 40 = person, 0 = none)
-``world/cameras/<cam>/skin``               SegmentationImage           the skin mask, uint8, lossless (class 41 = skin, 0 = none)
-``world/cameras/<cam>/keypoints``          Points2D                    silhouette keypoints and skin joints, labelled by name
-``world/cameras/<cam>/skin_ellipses``      LineStrips2D, Points2D, mvpose.EllipseParams  skin ellipse outlines, major-axis end points, and their parameters
-``world/cameras/<cam>/contour``            Points2D                    labelled contour pixels, class id = limb id (:data:`mvpose.parts.LIMBS`), coloured by limb
-``world/cameras/<cam>/skeleton``           LineStrips2D                the estimated skeleton projected into the view, one strip per bone
-``world/cameras/<cam>/search/simplex``     LineStrips2D                per iteration: the current stage's bones for every simplex vertex
-``world/cameras/<cam>/search/best_bone``   LineStrips2D                per iteration: the current stage's bones for the best vertex
-``world/cameras/<cam>/search/samples``     Points2D, LineStrips2D      final-iteration bone samples and lines to the nearest side-1 (red) / side-2 (green) points
-``world/skeleton/estimate``                Points3D                    the fitted 15 joints, keypoint ids, connected by the bones
-``world/skeleton/ground_truth``            Points3D                    the ground-truth joints (when known)
-``errors/<joint>``                         Scalars, SeriesLines        per-joint 3D error, mm
-``errors/mean``                            Scalars, SeriesLines        mean 3D joint error of the frame, mm
-``optimizer/<stage>``                      mvpose.StageStats           per frame: iterations, evaluations, converged, final cost
-``optimizer/<stage>/cost``                 Scalars, SeriesLines        the best cost after every iteration (``iteration`` timeline only)
-``optimizer/<stage>/final_cost``           Scalars, SeriesLines        the final cost of the stage per frame
-``fit_quality/<cam>/iou``                  Scalars, SeriesLines        the fit's self-check: IoU of the projected body model with the view's silhouette
-``fit_quality/mean``                       Scalars, SeriesLines        the frame's mean body-model IoU over the views (no ground truth needed)
-``fit_quality/<stage>/cost_per_sample``    Scalars, SeriesLines        the stage's final cost per bone sample, px
-``log``                                    TextLog                     one line per frame (error, iterations); warnings (WARN), failed frames (ERROR)
-``description``                            TextDocument                static: Markdown: input, cameras, options, and the summary table
-``summary``                                TextDocument                static: the run summary as JSON, without wall-clock figures
-=========================================  ==========================  ======================================================================
+========================================  ========================================================  ======================================================================
+entity                                    archetype                                                 what
+========================================  ========================================================  ======================================================================
+``world``                                 ViewCoordinates, AnnotationContext                        static: world frame (right-handed, Z up, metres); class ids of limbs, parts, joints
+``world/floor``                           LineStrips3D                                              static: a 1 m grid on the floor z = 0 around the capture volume
+``world/cameras/<cam>``                   Transform3D, Pinhole                                      static: world-to-camera pose (OpenCV R, t), intrinsics K, image size
+``world/cameras/<cam>/background``        EncodedImage                                              static: the empty-scene background plate (when given)
+``world/cameras/<cam>/image``             AssetVideo, VideoFrameReference or EncodedImage or Image  video input: the camera's own video file (static) and per frame the reference to its frame; else the image (JPEG quality 85; raw RGB with raw_images=True)
+``world/cameras/<cam>/silhouette``        LineStrips2D                                              the silhouette mask's outline: closed polygons within 1 px of its boundary, outer ones before the holes they hold
+``world/cameras/<cam>/skin``              LineStrips2D                                              the skin mask's outline, as the silhouette's (detail full / default)
+``world/cameras/<cam>/keypoints``         Points2D                                                  silhouette keypoints and skin joints, labelled by name (detail full / default)
+``world/cameras/<cam>/skin_ellipses``     LineStrips2D, Points2D, mvpose.EllipseParams              skin ellipse outlines, major-axis end points, and their parameters (detail full / default)
+``world/cameras/<cam>/contour``           Points2D                                                  labelled contour pixels, class id = limb id (:data:`mvpose.parts.LIMBS`) (detail full / default)
+``world/cameras/<cam>/skeleton``          LineStrips2D                                              the estimated skeleton projected into the view, one strip per bone
+``world/cameras/<cam>/search/simplex``    LineStrips2D                                              per iteration: the current stage's bones for every simplex vertex (frames with searches)
+``world/cameras/<cam>/search/best_bone``  LineStrips2D                                              per iteration: the current stage's bones for the best vertex (frames with searches)
+``world/cameras/<cam>/search/samples``    Points2D, LineStrips2D                                    final-iteration bone samples and lines to the nearest side-1 (red) / side-2 (green) points (frames with searches)
+``world/skeleton/estimate``               Points3D                                                  the fitted 15 joints, keypoint ids, connected by the bones
+``world/skeleton/ground_truth``           Points3D                                                  the ground-truth joints (when known)
+``errors/<joint>``                        Scalars, SeriesLines                                      per-joint 3D error, mm
+``errors/mean``                           Scalars, SeriesLines                                      mean 3D joint error of the frame, mm
+``optimizer/<stage>``                     mvpose.StageStats                                         per frame: iterations, evaluations, converged, final cost (detail full / default)
+``optimizer/<stage>/cost``                Scalars, SeriesLines                                      the best cost after every iteration (``iteration`` timeline only; frames with searches)
+``optimizer/<stage>/final_cost``          Scalars, SeriesLines                                      the final cost of the stage per frame (detail full / default)
+``fit_quality/<cam>/iou``                 Scalars, SeriesLines                                      the fit's self-check: IoU of the projected body model with the view's silhouette
+``fit_quality/mean``                      Scalars, SeriesLines                                      the frame's mean body-model IoU over the views (no ground truth needed)
+``fit_quality/<stage>/cost_per_sample``   Scalars, SeriesLines                                      the stage's final cost per bone sample, px
+``log``                                   TextLog                                                   one line per frame (error, iterations); warnings (WARN), failed frames (ERROR)
+``description``                           TextDocument                                              static: Markdown: input, cameras, options, and the summary table
+``summary``                               TextDocument                                              static: the run summary as JSON, without wall-clock figures
+========================================  ========================================================  ======================================================================
 
 Determinism
 -----------
@@ -452,30 +452,44 @@ def _finite_rows(a: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------------------------------
 # The blueprint
 # ------------------------------------------------------------------------------------------
+#: What a camera's view shows at first (the fit), and what it holds hidden, one click away
+#: (the eye beside the entity in the blueprint panel): the features and the searches.
+CAMERA_VIEW_SHOWN = ("image", "silhouette", "skeleton")
+CAMERA_VIEW_HIDDEN = ("skin", "skin_ellipses", "contour", "keypoints", "search/simplex", "search/best_bone", "search/samples")
+
+
+_DETAIL_WORDS = {
+    "full": "every search of every frame",
+    "default": "the searches of every 10th frame and of the frames whose fit carries a warning",
+    "light": "images, silhouette outlines, skeletons, errors and the self-check only",
+}
+
+
 def default_blueprint(rig, detail: Detail | None = None) -> rrb.Blueprint:
     """The fit first: on the left one 2D view per camera with the image, the silhouette's outline
-    and the projected skeleton (tab "Fit"); the features (masks' outlines, skin ellipses,
-    contour labels, keypoints) and the searches (simplex, best bone, samples) in views of their
-    own one tab away ("Features", "Search"; only the tabs that ``detail`` logs). On the right
-    the 3D view (cameras, both skeletons), as tall as the cameras. Below, one unit per plot: the
-    joint errors (mm), the self-check's IoU (0-1), the cost per sample (px), the optimiser's
-    costs, and the log beside the run description. Every view is named differently from its
-    origin. ``rig``: a Rig, or a list of camera names."""
+    and the projected skeleton; the features (skin outline and ellipses, contour labels,
+    keypoints) and the searches (simplex, best bone, samples) are in the same views, hidden, one
+    click away in the blueprint panel (only what ``detail`` logs). On the right the 3D view
+    (cameras, both skeletons), as tall as the cameras. Below, one unit per plot: the joint
+    errors (mm), the self-check's IoU (0-1), the cost per sample (px), the optimiser's costs,
+    and the log above the run description. Every view is visible (no tabs: a view in a hidden
+    tab is not drawn) and named differently from its origin. ``rig``: a Rig, or a list of
+    camera names."""
     detail = detail or DETAIL_LEVELS["default"]
     names = [c if isinstance(c, str) else c.name for c in rig]
     sizes = [(1920, 1080) if isinstance(c, str) else tuple(c.size) for c in rig]
-
-    def grid(name: str, title: str, contents: list[str]) -> rrb.Grid:
-        views = [rrb.Spatial2DView(origin=f"world/cameras/{c}", name=title.format(c),
-                                   contents=["$origin/image"] + [f"$origin/{e}" for e in contents]) for c in names]
-        return rrb.Grid(*views, grid_columns=_grid_columns(len(views), sizes[0] if sizes else (1920, 1080)), name=name)
-
-    tabs = [grid("Fit", "Camera {}", ["silhouette", "skeleton"])]
-    if detail.features:
-        tabs.append(grid("Features", "{} features", ["silhouette", "skin", "skin_ellipses", "contour", "keypoints"]))
-    if detail.search_every:
-        tabs.append(grid("Search", "{} search", ["skeleton", "search/**"]))
-    cams = rrb.Tabs(*tabs, active_tab=0, name="Cameras") if len(tabs) > 1 else tabs[0]
+    hidden = [e for e in CAMERA_VIEW_HIDDEN if (detail.search_every if e.startswith("search/") else detail.features)]
+    cam_views = [
+        rrb.Spatial2DView(origin=f"world/cameras/{c}", name=f"Camera {c}",
+                          contents=[f"$origin/{e}" for e in CAMERA_VIEW_SHOWN + tuple(hidden)],
+                          overrides={f"world/cameras/{c}/{e}": rrb.EntityBehavior(visible=False) for e in hidden})
+        for c in names
+    ]
+    size = sizes[0] if sizes else (1920, 1080)
+    cols = _grid_columns(len(cam_views), size)
+    cams = rrb.Grid(*cam_views, grid_columns=cols)
+    # the cameras get the width their grid needs at the row's height, the 3D view about a square
+    cams_width = cols * size[0] / (math.ceil(len(cam_views) / cols) * size[1])
     in_3d = ["+ world/**"]
     for c in names:
         in_3d += [f"- world/cameras/{c}/background", f"- world/cameras/{c}/search/**", f"- world/cameras/{c}/contour",
@@ -496,10 +510,10 @@ def default_blueprint(rig, detail: Detail | None = None) -> rrb.Blueprint:
     text = rrb.Vertical(rrb.TextLogView(origin="log", name="Run log"),
                         rrb.TextDocumentView(origin="description", name="About this run"))
     return rrb.Blueprint(
-        rrb.Vertical(rrb.Horizontal(cams, view_3d, column_shares=[3, 2]),
+        rrb.Vertical(rrb.Horizontal(cams, view_3d, column_shares=[cams_width, 1.0]),
                      rrb.Horizontal(*plots, text, column_shares=[2] * len(plots) + [3]),
                      row_shares=[5, 2]),
-        rrb.BlueprintPanel(state="collapsed"),
+        rrb.BlueprintPanel(state="expanded"),
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(state="collapsed", timeline="frame"),
         collapse_panels=False,
@@ -743,9 +757,13 @@ class Recorder:
         md = self.description_md or f"# mvpose run\n\nCameras: {', '.join(self.cameras)}\n"
         if summary_md:
             md = md.rstrip() + "\n\n## Summary\n\n" + summary_md.strip() + "\n"
-        md += ("\n\n## Reading this recording\n\nTimelines: `frame` (per frame), `time` (its seconds in the capture) and `iteration` (every Nelder-Mead "
-               "iteration of the run, monotonic). Switch to `iteration` to replay the searches: the simplex (faint) "
-               "and the best vertex (magenta) of the current stage in every view, and the cost per stage. "
+        md += ("\n\n## Reading this recording\n\nEach camera's view shows the image, the silhouette's outline and the "
+               "projected skeleton. The features (skin outline and ellipses, contour labels, keypoints) and the "
+               "searches (simplex, best bone, samples) are in the same views, hidden: open the view in the blueprint "
+               "panel and click the eye beside the entity. Timelines: `frame` (per frame), `time` (its seconds in the "
+               "capture) and `iteration` (every Nelder-Mead iteration of the run, monotonic). Switch to `iteration` to "
+               "replay the searches: the simplex (faint) and the best vertex (magenta) of the current stage in every "
+               f"view, and the cost per stage. Level of detail: `{self.detail.name}` ({_DETAIL_WORDS[self.detail.name]}). "
                "Wall-clock timings are not in the recording (they would make identical runs differ); see the "
                "`--summary` JSON.\n")
         return md
@@ -857,12 +875,12 @@ class Recorder:
         skin = getattr(vf, "skin", None)
         contour = getattr(vf, "contour", None)
         if sil is not None and sil.mask is not None:
-            rec.log(f"{path}/silhouette", rr.LineStrips2D(mask_outline(sil.mask), class_ids=SILHOUETTE_CLASS,
+            rec.log(f"{path}/silhouette", rr.LineStrips2D(mask_outline(sil.mask), class_ids=SILHOUETTE_CLASS, show_labels=False,
                                                           radii=rr.Radius.ui_points(1.5), draw_order=5.0))
         if not self.detail.features:
             return
         if skin is not None and skin.mask is not None:
-            rec.log(f"{path}/skin", rr.LineStrips2D(mask_outline(skin.mask), class_ids=SKIN_CLASS,
+            rec.log(f"{path}/skin", rr.LineStrips2D(mask_outline(skin.mask), class_ids=SKIN_CLASS, show_labels=False,
                                                     radii=rr.Radius.ui_points(1.0), draw_order=6.0))
         # keypoints: silhouette keypoints and skin joints
         names, pts, colors = [], [], []

@@ -147,10 +147,12 @@ def frame_fit(frame: int, rig: Rig, skeleton: Skeleton, truth: np.ndarray, start
                     init_joints=forward_kinematics(start, skeleton), stages=tuple(stages), seconds={"fit": 0.1})
 
 
-def run_fake(recorder, rig: Rig, frames: int = 3, iterations: int = 40, perturb=None, with_fit: bool = True):
+def run_fake(recorder, rig: Rig, frames: int = 3, iterations: int = 40, perturb=None, with_fit: bool = True,
+             flagged: tuple = ()):
     """Drive a Recorder over ``frames`` synthetic frames. ``perturb(frame, cam, vf) -> vf`` may
-    alter the features before logging (to prove the snapshots catch it). Returns the per-frame
-    seconds spent in ``log_frame``."""
+    alter the features before logging (to prove the snapshots catch it); the fits of the frames
+    in ``flagged`` carry a warning (as the tracker's refits do). Returns the per-frame seconds
+    spent in ``log_frame``."""
     import time
 
     skel = Skeleton.default(1.75)
@@ -171,6 +173,8 @@ def run_fake(recorder, rig: Rig, frames: int = 3, iterations: int = 40, perturb=
         if fit is not None:  # the self-check, as the tracker attaches it
             fit = replace(fit, quality=fit_quality(list(feats.values()), rig, skel, fit.params, stages=fit.stages,
                                                    frame=f))
+        if fit is not None and f in flagged:
+            fit = replace(fit, warnings=("self-check dropped: refitted",))
         err = np.linalg.norm(fit.joints - truth, axis=1) * 1000 if fit is not None else None
         if err is not None:
             errors_all.append(err)

@@ -15,6 +15,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -247,6 +248,100 @@ def test_size_and_speed_at_1080p(tmp_path):
           f"log_frame median {np.median(times) * 1000:.0f} ms, max {np.max(times) * 1000:.0f} ms")
     assert est_50 < 100e6
     assert np.median(times) < 0.1 * max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
+
+
+# -- what a recording holds: masks as outlines, levels of detail, video -------------------------
+def test_mask_outline_draws_the_mask_back():
+    """A mask with a hole and an island in the hole: the outline fills back to within a pixel of
+    the boundary, the hole empty and the island full, in far fewer vertices than pixels."""
+    yy, xx = np.mgrid[0:120, 0:160]
+    r = np.hypot(xx - 80, yy - 60)
+    mask = (r < 50) & ~((r > 20) & (r < 35)) | ((xx - 10) ** 2 + (yy - 10) ** 2 < 16)
+    polys = record.mask_outline(mask)
+    back = record.outline_mask(polys, (160, 120))
+    assert back[60, 80] and not back[60, 80 + 27] and back[60, 80 + 45] and back[10, 10]
+    edge = mask ^ np.roll(mask, 1, 0) | mask ^ np.roll(mask, 1, 1)
+    wrong = back ^ mask
+    assert wrong.sum() < 0.5 * edge.sum()  # only boundary pixels differ, and few of them
+    near = cv2.dilate(edge.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    assert not (wrong & ~near).any()
+    assert sum(len(p) for p in polys) < 0.5 * edge.sum()
+    assert len(polys) == 4 and all(np.allclose(p[0], p[-1]) for p in polys)  # 2 outer, 1 hole, island last
+    assert record.mask_outline(np.zeros((10, 10), bool)) == []
+
+
+def test_levels_of_detail(tmp_path):
+    """``full`` holds every search, ``default`` those of every 10th frame and of flagged frames,
+    ``light`` no features, searches or optimiser figures, but images, outlines, skeletons, errors
+    and the self-check."""
+    held = {}
+    for level in ("full", "default", "light"):
+        p = tmp_path / f"{level}.rrd"
+        rig = fake_run.make_rig(2, (160, 120))
+        rec = record.Recorder(rig, save=p, detail=level)
+        fake_run.run_fake(rec, rig, frames=12, iterations=5, flagged=(3,))
+        rec.close()
+        _, chunks = record.read_recording(p)
+        held[level] = info = inspect(p)
+        samples = sorted(t for t, _ in record.entity_rows(chunks, "world/cameras/cam0/search/samples", "Points2D:positions"))
+        held[level]["sample_frames"] = samples
+        assert {"world/cameras/cam0/image", "world/cameras/cam0/silhouette", "world/cameras/cam0/skeleton",
+                "world/skeleton/estimate", "errors/mean", "fit_quality/mean", "fit_quality/cam0/iou"} <= set(info["entities"])
+    assert held["full"]["sample_frames"] == list(range(12))
+    assert held["default"]["sample_frames"] == [0, 3, 10]
+    assert held["light"]["sample_frames"] == []
+    light = set(held["light"]["entities"])
+    assert not {e for e in light if e.endswith(("/skin", "/contour", "/keypoints", "/skin_ellipses")) or "/search/" in e}
+    assert not {e for e in light if e.startswith("optimizer/") and held["light"]["entities"][e]["rows"] > 1}
+    sizes = [held[k]["size_bytes"] for k in ("full", "default", "light")]
+    assert sizes[0] > sizes[1] > sizes[2]
+    with pytest.raises(ValueError):
+        record.Recorder(fake_run.make_rig(2, (160, 120)), detail="everything")
+
+
+DEMO_VIDEO = ROOT.parent / "shared" / "data" / "real" / "pose2sim_demo" / "videos" / "cam01.mp4"
+
+
+@pytest.mark.skipif(not DEMO_VIDEO.is_file(), reason="the Pose2Sim demo (../shared/data) is not here")
+def test_video_input_is_logged_as_the_video_itself(tmp_path):
+    """A camera with a video: its file once (the user's own bytes) and per frame a reference to
+    the video frame the pipeline read (frame f at the video's f-th presentation time); its images
+    are not logged; the other camera's are, as JPEG."""
+    from mvpose.cameras import Camera, Rig
+
+    cams = (Camera.look_at("cam01", (4.0, 0.0, 1.6), (0.0, 0.0, 1.0), 900.0, (1080, 1920)),
+            Camera.look_at("cam02", (0.0, 4.0, 1.6), (0.0, 0.0, 1.0), 900.0, (1080, 1920)))
+    rig = Rig(cams)
+    p = tmp_path / "video.rrd"
+    rec = record.Recorder(rig, save=p, videos={"cam01": DEMO_VIDEO})
+    rec.log_setup(rig)
+    for f in (0, 2, 5):
+        rec.log_frame(f, {c.name: np.zeros((16, 16, 3), np.uint8) for c in rig})
+    rec.close()
+    _, chunks = record.read_recording(p)
+    blob = record.entity_arrays(chunks, "world/cameras/cam01/image", "AssetVideo:blob")
+    assert len(blob) == 1 and blob[0][0] is None and blob[0][1].astype(np.uint8).tobytes() == DEMO_VIDEO.read_bytes()
+    refs = record.entity_rows(chunks, "world/cameras/cam01/image", "VideoFrameReference:timestamp")
+    assert [(t, v[0]) for t, v in refs] == [(0, 0), (2, 33333333), (5, 83333333)]  # 60 fps
+    assert record.entity_rows(chunks, "world/cameras/cam01/image", "EncodedImage:blob") == []
+    assert [t for t, _ in record.entity_rows(chunks, "world/cameras/cam02/image", "EncodedImage:media_type")] == [0, 2, 5]
+    info = inspect(p)
+    assert info["entities"]["world/cameras/cam01/image"]["stored_bytes"] > 0.95 * DEMO_VIDEO.stat().st_size
+
+
+@pytest.mark.skipif(not DEMO_VIDEO.is_file(), reason="the Pose2Sim demo (../shared/data) is not here")
+def test_footage_names_the_videos_the_viewer_decodes(tmp_path):
+    """H.264 MP4s are carried as they are; an MPEG-4 part 2 MP4 (OpenCV's 'mp4v') is not."""
+    from mvpose.io.footage import _open_stream
+
+    shutil.copy(DEMO_VIDEO, tmp_path / "cam01.mp4")
+    w = cv2.VideoWriter(str(tmp_path / "cam02.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), 25, (64, 48))
+    for k in range(3):
+        w.write(np.full((48, 64, 3), 40 * k, np.uint8))
+    w.release()
+    h264, mpeg4 = _open_stream(tmp_path, "cam01"), _open_stream(tmp_path, "cam02")
+    assert h264.video_codec in ("h264", "avc1") and h264.recordable
+    assert mpeg4.video_codec in ("mp4v", "FMP4") and not mpeg4.recordable
 
 
 # -- snapshots ---------------------------------------------------------------------------------

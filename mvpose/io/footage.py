@@ -130,6 +130,12 @@ class CameraStream:
     def is_video(self) -> bool:
         return self.files is None
 
+    @property
+    def recordable(self) -> bool:
+        """Whether the recording can carry this video as it is (see :data:`RECORDABLE_VIDEO_CODECS`)."""
+        return (self.is_video and self.path.suffix.lower() in RECORDABLE_VIDEO_EXTS
+                and self.video_codec in RECORDABLE_VIDEO_CODECS)
+
     def frame_ids(self) -> list[int]:
         return sorted(self.files) if self.files is not None else list(range(self.video_frames))
 
@@ -258,8 +264,7 @@ class Footage:
         """The cameras whose video the recording can carry as it is (camera name -> file): an MP4
         with a codec the viewer decodes (:data:`RECORDABLE_VIDEO_CODECS`). Video frame ``f`` is
         the ``f``-th frame the video presents (as OpenCV decodes them), i.e. frame id ``f``."""
-        return {c.name: s.path for c in self.rig for s in [self.streams[c.name]]
-                if s.is_video and s.path.suffix.lower() in RECORDABLE_VIDEO_EXTS and s.video_codec in RECORDABLE_VIDEO_CODECS}
+        return {c.name: self.streams[c.name].path for c in self.rig if self.streams[c.name].recordable}
 
     def read_masks(self, frame: int, images: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The person masks of one frame for the cameras that have a mask folder (bool, the

@@ -729,9 +729,11 @@ class Recorder:
         rec.log("errors/mean", rr.SeriesLines(colors=[(255, 255, 255)], names=["mean"], widths=[3.0]), static=True)
         for i, (stage, _) in enumerate(STAGES):
             color = LIMB_COLORS.get(stage, LIMB_COLORS["torso"] if stage == "torso" else (200, 200, 200))
-            rec.log(f"optimizer/{stage}/cost", rr.SeriesLines(colors=[color], names=[f"{stage} cost"]), static=True)
-            rec.log(f"optimizer/{stage}/final_cost", rr.SeriesLines(colors=[color], names=[f"{stage} final cost"],
-                                                                    widths=[2.0]), static=True)
+            if self.detail.search_every:
+                rec.log(f"optimizer/{stage}/cost", rr.SeriesLines(colors=[color], names=[f"{stage} cost"]), static=True)
+            if self.detail.optimizer:
+                rec.log(f"optimizer/{stage}/final_cost", rr.SeriesLines(colors=[color], names=[f"{stage} final cost"],
+                                                                        widths=[2.0]), static=True)
             rec.log(f"fit_quality/{stage}/cost_per_sample", rr.SeriesLines(colors=[color], names=[f"{stage} cost / sample"]),
                     static=True)
         for cam in rig:

@@ -43,7 +43,7 @@ def inspect(path: str | os.PathLike) -> dict:
     if size == 0:
         raise InputError(f"{p}: empty file, not a Rerun recording")
     try:
-        info, chunks = read_recording(p)
+        info, chunks = read_recording(p, sizes=True)
     except RecordingReadError as e:
         raise InputError(f"{p}: {e}") from None
     except OSError as e:
@@ -182,6 +182,8 @@ def format_inspect(info: dict) -> str:
         out.append(f"  {mark}{pat:<{w}}  {', '.join(logged) if logged else arch:<40} {rows:>7} rows {stored:>9} {memory:>9}  {what}")
     if info["unknown_entities"]:
         out.append("  not in the table: " + ", ".join(info["unknown_entities"]))
+    rest = info["size_bytes"] - sum(e["stored_bytes"] for e in info["entities"].values())
+    out.append(f"  the rest of the file (the embedded blueprint, the file's framing): about {_fmt_bytes(max(0, rest))}")
     out.append("")
     if info["summary"] is not None:
         out.append("summary (stored in the recording; wall-clock figures are only in the --summary JSON):")

@@ -1095,9 +1095,10 @@ class ChunkData:
         return len(self.row_ids)
 
 
-def read_recording(path: str | os.PathLike) -> tuple[dict, list[ChunkData]]:
+def read_recording(path: str | os.PathLike, sizes: bool = False) -> tuple[dict, list[ChunkData]]:
     """All chunks of the first recording store of an ``.rrd``, plus store info
-    (``application_id``, ``recording_id``, ``blueprints``: number of blueprint stores).
+    (``application_id``, ``recording_id``, ``blueprints``: number of blueprint stores). With
+    ``sizes``, each chunk's ``stored_bytes`` is measured too (it compresses every chunk).
 
     Raises :class:`RecordingReadError` (one line) when the file cannot be read as a recording.
     """
@@ -1131,7 +1132,7 @@ def read_recording(path: str | os.PathLike) -> tuple[dict, list[ChunkData]]:
                 cols[f.name] = col
         if not rows:
             rows = list(range(rb.num_rows))
-        out.append(ChunkData(ch.entity_path, bool(ch.is_static), times, cols, rows, int(rb.nbytes), _stored_bytes(rb)))
+        out.append(ChunkData(ch.entity_path, bool(ch.is_static), times, cols, rows, int(rb.nbytes), _stored_bytes(rb) if sizes else 0))
     info = {"application_id": recs[0].application_id, "recording_id": recs[0].recording_id, "blueprints": n_bp}
     return info, out
 

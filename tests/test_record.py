@@ -232,6 +232,11 @@ def test_summary_readable_by_inspect(small_rrd, capsys):
     out = capsys.readouterr().out
     assert info["summary"]["frames"] == 3 and "seconds_per_frame" not in info["summary"]
     assert "mean joint error" in out and "embedded default blueprint: yes" in out
+    # the bytes of every entity, in the file (about) and in memory; they add up to less than the file
+    assert "bytes in the file" in out and "the rest of the file" in out
+    stored = [e["stored_bytes"] for e in info["entities"].values()]
+    assert all(b > 0 for b in stored) and sum(stored) < info["size_bytes"]
+    assert info["entities"]["world/cameras/cam0/image"]["bytes"] > 3 * 2_000  # three 320x240 JPEGs
 
 
 def test_size_and_speed_at_1080p(tmp_path):
@@ -297,6 +302,11 @@ def test_levels_of_detail(tmp_path):
     assert sizes[0] > sizes[1] > sizes[2]
     with pytest.raises(ValueError):
         record.Recorder(fake_run.make_rig(2, (160, 120)), detail="everything")
+    from mvpose.options import OptionError, parse_detail
+
+    assert parse_detail("Light") == "light"
+    with pytest.raises(OptionError, match="--detail"):
+        parse_detail("everything")
 
 
 DEMO_VIDEO = ROOT.parent / "shared" / "data" / "real" / "pose2sim_demo" / "videos" / "cam01.mp4"

@@ -350,7 +350,7 @@ def two_bone_ik(root: np.ndarray, end: np.ndarray, axis: np.ndarray, side: float
     on ``side`` of that line. Out of reach: the straight chain pointing at ``end``.
 
     (Scalar arithmetic: the torso stage calls it twice per evaluation, where numpy's per-call
-    overhead on 3-vectors cost 26 us a call against 4.)"""
+    overhead on 3-vectors would dominate.)"""
     rx, ry, rz = root.tolist()
     ex, ey, ez = end.tolist()
     ax, ay, az = axis.tolist()

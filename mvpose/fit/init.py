@@ -428,8 +428,7 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
             if relabel is not None:
                 feats = [relabel(vf, predicted_joints_2d(p0, sk, rig[vf.camera])) for vf in features]
             # refitted in full from the improved limbs (putting them in place alone, as while
-            # tracking, was 0.25 s faster per hypothesis and as good on the suite's first frames,
-            # but turned the real demo's half-size first frames round: 67 -> 428 mm, tests/test_real.py)
+            # tracking, can leave a first frame turned round: tests/test_real.py)
             ff2 = limb_multistart(feats, rig, sk, ff, config)
             redo.append((ff2.cost, yaw, p0, ff2))
         hyps = hyps + redo

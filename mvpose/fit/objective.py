@@ -1071,11 +1071,9 @@ def _seg_dist(Q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def _seg_dist_vs(Qx: np.ndarray, Qy: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """(V, S, Q) distances of points (Qx, Qy) (each (V, 1, Q)) to segments a -> b (V, S, 2).
 
-    The segments on the middle axis and the points on the last: the few segments of a limb
-    stage (2) made the innermost loop of every operation two elements long, and a call cost
-    twice as much (the outline term was a quarter of an evaluation). In place, and the sqrt of
-    the sum of squares rather than hypot. Elementwise the same operations in the same order as
-    in the (V, Q, S) layout it replaced, so bit for bit the same distances."""
+    The segments on the middle axis and the points on the last (so that the innermost loop of
+    every operation runs over the many points, not the few segments); in place, and the sqrt of
+    the sum of squares rather than hypot."""
     ab = b - a
     abx = ab[..., 0:1]  # (V, S, 1)
     aby = ab[..., 1:2]

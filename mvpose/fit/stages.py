@@ -79,16 +79,13 @@ class FitConfig:
     past, and only another start tells.
     init_poses: in the first frame, also fit a few pose hypotheses (mid-stride either way, legs
     apart: :data:`mvpose.fit.track.POSE_HYPOTHESES`) from the initialisation's position and
-    facing, and keep the best explained (a start in mid-stride is otherwise 85 mm off on frame 20
-    of the default sequence).
+    facing, and keep the best explained.
     joint_tol: a stage's search also stops when no vertex of its simplex places a joint the
     stage moves more than this (metres) from where the best vertex does (None: only ``xtol``;
     the robust preset's 5 mm is a tenth of the fit's typical joint error), in the stages of
-    ``joint_tol_stages`` (the head and arms: their twists are the flat directions; on the legs
-    and torso, which converge by ``xtol`` anyway, it stopped the legs early -- the suite's
-    radius_2.5 52.7 -> 62.4 mm, cams_4 46.0 -> 56.3, both worst at an ankle).
-    Parameters that move no joint -- an upper arm's twist with the elbow straight -- otherwise
-    keep the simplex from shrinking, and the arm stages ran to ``max_evals`` in 70 % of frames.
+    ``joint_tol_stages`` (the head and arms: their twists are the flat directions; the legs and
+    torso converge by ``xtol``). Parameters that move no joint -- an upper arm's twist with the
+    elbow straight -- otherwise keep the simplex from shrinking.
     """
 
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -227,9 +224,7 @@ def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, st
         Whether ``start_params`` is a tracked prediction (the previous frames' pose carried on):
         only then are the limbs of ``ObjectiveConfig.plant`` held where the start has them.
         Any other start -- an initialisation, a pose hypothesis, a multi-start's candidate, a
-        reflection -- guesses at the hands, and holding them there kept a track lost (a track
-        knocked 1.5 rad off stayed 0.43 m off) or lost an arm from the first frame (79-227 mm
-        on three of the suite's cases).
+        reflection -- guesses at the hands, and holding them there would keep a lost track lost.
 
     Returns
     -------
@@ -312,11 +307,9 @@ ROBUST_ANCHORS = {"pelvis": 0.2, "neck": 0.5, "head": 1.0, "left_ankle": 0.5, "r
 CLAVICLE_PRIOR = {17: 0.15, 18: 0.15, 23: 0.15, 24: 0.15}
 #: While tracking, also the thighs' Rz (the leg's swing plane turned about the pelvis's
 #: vertical): a torso yawed the wrong way can otherwise be undone by both thighs' Rz, leaving
-#: the legs where the silhouettes are but the hips and shoulders turned 20-50 degrees with every
-#: stride. (Default sequence 35.45 -> 33.07 mm; the suite's worst case, radius_2.5, 62.1 -> 53.9.)
+#: the legs where the silhouettes are but the hips and shoulders turned with every stride.
 #: Not while initialising (``init_rest_prior``), where no torso yaw is known yet: a first frame
-#: whose yaw hypothesis is off cannot then be corrected by the legs (the real demo's first
-#: frames at half size: 359 mm with the thighs' prior in the initialisation, 69 mm without).
+#: whose yaw hypothesis is off could then not be corrected by the legs.
 REST_PRIOR = {**CLAVICLE_PRIOR, 8: 0.15, 12: 0.15}
 
 FitConfig.NAMED.update({
@@ -325,14 +318,9 @@ FitConfig.NAMED.update({
     # eq. 4 per bone (pointwise, capped), plus keypoint anchors, silhouette consistency, joint
     # limits, a temporal prior, limbs below the torso as context, degenerate sides skipped.
     # The arms planted in the torso stage (ObjectiveConfig.plant): carried rigidly, the hands'
-    # anchors held a torso that had sunk 4-8 cm in mid-swing where it was (default 33.14 -> 28.65
-    # mm; the suite's mean of its case means 39.1 -> 33.7, its worst case, radius_2.5, 52.7 ->
-    # 51.4; the real demo's four cameras 54.0 -> 52.7). The self-check's window of 25 frames (not
-    # 8): a leg drifting off over a second (the real demo's cam01+cam02+cam04 with the arms
-    # planted: IoU 0.75 -> 0.66 in 12 frames, ankles 0.7 m off) is caught (that run 170.7 -> 64.2
-    # mm; 54.7 with the whole preset). Rechecks at 0.12 and 0.32 s: the suite's radius_2.5, wrong
-    # from its first frame, has its arms exchanged back at the first (51.4 -> 44.5 mm); at 0.2 s
-    # alone it was not caught (the exchange's IoU gain 0.009 against the 0.01 margin).
+    # anchors would hold a torso that sank in mid-swing where it was. The self-check's window of
+    # 25 frames: a leg drifting off over a second is caught. Rechecks at 0.12 and 0.32 s: a track
+    # wrong from its first frame (arms exchanged) is put right early.
     "robust": FitConfig(
         objective=ObjectiveConfig(n_samples=30, pointwise=True, pointwise_cap=50.0, inside=1.0, limits=1.0,
                                   anchors=1.0, anchor_weights=ROBUST_ANCHORS, context=True, min_side_ratio=0.3,

@@ -114,10 +114,8 @@ class Tracker:
         allow the same speed in metres and radians per second at any frame rate.
     refine_height : with no ``skeleton`` given, rescale the default skeleton whenever a frame's
         triangulated silhouette top shows the person taller than so far (mid-stride crowns are
-        3-7 cm low, so the first frame's estimate is usually short; the default walk's skeleton
-        stays 2.5 % short: dividing by the crown's height in the fitted pose instead fixed that
-        but fed back on real footage -- a skeleton too tall fits bent, which makes it taller --
-        and grew the demo's person to 1.93 m).
+        low, so the first frame's estimate is usually short; the crown's height in the fitted pose
+        is not used instead: a skeleton too tall fits bent, which makes it taller).
     """
 
     def __init__(self, rig: Rig, config: FitConfig = FitConfig(), relabel: Callable | None = None,
@@ -238,10 +236,7 @@ class Tracker:
         left and right exchanged: :func:`mvpose.fit.init.reflected_params`), which is kept only
         if its fit explains the views better by ``reinit_margin`` (mean IoU), as a multi-start's
         start must. The initialisation's front / back is a guess when the face does not tell
-        (or tells wrong): the other CMU subject's first frame was turned round with the
-        clavicles' prior in the initialisation (246 mm; reflected 52 mm, IoU 0.76 against
-        0.72), the real demo at half size with the thighs' prior as well (359 mm). Returns
-        (Initialisation, FrameFit, FitQuality)."""
+        (or tells wrong). Returns (Initialisation, FrameFit, FitQuality)."""
         from .init import initialise, reflected_params
 
         init = initialise(views, self.rig, config=self.config, relabel=self.relabel, skeleton=self.skeleton)
@@ -338,9 +333,6 @@ class Tracker:
                  ("turned", turned, None)]
         best = self._best_start(views, cands, frame, (ff, q, "prediction"))
         if not self._lost(best[1]):
-            # (a fresh start only after a stage's cost jumped, with the IoU fine, was tried: it
-            # kept the 4-camera suite case's legs named right -- 48.9 -> 39.2 mm -- but lost
-            # more elsewhere: radius_2.5 53.9 -> 56.1, arc_120 35.3 -> 40.1, the default 33.1 -> 35.9)
             return best
         may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
         try:

@@ -4,21 +4,27 @@ World frame: right-handed, metres, **Z up**, floor at z = 0. In the rest pose (a
 zero) the person stands upright facing **+Y**, with their right hand side towards **+X** (so the
 person's left is -X). Arms hang down, legs are straight.
 
-Parameters (Table 1 order)::
+Parameters (Table 1 order), named ``bone.axis`` (:data:`PARAMS`, :data:`PARAM_INDEX`) and
+derived from :data:`BONES` in that order::
 
-    0..2   torso X, Y, Z      (world position of the pelvis, P1)
-    3..5   torso Rx, Ry, Rz
-    6..8   left thigh Rx, Ry, Rz
-    9      left shin Rx       (knee flexion)
-    10..12 right thigh Rx, Ry, Rz
-    13     right shin Rx
-    14..16 head Rx, Ry, Rz
-    17..18 left clavicle Ry, Rz
-    19..21 left upper arm Rx, Ry, Rz
-    22     left forearm Rx    (elbow flexion)
-    23..24 right clavicle Ry, Rz
-    25..27 right upper arm Rx, Ry, Rz
-    28     right forearm Rx
+    torso.tx, torso.ty, torso.tz      world position of the pelvis, P1
+    torso.rx, torso.ry, torso.rz
+    left_thigh.rx, .ry, .rz
+    left_shin.rx                      knee flexion
+    right_thigh.rx, .ry, .rz
+    right_shin.rx
+    head.rx, .ry, .rz
+    left_clavicle.ry, .rz
+    left_upper_arm.rx, .ry, .rz
+    left_forearm.rx                   elbow flexion
+    right_clavicle.ry, .rz
+    right_upper_arm.rx, .ry, .rz
+    right_forearm.rx
+
+Code outside this module indexes a pose vector by these names only (:func:`param_index`,
+:data:`TRANSLATION`, :data:`TORSO_ROTATION`, :func:`stage_params`), and the joints by
+:data:`JOINT_INDEX`; the left / right mirror of a parameter is :data:`MIRROR` (the y and z
+rotations change sign, :data:`MIRROR_SIGN`).
 
 Rotations are Euler angles (radians) about the axes of the parent bone's frame, which for the
 torso is the world frame: ``R_local = Rz(rz) @ Ry(ry) @ Rx(rx)``, and a bone's world rotation is
@@ -58,7 +64,6 @@ JOINTS: tuple[str, ...] = (
 )
 JOINT_INDEX: dict[str, int] = {n: i for i, n in enumerate(JOINTS)}
 N_JOINTS = len(JOINTS)
-N_PARAMS = 29
 
 _LEFT = np.array([-1.0, 0.0, 0.0])
 _RIGHT = np.array([1.0, 0.0, 0.0])
@@ -84,32 +89,79 @@ class Bone:
     parent_bone: str | None
 
 
-def _b(name, parent, child, axes, params, rest, parent_bone):
-    return Bone(name, parent, child, tuple(axes), tuple(params), tuple(float(v) for v in rest), parent_bone)
+#: The root bone's translation (the pelvis's world position), the first entries of the pose vector.
+TRANSLATION_NAMES: tuple[str, ...] = ("torso.tx", "torso.ty", "torso.tz")
 
-
-#: The 14 bones of Table 1, parents before children.
-BONES: tuple[Bone, ...] = (
-    _b("torso", "pelvis", "neck", "xyz", (3, 4, 5), _UP, None),
-    _b("left_hip", "pelvis", "left_hip", "", (), _LEFT, "torso"),
-    _b("left_thigh", "left_hip", "left_knee", "xyz", (6, 7, 8), _DOWN, "torso"),
-    _b("left_shin", "left_knee", "left_ankle", "x", (9,), _DOWN, "left_thigh"),
-    _b("right_hip", "pelvis", "right_hip", "", (), _RIGHT, "torso"),
-    _b("right_thigh", "right_hip", "right_knee", "xyz", (10, 11, 12), _DOWN, "torso"),
-    _b("right_shin", "right_knee", "right_ankle", "x", (13,), _DOWN, "right_thigh"),
-    _b("head", "neck", "head", "xyz", (14, 15, 16), _UP, "torso"),
-    _b("left_clavicle", "neck", "left_shoulder", "yz", (17, 18), _LEFT, "torso"),
-    _b("left_upper_arm", "left_shoulder", "left_elbow", "xyz", (19, 20, 21), _DOWN, "left_clavicle"),
-    _b("left_forearm", "left_elbow", "left_hand", "x", (22,), _DOWN, "left_upper_arm"),
-    _b("right_clavicle", "neck", "right_shoulder", "yz", (23, 24), _RIGHT, "torso"),
-    _b("right_upper_arm", "right_shoulder", "right_elbow", "xyz", (25, 26, 27), _DOWN, "right_clavicle"),
-    _b("right_forearm", "right_elbow", "right_hand", "x", (28,), _DOWN, "right_upper_arm"),
+#: The 14 bones of Table 1, parents before children: (name, parent joint, child joint, rotation
+#: axes, rest direction, parent bone). Their parameters follow in this order.
+_BONE_TABLE = (
+    ("torso", "pelvis", "neck", "xyz", _UP, None),
+    ("left_hip", "pelvis", "left_hip", "", _LEFT, "torso"),
+    ("left_thigh", "left_hip", "left_knee", "xyz", _DOWN, "torso"),
+    ("left_shin", "left_knee", "left_ankle", "x", _DOWN, "left_thigh"),
+    ("right_hip", "pelvis", "right_hip", "", _RIGHT, "torso"),
+    ("right_thigh", "right_hip", "right_knee", "xyz", _DOWN, "torso"),
+    ("right_shin", "right_knee", "right_ankle", "x", _DOWN, "right_thigh"),
+    ("head", "neck", "head", "xyz", _UP, "torso"),
+    ("left_clavicle", "neck", "left_shoulder", "yz", _LEFT, "torso"),
+    ("left_upper_arm", "left_shoulder", "left_elbow", "xyz", _DOWN, "left_clavicle"),
+    ("left_forearm", "left_elbow", "left_hand", "x", _DOWN, "left_upper_arm"),
+    ("right_clavicle", "neck", "right_shoulder", "yz", _RIGHT, "torso"),
+    ("right_upper_arm", "right_shoulder", "right_elbow", "xyz", _DOWN, "right_clavicle"),
+    ("right_forearm", "right_elbow", "right_hand", "x", _DOWN, "right_upper_arm"),
 )
+
+
+def _layout():
+    names = list(TRANSLATION_NAMES)
+    bones = []
+    for name, parent, child, axes, rest, parent_bone in _BONE_TABLE:
+        first = len(names)
+        names.extend(f"{name}.r{a}" for a in axes)
+        bones.append(Bone(name, parent, child, tuple(axes), tuple(range(first, len(names))),
+                          tuple(float(v) for v in rest), parent_bone))
+    return tuple(names), tuple(bones)
+
+
+#: PARAMS: the names of the pose vector's entries, in order; BONES: the bones, each with the
+#: indices of its own parameters.
+PARAMS, BONES = _layout()
+PARAM_INDEX: dict[str, int] = {n: i for i, n in enumerate(PARAMS)}
+N_PARAMS = len(PARAMS)
 BONE_INDEX: dict[str, int] = {b.name: i for i, b in enumerate(BONES)}
 BONE_NAMES: tuple[str, ...] = tuple(b.name for b in BONES)
 #: (parent joint index, child joint index) per bone: the keypoint connections of the skeleton.
 BONE_JOINT_PAIRS: tuple[tuple[int, int], ...] = tuple((JOINT_INDEX[b.parent], JOINT_INDEX[b.child]) for b in BONES)
-TRANSLATION_PARAMS = (0, 1, 2)
+TRANSLATION_PARAMS: tuple[int, ...] = tuple(PARAM_INDEX[n] for n in TRANSLATION_NAMES)
+#: Slices of the pose vector: the pelvis's position and the torso's rotation (rx, ry, rz).
+TRANSLATION = slice(TRANSLATION_PARAMS[0], TRANSLATION_PARAMS[-1] + 1)
+TORSO_ROTATION = slice(PARAM_INDEX["torso.rx"], PARAM_INDEX["torso.rz"] + 1)
+#: The torso's yaw (its turn about the world's vertical).
+YAW = PARAM_INDEX["torso.rz"]
+
+
+def param_index(names) -> tuple[int, ...]:
+    """Indices into the pose vector of parameters named ``bone.axis`` (:data:`PARAMS`)."""
+    return tuple(PARAM_INDEX[n] for n in names)
+
+
+def by_name(values: dict[str, float]) -> dict[int, float]:
+    """A table keyed by parameter name, keyed by index into the pose vector (order kept)."""
+    return {PARAM_INDEX[n]: v for n, v in values.items()}
+
+
+def other_side(name: str) -> str:
+    """``left_x`` <-> ``right_x`` (a joint, bone, stage or parameter name); a name of neither
+    side as it is."""
+    return name.replace("left_", "right_") if name.startswith("left_") else name.replace("right_", "left_")
+
+
+#: The left / right mirror of every parameter (itself for the torso and head) and the sign its
+#: value takes in the mirror image: the y and z rotations change sign (the person's mirror
+#: through their sagittal plane), the x rotations (flexion) and the translation do not.
+MIRROR: tuple[int, ...] = tuple(PARAM_INDEX[other_side(n)] for n in PARAMS)
+MIRROR_SIGN: tuple[float, ...] = tuple(-1.0 if n.endswith((".ry", ".rz")) and n.startswith(("left_", "right_")) else 1.0
+                                       for n in PARAMS)
 
 #: The six stages of the hierarchical search (Fig. 7), in the paper's order: bones fitted
 #: together and the parameters each stage owns.
@@ -121,6 +173,11 @@ STAGES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("left_leg", ("left_thigh", "left_shin")),
     ("right_leg", ("right_thigh", "right_shin")),
 )
+
+
+def stage_bones(stage: str) -> tuple[str, ...]:
+    """The bones a stage of the hierarchical search fits."""
+    return dict(STAGES)[stage]
 
 
 def stage_params(stage: str) -> tuple[int, ...]:
@@ -217,7 +274,7 @@ def forward_kinematics_with_frames(params: np.ndarray, skeleton: Skeleton) -> tu
     if p.shape != (N_PARAMS,):
         raise ValueError(f"expected {N_PARAMS} parameters, got shape {p.shape}")
     joints = np.zeros((N_JOINTS, 3))
-    joints[0] = p[0:3]
+    joints[JOINT_INDEX["pelvis"]] = p[TRANSLATION]
     frames: dict[str, np.ndarray] = {}
     for b in BONES:
         parent_R = np.eye(3) if b.parent_bone is None else frames[b.parent_bone]
@@ -235,8 +292,8 @@ def forward_kinematics(params: np.ndarray, skeleton: Skeleton) -> np.ndarray:
 def rest_params(position=(0.0, 0.0, 0.0), yaw: float = 0.0) -> np.ndarray:
     """Parameters of the rest pose at a pelvis position, turned by ``yaw`` about world Z."""
     p = np.zeros(N_PARAMS)
-    p[0:3] = position
-    p[5] = yaw
+    p[TRANSLATION] = position
+    p[YAW] = yaw
     return p
 
 
@@ -246,21 +303,23 @@ def standing_params(skeleton: Skeleton, floor_z: float = 0.0, xy=(0.0, 0.0), yaw
     return rest_params((xy[0], xy[1], floor_z + leg + 0.04 * (skeleton.height if np.isfinite(skeleton.height) else 1.75)), yaw)
 
 
-#: Sensible human joint limits (radians) per parameter index, usable as an option.
-JOINT_LIMITS: dict[int, tuple[float, float]] = {
-    3: (-0.6, 0.6), 4: (-0.6, 0.6),
-    6: (-0.6, 2.2), 7: (-0.8, 0.8), 8: (-1.0, 1.0),
-    9: (-2.4, 0.05),
-    10: (-0.6, 2.2), 11: (-0.8, 0.8), 12: (-1.0, 1.0),
-    13: (-2.4, 0.05),
-    14: (-0.8, 0.8), 15: (-0.6, 0.6), 16: (-1.3, 1.3),
-    17: (-0.5, 0.5), 18: (-0.5, 0.5),
-    19: (-1.2, 3.0), 20: (-3.0, 3.0), 21: (-1.6, 1.6),
-    22: (0.0, 2.6),
-    23: (-0.5, 0.5), 24: (-0.5, 0.5),
-    25: (-1.2, 3.0), 26: (-3.0, 3.0), 27: (-1.6, 1.6),
-    28: (0.0, 2.6),
+#: Sensible human joint limits (radians) per parameter, by name.
+JOINT_LIMITS_BY_NAME: dict[str, tuple[float, float]] = {
+    "torso.rx": (-0.6, 0.6), "torso.ry": (-0.6, 0.6),
+    "left_thigh.rx": (-0.6, 2.2), "left_thigh.ry": (-0.8, 0.8), "left_thigh.rz": (-1.0, 1.0),
+    "left_shin.rx": (-2.4, 0.05),
+    "right_thigh.rx": (-0.6, 2.2), "right_thigh.ry": (-0.8, 0.8), "right_thigh.rz": (-1.0, 1.0),
+    "right_shin.rx": (-2.4, 0.05),
+    "head.rx": (-0.8, 0.8), "head.ry": (-0.6, 0.6), "head.rz": (-1.3, 1.3),
+    "left_clavicle.ry": (-0.5, 0.5), "left_clavicle.rz": (-0.5, 0.5),
+    "left_upper_arm.rx": (-1.2, 3.0), "left_upper_arm.ry": (-3.0, 3.0), "left_upper_arm.rz": (-1.6, 1.6),
+    "left_forearm.rx": (0.0, 2.6),
+    "right_clavicle.ry": (-0.5, 0.5), "right_clavicle.rz": (-0.5, 0.5),
+    "right_upper_arm.rx": (-1.2, 3.0), "right_upper_arm.ry": (-3.0, 3.0), "right_upper_arm.rz": (-1.6, 1.6),
+    "right_forearm.rx": (0.0, 2.6),
 }
+#: The same limits keyed by index into the pose vector.
+JOINT_LIMITS: dict[int, tuple[float, float]] = by_name(JOINT_LIMITS_BY_NAME)
 
 
 def limit_violation(params: np.ndarray) -> float:

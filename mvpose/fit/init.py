@@ -11,8 +11,7 @@ each fitted on the whole frame and the one with the lowest cost is kept. With
 (:func:`facing_from_face`: a view facing the person sees the face, one behind sees hair) and only
 a few yaws around it are fitted; the 8 directions are the fallback when the face cannot tell.
 
-Also a helper used by tests and benchmarks: :func:`params_from_joints` (inverse kinematics; the
-bone lengths measured from 3D joints are :func:`mvpose.skeleton.skeleton_from_joints`).
+The pose operations it uses (starts, reflections, facing) are in :mod:`mvpose.fit.poses`.
 """
 from __future__ import annotations
 
@@ -21,21 +20,20 @@ from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..cameras import Rig
 from ..features.silhouette import body_keypoints
 from ..features.types import ViewFeatures
-from ..skeleton import DEFAULT_PROPORTIONS, HIP_DROP, JOINT_INDEX, Skeleton, forward_kinematics, standing_params
+from ..skeleton import JOINT_INDEX, Skeleton, forward_kinematics, standing_params
+from .poses import (CROWN, FACING_COS, FACING_MIN_TRAVEL, FACING_WINDOW_S, LIMB_STARTS, facing, limb_start,
+                    other_side, params_from_joints, reflected_params, travel_direction, walks_backwards)
 from .stages import FitConfig, fit_frame, predicted_joints_2d
-from ..skeleton import stage_params
 
-_STAGE_INDEX = {name: set(stage_params(name)) for name in ("left_arm", "right_arm", "left_leg", "right_leg")}
-N_ARM_LEG_FIRST = 6  # the limb parameters follow the torso's six
-
-#: Height of the head joint (crown) in the default skeleton's rest pose, as a fraction of height.
-_CROWN = (DEFAULT_PROPORTIONS["left_shin"] + DEFAULT_PROPORTIONS["left_thigh"] + HIP_DROP + 0.04
-          + DEFAULT_PROPORTIONS["torso"] + DEFAULT_PROPORTIONS["head"])
+__all__ = ["Initialisation", "initialise", "robust_triangulate", "triangulate_keypoints", "estimate_height",
+           "facing_from_face", "limb_multistart", "feet_score", "LIMB_STARTS", "FEET_COST_MARGIN",
+           # the pose operations of mvpose.fit.poses that the initialisation uses, under their old home
+           "CROWN", "FACING_COS", "FACING_MIN_TRAVEL", "FACING_WINDOW_S", "facing", "other_side",
+           "params_from_joints", "reflected_params", "travel_direction", "walks_backwards"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -136,34 +134,6 @@ def estimate_height(features: Sequence[ViewFeatures], rig: Rig, floor_z: float =
     return float(np.median(zs) - floor_z)
 
 
-def params_from_joints(joints: np.ndarray, skeleton: Skeleton, start: np.ndarray | None = None) -> np.ndarray:
-    """Inverse kinematics: the 29 parameters whose FK best matches joints (15, 3) (least squares).
-
-    NaN joints are ignored. Returns (29,).
-    """
-    J = np.asarray(joints, float)
-    ok = np.all(np.isfinite(J), axis=1)
-    if start is None:
-        lat = J[JOINT_INDEX["left_hip"]] - J[JOINT_INDEX["right_hip"]]
-        if not np.all(np.isfinite(lat)):
-            lat = np.array([-1.0, 0.0, 0.0])
-        # rest: the person's left is -X, so lateral(left) = -X rotated by yaw
-        yaw = float(np.arctan2(-lat[1], -lat[0]))
-        root = J[0] if ok[0] else np.nanmean(J, axis=0)
-        start = standing_params(skeleton, xy=root[:2], yaw=yaw)
-        start[2] = root[2]
-
-    def res(p):
-        return (forward_kinematics(p, skeleton) - J)[ok].ravel()
-
-    best = None
-    for s in (start,):
-        r = least_squares(res, s, method="lm", max_nfev=4000)
-        if best is None or r.cost < best.cost:
-            best = r
-    return best.x
-
-
 def facing_from_face(features: Sequence[ViewFeatures], rig: Rig, head: np.ndarray) -> float | None:
     """The person's yaw (radians) from the face skin, or None if it cannot tell.
 
@@ -198,16 +168,6 @@ def facing_from_face(features: Sequence[ViewFeatures], rig: Rig, head: np.ndarra
     return float(np.arctan2(-u[0], u[1]))  # rest faces +Y: facing (-sin yaw, cos yaw)
 
 
-#: alternative starts of the limb stages at initialisation (parameter index -> value): arms
-#: raised sideways either way or forwards, either leg forward with the knee bent
-LIMB_STARTS = {
-    "left_arm": ({20: 0.9, 22: 0.3}, {20: -0.9, 22: 0.3}, {20: 1.5}, {20: -1.5}, {19: 0.8, 22: 0.5}),
-    "right_arm": ({26: 0.9, 28: 0.3}, {26: -0.9, 28: 0.3}, {26: 1.5}, {26: -1.5}, {25: 0.8, 28: 0.5}),
-    "left_leg": ({6: 0.45, 9: -0.3}, {6: -0.35, 9: -0.5}, {6: 0.2, 9: -0.9}),
-    "right_leg": ({10: 0.45, 13: -0.3}, {10: -0.35, 13: -0.5}, {10: 0.2, 13: -0.9}),
-}
-
-
 def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, ff, config: FitConfig,
                     stages: Sequence[str] = tuple(LIMB_STARTS), reference=None, refit: bool = True):
     """The frame fit ``ff`` with each limb stage also searched from the :data:`LIMB_STARTS`
@@ -227,12 +187,7 @@ def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skelet
         if stage not in stages or stage not in stage_cost or stage not in config.stages:
             continue
         for st in starts:
-            q = p.copy()
-            idx = [i for i in range(N_ARM_LEG_FIRST, len(q)) if i in _STAGE_INDEX[stage]]
-            for i in idx:
-                q[i] = 0.0
-            for i, v in st.items():
-                q[i] = v
+            q = limb_start(p, stage, st)
             q2, sf = fit_stage(prepared, skeleton, q, stage, config, want_samples=False, reference=reference)
             if sf.search.cost < stage_cost[stage]:
                 stage_cost[stage], p, changed = sf.search.cost, q2, True
@@ -281,65 +236,6 @@ def feet_score(joints: np.ndarray, features: Sequence[ViewFeatures], rig: Rig, *
     return total
 
 
-def other_side(name: str) -> str:
-    """``left_x`` <-> ``right_x`` (a joint, bone or stage name); a name of neither side as it is."""
-    return name.replace("left_", "right_") if name.startswith("left_") else name.replace("right_", "left_")
-
-
-_LR = {j: other_side(j) for j in JOINT_INDEX}
-
-
-def facing(joints: np.ndarray) -> np.ndarray:
-    """The person's horizontal facing direction (unit (2,)) from 3D joints: the hips' and
-    shoulders' left-to-right axis turned by 90 degrees (the rest pose faces +Y, its left is -X)."""
-    J = np.asarray(joints, float)
-    lat = (J[JOINT_INDEX["left_hip"]] - J[JOINT_INDEX["right_hip"]]
-           + J[JOINT_INDEX["left_shoulder"]] - J[JOINT_INDEX["right_shoulder"]])[:2]
-    f = np.array([lat[1], -lat[0]])
-    n = float(np.linalg.norm(f))
-    return f / n if n > 1e-9 else np.array([0.0, 1.0])
-
-
-def reflected_params(params: np.ndarray, skeleton: Skeleton) -> np.ndarray:
-    """The pose turned to face the other way with its silhouettes kept as far as can be: the
-    joints mirrored through the person's coronal plane (front <-> back, through the pelvis),
-    left and right exchanged so that the mirror image is a body again, then inverse kinematics.
-    The front / back ambiguity of silhouettes: both explain nearly the same outlines."""
-    J = forward_kinematics(np.asarray(params, float), skeleton)
-    f = np.append(facing(J), 0.0)
-    c = J[JOINT_INDEX["pelvis"]]
-    M = J - 2.0 * ((J - c) @ f)[:, None] * f[None]
-    R = np.stack([M[JOINT_INDEX[_LR[n]]] for n in sorted(JOINT_INDEX, key=JOINT_INDEX.get)])
-    return params_from_joints(R, skeleton)
-
-
-#: the walking-direction test: decided once the pelvis has moved this far (m) within
-#: ``FACING_WINDOW_S`` seconds of the first frame; backwards means the dot product of the
-#: displacement's direction and the facing is below ``-FACING_COS``
-FACING_MIN_TRAVEL = 0.1
-FACING_WINDOW_S = 1.0
-FACING_COS = 0.5
-
-
-def travel_direction(start, end) -> np.ndarray | None:
-    """The horizontal direction (unit (2,)) from pelvis position ``start`` to ``end`` (each (3,)),
-    or None while they are less than :data:`FACING_MIN_TRAVEL` apart."""
-    d = (np.asarray(end, float) - np.asarray(start, float))[:2]
-    n = float(np.linalg.norm(d))
-    return d / n if n >= FACING_MIN_TRAVEL else None
-
-
-def walks_backwards(first: np.ndarray, now: np.ndarray) -> bool | None:
-    """True when the person went from ``first`` to ``now`` (joints (15, 3)) backwards, False
-    forwards or sideways, None while they have not moved :data:`FACING_MIN_TRAVEL`. People walk
-    forwards: a fit that walks backwards has front and back exchanged."""
-    pelvis = JOINT_INDEX["pelvis"]
-    d = travel_direction(np.asarray(first, float)[pelvis], np.asarray(now, float)[pelvis])
-    if d is None:
-        return None
-    return bool(np.dot(d, 0.5 * (facing(first) + facing(now))) < -FACING_COS)
-
-
 # --------------------------------------------------------------------------------------------
 def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig = FitConfig(),
                yaws: Sequence[float] | None = None, skeleton: Skeleton | None = None,
@@ -369,7 +265,7 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
         config = replace(config, objective=replace(config.objective, rest_prior=config.init_rest_prior))
     height = estimate_height(features, rig, floor_z)
     info["height"] = height
-    sk = skeleton if skeleton is not None else Skeleton.default(float(np.clip(height / _CROWN, 1.0, 2.4)))
+    sk = skeleton if skeleton is not None else Skeleton.default(float(np.clip(height / CROWN, 1.0, 2.4)))
     kp = triangulate_keypoints(features, rig, ("root", "head_top", "head", "neck", "left_hand", "right_hand",
                                                "hand_a", "hand_b", "foot_a", "foot_b"))
     info["keypoints"] = kp

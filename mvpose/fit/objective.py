@@ -69,7 +69,7 @@ objective:
     The recorded samples (:meth:`StageObjective.samples`) always come from the exact trees.
 ``rest_prior`` / ``rest_weight``
     a prior pulling parameters towards the rest pose: ``rest_weight * N * sum_k (x_k / s_k)^2``
-    over ``rest_prior`` = {parameter index: s_k (radians)}, e.g. the clavicles, which the
+    over ``rest_prior`` = {parameter name: s_k (radians)}, e.g. the clavicles, which the
     silhouettes barely determine.
 ``context``
     evaluate in the torso stage also the limbs below it (legs, arms, head) at their current local
@@ -98,7 +98,8 @@ from ..cameras import Rig
 from ..features.silhouette import body_keypoints, cut_borders, near_border
 from ..features.types import ViewFeatures
 from ..parts import BONE_LIMB
-from ..skeleton import (BONE_INDEX, BONES, CHAINS, JOINT_INDEX, JOINT_LIMITS, STAGES, Skeleton, chain_hinges,
+from ..skeleton import (BONE_INDEX, BONES, CHAINS, JOINT_INDEX, JOINT_LIMITS, STAGES, TORSO_ROTATION, TRANSLATION,
+                        TRANSLATION_PARAMS, Skeleton, by_name, chain_hinges,
                         planted_params, two_bone_ik)
 from .types import BoneSamples
 
@@ -541,6 +542,7 @@ def _rot(rx: float, ry: float, rz: float) -> np.ndarray:
 
 
 _AXIS = {"x": 0, "y": 1, "z": 2}
+_PELVIS = JOINT_INDEX["pelvis"]
 
 
 def _sum(a: np.ndarray):
@@ -579,7 +581,7 @@ class StageObjective:
                  config: ObjectiveConfig = ObjectiveConfig(), reference=None):
         self.prepared = prepared
         self.reference = None if reference is None else np.asarray(reference, float)[np.asarray(param_index, int)]
-        self.ref_scale = np.array([config.temporal_scale[0] if i < 3 else
+        self.ref_scale = np.array([config.temporal_scale[0] if i in TRANSLATION_PARAMS else
                                    (config.temporal_scale_legs if (config.temporal_scale_legs and 6 <= i < 14)
                                     else config.temporal_scale[1]) for i in param_index])
         self.skeleton = skeleton
@@ -609,7 +611,7 @@ class StageObjective:
         self.limbs = sorted({BONE_LIMB[b] for b in fitted})
         self.limb_bones = {l: [k for k, b in enumerate(fitted) if BONE_LIMB[b] == l] for l in self.limbs}
         self.limit_idx = [(k, JOINT_LIMITS[i]) for k, i in enumerate(self.index) if i in JOINT_LIMITS]
-        rp = config.rest_prior or {}
+        rp = by_name(config.rest_prior or {})  # parameter name -> s_k, by index
         self._rest_k = np.array([k for k, i in enumerate(self.index) if int(i) in rp], int)
         self._rest_s = np.array([rp[int(i)] for i in self.index if int(i) in rp], float)
         # anchored joints that this stage moves
@@ -836,18 +838,18 @@ class StageObjective:
             if rigid is None:
                 m = self.moved_joints()
                 R0 = self.base_frames["torso"]
-                rigid = self._rigid = (m, (self.base_joints[m] - self.base_joints[0]) @ R0)
+                rigid = self._rigid = (m, (self.base_joints[m] - self.base_joints[_PELVIS]) @ R0)
             m, L = rigid
             p = self.base.copy()
             p[self.index] = x
             J = self.base_joints.copy()
-            R = _rot(p[3], p[4], p[5])
-            J[m] = p[0:3] + L @ R.T
+            R = _rot(*p[TORSO_ROTATION])
+            J[m] = p[TRANSLATION] + L @ R.T
             if self._planted:
                 # the ends turn with the torso's tilt about the start's pelvis
                 T = _tilt(R @ self.base_frames["torso"].T)
                 for a, mid, b, end, axis, side, l1, l2 in self._planted:
-                    target = self.base_joints[0] + T @ (end - self.base_joints[0])
+                    target = self.base_joints[_PELVIS] + T @ (end - self.base_joints[_PELVIS])
                     J[mid], J[b] = two_bone_ik(J[a], target, axis, side, l1, l2)
             return J
         plan = getattr(self, "_fk_plan", None)
@@ -861,7 +863,7 @@ class StageObjective:
         J = self.base_joints.copy()
         frames = self.base_frames.copy()
         if self.stage == "torso":
-            J[0] = p[0:3]
+            J[_PELVIS] = p[TRANSLATION]
         for name, ja, jb, parent, off, axes in plan:
             if axes:
                 a = [0.0, 0.0, 0.0]

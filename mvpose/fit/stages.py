@@ -15,9 +15,10 @@ import numpy as np
 
 from ..cameras import Camera, Rig
 from ..features.types import ViewFeatures
-from ..skeleton import JOINTS, N_PARAMS, STAGES, Skeleton, forward_kinematics, stage_params
+from ..skeleton import JOINTS, N_PARAMS, STAGES, TRANSLATION_PARAMS, Skeleton, forward_kinematics, stage_params
 from .neldermead import minimize
 from .objective import ObjectiveConfig, PreparedFrame, StageObjective, prepare_frame
+from .poses import legs_apart, swap_leg_params
 from .types import FrameFit, StageFit
 
 
@@ -140,7 +141,7 @@ class FitConfig:
 
 
 def _steps(idx: Sequence[int], cfg: FitConfig) -> np.ndarray:
-    return np.array([cfg.step_translation if i < 3 else cfg.step_angle for i in idx])
+    return np.array([cfg.step_translation if i in TRANSLATION_PARAMS else cfg.step_angle for i in idx])
 
 
 def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, stage: str,
@@ -164,20 +165,6 @@ def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, s
     return out, sf
 
 
-_LEG_SWAP = ((6, 10), (7, 11), (8, 12), (9, 13))
-
-
-def swap_leg_params(p) -> np.ndarray:
-    """The 29-vector with the two legs' parameters exchanged (y / z rotations mirrored)."""
-    p = np.asarray(p, float)
-    q = p.copy()
-    for a, b in _LEG_SWAP:
-        q[a], q[b] = p[b], p[a]
-    for i in (7, 8, 11, 12):
-        q[i] = -q[i]
-    return q
-
-
 def _try_leg_swap(prepared, skeleton, p, stages, config, want_samples, reference):
     """Refit both legs from the exchanged leg parameters; keep the pair with the lower cost."""
     cur = [s for s in stages if s.name in ("left_leg", "right_leg")][-2:]
@@ -193,12 +180,12 @@ def _try_leg_swap(prepared, skeleton, p, stages, config, want_samples, reference
     return p, stages
 
 
-def _legs_close(p, skeleton, config) -> bool:
+def legs_close(p, skeleton, config) -> bool:
+    """Whether the pose's knees or ankles are closer than ``swap_legs_within`` (always, if None):
+    legs far apart are not confused."""
     if config.swap_legs_within is None:
         return True
-    J = forward_kinematics(p, skeleton)
-    d = min(np.linalg.norm(J[2] - J[5]), np.linalg.norm(J[3] - J[6]))
-    return bool(d < config.swap_legs_within)
+    return bool(legs_apart(p, skeleton) < config.swap_legs_within)
 
 
 def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, start_params, *,
@@ -260,7 +247,7 @@ def fit_frame(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skeleton, st
             stages.append(sf)
             if not sf.views_used:
                 warnings.append(f"stage {name}: no view shows its limb; kept the start values")
-        if config.swap_legs and {"left_leg", "right_leg"} <= set(config.stages) and _legs_close(p, skeleton, config):
+        if config.swap_legs and {"left_leg", "right_leg"} <= set(config.stages) and legs_close(p, skeleton, config):
             p, stages = _try_leg_swap(prepared, skeleton, p, stages, config, want_samples and last, reference)
     cost = float(sum(s.search.cost for s in stages[-len(config.stages):]))
     seconds["total"] = time.perf_counter() - t0
@@ -304,13 +291,13 @@ ROBUST_ANCHORS = {"pelvis": 0.2, "neck": 0.5, "head": 1.0, "left_ankle": 0.5, "r
                   "left_hand": 1.0, "right_hand": 1.0, "left_elbow": 1.0, "right_elbow": 1.0}
 #: The clavicles (Ry, Rz) stay near rest unless the images insist (sigma 0.15 rad): the
 #: shoulders are hardly determined by the silhouettes.
-CLAVICLE_PRIOR = {17: 0.15, 18: 0.15, 23: 0.15, 24: 0.15}
+CLAVICLE_PRIOR = {"left_clavicle.ry": 0.15, "left_clavicle.rz": 0.15, "right_clavicle.ry": 0.15, "right_clavicle.rz": 0.15}
 #: While tracking, also the thighs' Rz (the leg's swing plane turned about the pelvis's
 #: vertical): a torso yawed the wrong way can otherwise be undone by both thighs' Rz, leaving
 #: the legs where the silhouettes are but the hips and shoulders turned with every stride.
 #: Not while initialising (``init_rest_prior``), where no torso yaw is known yet: a first frame
 #: whose yaw hypothesis is off could then not be corrected by the legs.
-REST_PRIOR = {**CLAVICLE_PRIOR, 8: 0.15, 12: 0.15}
+REST_PRIOR = {**CLAVICLE_PRIOR, "left_thigh.rz": 0.15, "right_thigh.rz": 0.15}
 
 FitConfig.NAMED.update({
     # the paper's eqs. 3-4 exactly: |sum d1 - sum d2| per bone and view, six stages, one pass

@@ -25,68 +25,33 @@ from ..cameras import Rig
 from ..features.silhouette import body_keypoints
 from ..features.types import ViewFeatures
 from ..skeleton import JOINT_INDEX, Skeleton, forward_kinematics
+from . import init as initialisation
+from .init import limb_multistart, robust_triangulate
+from .poses import (CROWN, FACING_COS, FACING_WINDOW_S, LEGS, POSE_HYPOTHESES, facing, limb_params, other_side,
+                    pose_hypothesis, reflected_params, swap_arm_params, swap_leg_params, travel_direction,
+                    turned_params, walks_backwards, yaw_of)
 from .quality import FitQuality, fit_quality
-from .stages import FitConfig, _legs_close, fit_frame, predicted_joints_2d, swap_leg_params
+from .stages import FitConfig, fit_frame, legs_close, predicted_joints_2d
 from .types import FrameFit
 
-_ARM_SWAP = ((17, 23), (18, 24), (19, 25), (20, 26), (21, 27), (22, 28))
+__all__ = ["Tracker", "at_frame_rate", "init_window_frames", "REFERENCE_FPS",
+           # the pose operations of mvpose.fit.poses the tracker uses, under their old home
+           "POSE_HYPOTHESES", "pose_hypothesis", "swap_arm_params", "swap_leg_params", "turned_params"]
 
-
-def swap_arm_params(p) -> np.ndarray:
-    """The 29-vector with the two arms' parameters exchanged (y / z rotations mirrored)."""
-    p = np.asarray(p, float)
-    q = p.copy()
-    for a, b in _ARM_SWAP:
-        q[a], q[b] = p[b], p[a]
-    for i in (17, 18, 20, 21, 23, 24, 26, 27):
-        q[i] = -q[i]
-    return q
-
-
-def turned_params(p) -> np.ndarray:
-    """The pose turned round (yaw + 180 degrees, the torso's lean mirrored), the limbs'
-    local angles kept: the front / back confusion of silhouettes."""
-    q = np.asarray(p, float).copy()
-    q[5] = q[5] + np.pi
-    q[3], q[4] = -q[3], -q[4]
-    return q
-
-
-#: Pose hypotheses of the first frame (local limb angles, radians, set on the initialisation's
-#: fitted torso and head), each fitted with the views relabelled for it: a start in mid-stride
-#: either way, the legs apart. (Arms held out or forwards need no hypothesis of their own: the
-#: initialisation already searches each arm from those starts, :data:`mvpose.fit.init.LIMB_STARTS`.)
-POSE_HYPOTHESES: dict[str, dict[int, float]] = {
-    "stride_left_forward": {6: 0.35, 9: -0.1, 10: -0.3, 13: -0.4, 19: -0.3, 25: 0.3},
-    "stride_right_forward": {6: -0.3, 9: -0.4, 10: 0.35, 13: -0.1, 19: 0.3, 25: -0.3},
-    "legs_apart": {7: 0.25, 11: -0.25},
-}
-
-
-def pose_hypothesis(p, name: str) -> np.ndarray:
-    """``p`` with its limbs set to :data:`POSE_HYPOTHESES` ``[name]`` (the rest of the limbs at rest)."""
-    q = np.asarray(p, float).copy()
-    q[6:14] = 0.0
-    q[17:29] = 0.0
-    for i, v in POSE_HYPOTHESES[name].items():
-        q[i] = v
-    return q
-
+#: the leg parameters (the prediction's ``velocity_legs``)
+_LEG_PARAMS = limb_params(LEGS)
 
 #: the frame rate the temporal prior's tolerances are set for
 REFERENCE_FPS = 25.0
 
 
 def init_window_frames(fps: float) -> int:
-    """Frames in :data:`mvpose.fit.init.FACING_WINDOW_S` at ``fps``."""
-    from .init import FACING_WINDOW_S
-
+    """Frames in :data:`mvpose.fit.poses.FACING_WINDOW_S` at ``fps``."""
     return int(round(FACING_WINDOW_S * fps))
 
 
 def at_frame_rate(config: FitConfig, fps: float) -> FitConfig:
     """``config`` with the temporal prior's per-frame tolerances scaled from 25 fps to ``fps``."""
-    from dataclasses import replace
 
     k = REFERENCE_FPS / float(fps)
     if abs(k - 1.0) < 1e-9:
@@ -149,7 +114,7 @@ class Tracker:
         p = self.history[-1]
         v = np.full(p.shape, float(self.config.velocity))
         if self.config.velocity_legs is not None:
-            v[6:14] = float(self.config.velocity_legs)
+            v[_LEG_PARAMS] = float(self.config.velocity_legs)
         if np.any(v > 0) and len(self.history) >= 2:
             p = p + v * (self.history[-1] - self.history[-2])
         return p.copy()
@@ -186,7 +151,7 @@ class Tracker:
             start = self.predicted_params()
             ff = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame,
                            reference=start, tracked=True)
-            if self.relabel is not None and self.config.relabel_swap and _legs_close(ff.params, self.skeleton, self.config):
+            if self.relabel is not None and self.config.relabel_swap and legs_close(ff.params, self.skeleton, self.config):
                 ff = self._relabelled_leg_swap(views, ff, start, frame)
             self._steps += 1
             q = self._quality(views, ff, frame)
@@ -194,8 +159,6 @@ class Tracker:
             if search:
                 # the limbs searched again from the initialisation's starts: a lost arm (a hand
                 # far from its prediction is matched to nothing) comes back
-                from .init import limb_multistart
-
                 for name in search:
                     self._searched[name] = self._steps
                 found = limb_multistart(views, self.rig, self.skeleton, ff, self.config, stages=search,
@@ -237,9 +200,7 @@ class Tracker:
         if its fit explains the views better by ``reinit_margin`` (mean IoU), as a multi-start's
         start must. The initialisation's front / back is a guess when the face does not tell
         (or tells wrong). Returns (Initialisation, FrameFit, FitQuality)."""
-        from .init import initialise, reflected_params
-
-        init = initialise(views, self.rig, config=self.config, relabel=self.relabel, skeleton=self.skeleton)
+        init = initialisation.initialise(views, self.rig, config=self.config, relabel=self.relabel, skeleton=self.skeleton)
         self.skeleton = init.skeleton
         best = None
         starts = [("initialisation", init.params)]
@@ -263,8 +224,6 @@ class Tracker:
     def _check_facing(self, views, ff: FrameFit, frame: int) -> FrameFit:
         """Front / back from the motion (:func:`mvpose.fit.init.walks_backwards`), decided once
         in the first second: a fit walking backwards is refitted from its reflection."""
-        from .init import reflected_params, walks_backwards
-
         if self._facing_decided:
             return ff
         if self._first_joints is None:
@@ -284,8 +243,6 @@ class Tracker:
             views = [self.relabel(v, predicted_joints_2d(q, self.skeleton, self.rig[v.camera])) for v in views]
         alt = fit_frame(views, self.rig, self.skeleton, q, config=self.config, frame=frame)
         if self.config.init_limb_starts:  # the limbs of a reflection need a wider search, as at initialisation
-            from .init import limb_multistart
-
             alt = limb_multistart(views, self.rig, self.skeleton, alt, self.config)
         self.history = [alt.params.copy()]  # the velocity of the old facing means nothing now
         return replace(alt, warnings=alt.warnings + ("front and back exchanged: the fit walked backwards",))
@@ -317,8 +274,6 @@ class Tracker:
         (:meth:`_lost` still says so) -- a fresh initialisation from the keypoints at the
         current facing (and its opposite when a turn would be kept). Returns (fit, quality,
         start label)."""
-        from .init import initialise
-
         prev = self.history[-1]
         pred = self.predicted_params()
         turned = turned_params(ff.params)
@@ -336,8 +291,8 @@ class Tracker:
             return best
         may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
         try:
-            yaw = float(ff.params[5])
-            init = initialise(views, self.rig, config=replace(self.config, init_face=False), relabel=self.relabel,
+            yaw = yaw_of(ff.params)
+            init = initialisation.initialise(views, self.rig, config=replace(self.config, init_face=False), relabel=self.relabel,
                               skeleton=self.skeleton, yaws=[yaw, yaw + np.pi] if may_turn else [yaw])
             fi = init.info["fit"]
             qi = self._quality(views, fi, frame)
@@ -354,8 +309,6 @@ class Tracker:
         and, with ``limb_search_on_loss``, a limb that looks lost -- its stage found it in no view,
         or its cost per sample is over ``limb_search_ratio`` times the other side's -- unless it
         was searched less than ``limb_search_gap_s`` seconds ago."""
-        from .init import other_side
-
         cfg = self.config
         every = int(round(cfg.arm_search_every_s * self.fps)) if cfg.arm_search_every_s else 0
         if every and self._steps % every == 0:
@@ -381,8 +334,6 @@ class Tracker:
         """The horizontal direction (unit (2,)) the pelvis moved in over the last
         :data:`mvpose.fit.init.FACING_WINDOW_S` of tracked frames, or None while it moved less
         than :data:`mvpose.fit.init.FACING_MIN_TRAVEL` (standing, or just started)."""
-        from .init import travel_direction
-
         return travel_direction(self._pelvis[0], self._pelvis[-1]) if len(self._pelvis) >= 2 else None
 
     def _turn_allowed(self, fit: FrameFit, current: FrameFit) -> bool:
@@ -392,8 +343,6 @@ class Tracker:
         only when the walking so far says ``fit`` faces forwards (:func:`mvpose.fit.init.facing`
         within 60 degrees of :meth:`walking_direction`) and the last frame did not. Starts that
         keep the facing are always allowed."""
-        from .init import FACING_COS, facing
-
         ref = forward_kinematics(self.history[-1], self.skeleton) if self.history else current.joints
         a, b = facing(fit.joints), facing(ref)
         if float(np.dot(a, b)) >= 0.0:
@@ -458,8 +407,6 @@ class Tracker:
         return ff
 
     def _update_height(self, views) -> None:
-        from .init import _CROWN, robust_triangulate
-
         sk = self.skeleton
         if sk is None or not np.isfinite(sk.height):
             return
@@ -471,6 +418,6 @@ class Tracker:
                 uv[c] = p
         X, _ = robust_triangulate(sub, uv, 25.0)
         if np.all(np.isfinite(X)):
-            h = float(X[2]) / _CROWN
+            h = float(X[2]) / CROWN
             if 0.9 < h < 2.5 and h > sk.height * 1.005:
                 self.skeleton = Skeleton.default(h)

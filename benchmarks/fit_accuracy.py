@@ -21,7 +21,7 @@ Examples::
 
     python benchmarks/fit_accuracy.py --preset paper --features real
     python benchmarks/fit_accuracy.py --preset robust --features oracle
-    python benchmarks/fit_accuracy.py --preset robust --objective anchors=0.5 --fit passes=2
+    python benchmarks/fit_accuracy.py --preset robust --objective anchors=0.5 --fit search.max_evals=300
 """
 from __future__ import annotations
 
@@ -31,7 +31,6 @@ import os
 import pickle
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -75,7 +74,7 @@ def parse_kv(s: str) -> dict:
     import re
 
     out = {}
-    for item in filter(None, re.split(r",(?=\s*[A-Za-z_]\w*\s*=)", s)):
+    for item in filter(None, re.split(r",(?=\s*[A-Za-z_][\w.]*\s*=)", s)):
         k, v = item.split("=", 1)
         out[k.strip()] = ast.literal_eval(v.strip())
     return out
@@ -137,9 +136,13 @@ def run(preset: str = "robust", features: str = "real", n_frames: int = 50, obje
     rig, gt, ids = load_cache(cache, n_frames)
     cfg = FitConfig.named(preset)
     if objective:
-        cfg = replace(cfg, objective=replace(cfg.objective, **parse_kv(objective)))
-    if fit:
-        cfg = replace(cfg, **parse_kv(fit))
+        cfg = cfg.updated(objective=parse_kv(objective))
+    if fit:  # section.field=value, e.g. search.max_evals=300,track.velocity=0.5
+        sections: dict = {}
+        for k, v in parse_kv(fit).items():
+            section, key = k.split(".")
+            sections.setdefault(section, {})[key] = v
+        cfg = cfg.updated(**sections)
     relabel = None
     if features == "real":
         from mvpose.features import relabel
@@ -191,7 +194,7 @@ def main(argv=None):
     ap.add_argument("--features", choices=("oracle", "real"), default="real")
     ap.add_argument("--preset", default="robust", help="FitConfig.named preset")
     ap.add_argument("--objective", default="", help="ObjectiveConfig overrides, e.g. pointwise=True,inside=1.0")
-    ap.add_argument("--fit", default="", help="FitConfig overrides, e.g. max_evals=300,xtol=0.003")
+    ap.add_argument("--fit", default="", help="FitConfig section overrides, e.g. search.max_evals=300,search.xtol=0.003")
     ap.add_argument("--cache", type=Path, default=CACHE)
     ap.add_argument("--build-cache", action="store_true", help="only render and extract into the cache")
     ap.add_argument("--quiet", action="store_true")

@@ -2,7 +2,7 @@
 
 A manifest (TOML) lists sessions as ``[[session]]`` tables with ``name`` and ``data`` required
 and any ``run`` option besides (``calibration``, ``frames``, ``cameras``, ``background_frames``,
-``objective``, ``seed``, ``raw_images``, ``fit``); relative paths resolve against the manifest's
+``preset`` (or its older name ``objective``), ``seed``, ``raw_images``, ``fit``); relative paths resolve against the manifest's
 folder. Each session writes ``DIR/<name>/recording.rrd``, ``summary.json``, ``joints.csv`` and
 ``joints.trc``, and when it fits (the default) ``joints.c3d`` and ``joints.bvh``; the batch writes
 ``DIR/batch.json`` and ``DIR/batch.md``.
@@ -42,7 +42,7 @@ from .io.tomlfile import read_toml
 OUTPUTS = ("recording.rrd", "summary.json", "joints.csv", "joints.trc")
 #: written besides by sessions that fit (not needed for a session to count as complete)
 FIT_OUTPUTS = ("joints.c3d", "joints.bvh")
-_RUN_KEYS = {"calibration", "frames", "cameras", "background_frames", "objective", "seed", "raw_images", "fit",
+_RUN_KEYS = {"calibration", "frames", "cameras", "background_frames", "preset", "objective", "seed", "raw_images", "fit",
              "threads", "height"}
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
@@ -102,7 +102,7 @@ def run_options(session: Session, out_dir: Path):
         save=d / "recording.rrd", summary=d / "summary.json", csv=d / "joints.csv", trc=d / "joints.trc",
         c3d=d / "joints.c3d" if fit else None, bvh=d / "joints.bvh" if fit else None,
         raw_images=bool(o.get("raw_images", False)), fit=fit,
-        objective=str(o.get("objective", "robust")), threads=int(o.get("threads", 1)), seed=int(o.get("seed", 0)),
+        preset=str(o.get("preset", o.get("objective", "robust"))), threads=int(o.get("threads", 1)), seed=int(o.get("seed", 0)),
         height=float(o["height"]) if o.get("height") is not None else None,
         feature_process=False,  # the sessions already run side by side, one process each
     )

@@ -106,7 +106,7 @@ def run(
     fps: Optional[float] = typer.Option(None, "--fps", min=0.1, max=10000.0, help="The capture's frame rate (default: the data's capture.json or videos, else 25)."),
     raw_images: bool = typer.Option(False, "--raw-images", help="Log images uncompressed (default: JPEG quality 85)."),
     no_fit: bool = typer.Option(False, "--no-fit", help="Stop after feature extraction."),
-    objective: str = typer.Option("robust", "--objective", help="Fitting preset: 'robust' (eq. 4 per bone plus keypoint anchors, silhouette terms, tracking prior; the default) or 'paper' (eqs. 3-4 exactly). See README."),
+    preset: str = typer.Option("robust", "--preset", "--objective", help="Fitting preset (mvpose/fit/config.py): 'robust' (eq. 4 per bone plus keypoint anchors, silhouette terms, tracking prior; the default) or 'paper' (eqs. 3-4 exactly). --objective is an older name for it. See README."),
     threads: int = typer.Option(2, "--threads", min=1, max=64, help="Threads for per-view feature extraction."),
     feature_process: bool = typer.Option(True, "--feature-process/--no-feature-process",
                                          help="Read frames and extract features in a second process while this one fits (same results)."),
@@ -134,13 +134,13 @@ def run(
     from .export import check_writable
 
     check_writable([summary, csv, trc, c3d, bvh])  # before minutes of frames, not after
-    from .fit.stages import FitConfig
+    from .fit.config import FitConfig
 
-    if hasattr(FitConfig, "NAMED") and objective not in FitConfig.NAMED:
-        raise typer.BadParameter(f"{objective!r}: choose one of {', '.join(FitConfig.NAMED)}", param_hint="--objective")
+    if preset not in FitConfig.NAMED:
+        raise typer.BadParameter(f"{preset!r}: choose one of {', '.join(FitConfig.NAMED)}", param_hint="--preset / --objective")
     opts = RunOptions(data=data, calibration=calibration, cameras=cameras, frames=frames,
                       background_frames=background_frames, save=save, connect=url if connect else None, spawn=spawn, summary=summary,
-                      csv=csv, trc=trc, c3d=c3d, bvh=bvh, fps=fps, raw_images=raw_images, fit=not no_fit, objective=objective, threads=threads,
+                      csv=csv, trc=trc, c3d=c3d, bvh=bvh, fps=fps, raw_images=raw_images, fit=not no_fit, preset=preset, threads=threads,
                       feature_process=feature_process, seed=seed, height=height, masks=masks, reference=reference)
     if quiet:
         result = run_pipeline(opts)

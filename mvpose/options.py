@@ -44,8 +44,8 @@ class RunOptions:
     fps: float | None = None  # the capture's frame rate; None: the data's (capture.json, the videos, else 25)
     raw_images: bool = False
     fit: bool = True
-    objective: str = "robust"
-    fit_config: object = None  # a FitConfig instead of the named preset ``objective`` (the suite's ablation)
+    preset: str = "robust"  # the fitting preset, a name of mvpose.fit.config.FitConfig.NAMED
+    fit_config: object = None  # a FitConfig instead of the named ``preset`` (the suite's ablation)
     threads: int = 2
     seed: int = 0
     recording_id: str = "mvpose"

@@ -62,11 +62,11 @@ def frames(source, options: RunOptions) -> Iterator[FrameResult]:
     """The method over a source's frames (which arrive with their prior-free views): relabel
     with the predicted pose, initialise or track, fit. No recorder, no files: a pure sequence."""
     from .features import relabel
-    from .fit.stages import FitConfig
+    from .fit.config import FitConfig
     from .fit.track import Tracker
     from .skeleton import Skeleton
 
-    config = options.fit_config if options.fit_config is not None else FitConfig.named(options.objective)
+    config = options.fit_config if options.fit_config is not None else FitConfig.named(options.preset)
     tracker = Tracker(source.rig, config=config, relabel=relabel,
                       skeleton=Skeleton.default(options.height) if options.height else None,
                       fps=getattr(source, "fps", None) or 25.0)
@@ -142,11 +142,11 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     from .features.quality import FeatureQuality
     from .export import JointsExport
     from .fit.quality import FitQualityLog
-    from .fit.stages import FitConfig
+    from .fit.config import FitConfig
     from .summary import RunLog, Timings, build_summary, description_markdown
 
-    if options.objective not in FitConfig.NAMED:
-        raise InputError(f"unknown objective {options.objective!r}; choose one of {', '.join(FitConfig.NAMED)}")
+    if options.preset not in FitConfig.NAMED:
+        raise InputError(f"unknown preset {options.preset!r}; choose one of {', '.join(FitConfig.NAMED)}")
     t_start = time.perf_counter()
     source, recording = workers.start(options, lambda src: description_markdown(src, options))
     quality = recording.scores(FeatureQuality(source.rig))  # on the recorder's thread, off the fit's path

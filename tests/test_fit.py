@@ -15,7 +15,7 @@ from mvpose.fit.export import read_csv, read_trc, write_csv, write_trc
 from mvpose.fit.init import params_from_joints, robust_triangulate
 from mvpose.fit.neldermead import minimize
 from mvpose.fit.objective import ObjectiveConfig, StageObjective, prepare_frame
-from mvpose.fit.stages import FitConfig, fit_frame, predicted_joints_2d, swap_leg_params
+from mvpose.fit.stages import FitConfig, SearchConfig, fit_frame, predicted_joints_2d, swap_leg_params
 from mvpose.skeleton import JOINTS, Skeleton, forward_kinematics, skeleton_from_joints, stage_params
 
 from capsule_world import oracle_views, ring_rig, walking_pose
@@ -264,7 +264,7 @@ def test_limb_hidden_in_one_view_is_fitted_from_the_others(world):
                                    type(vf.contour)(vf.contour.points, vf.contour.labels, sides, vf.contour.keypoints)))
     start = p.copy()
     start[6:10] += np.array([0.08, -0.06, 0.05, 0.1])
-    ff = fit_frame(hidden, rig, sk, start, config=FitConfig(objective=GOOD, stages=("left_leg",)))
+    ff = fit_frame(hidden, rig, sk, start, config=FitConfig(objective=GOOD, search=SearchConfig(stages=("left_leg",))))
     st = ff.stages[0]
     assert "c0" not in st.views_used and len(st.views_used) == 2
     assert all(s.camera != "c0" for s in st.samples)
@@ -452,10 +452,10 @@ def test_leg_swap_margin(world):
     rig, sk, p, J, feats = world
 
     start = swap_leg_params(p)
-    base = FitConfig(objective=GOOD, stages=("left_leg", "right_leg"))
+    base = FitConfig(objective=GOOD, search=SearchConfig(stages=("left_leg", "right_leg")))
     no_swap = fit_frame(feats, rig, sk, start, config=base)
-    swapped = fit_frame(feats, rig, sk, start, config=replace(base, swap_legs=True, swap_legs_margin=0.0))
-    held = fit_frame(feats, rig, sk, start, config=replace(base, swap_legs=True, swap_legs_margin=1.0))
+    swapped = fit_frame(feats, rig, sk, start, config=base.updated(search={"swap_legs": True, "swap_legs_margin": 0.0}))
+    held = fit_frame(feats, rig, sk, start, config=base.updated(search={"swap_legs": True, "swap_legs_margin": 1.0}))
     cost = lambda ff: sum(s.search.cost for s in ff.stages if s.name.endswith("_leg"))  # noqa: E731
     assert cost(swapped) < cost(no_swap)
     assert joint_errors(swapped.joints, J).mean() < joint_errors(no_swap.joints, J).mean()

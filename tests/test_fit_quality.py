@@ -1,7 +1,6 @@
 """The fit's self-check without ground truth (mvpose.fit.quality) and the tracker's multi-start."""
 from __future__ import annotations
 
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -129,7 +128,7 @@ def test_a_limb_is_searched_again_when_it_looks_lost(world):
     from dataclasses import replace
 
     rig, sk, p, feats = world
-    cfg = replace(FitConfig.named("robust"), arm_search_every_s=None, limb_search_on_loss=True)
+    cfg = FitConfig.named("robust").updated(track={"arm_search_every_s": None, "limb_search_on_loss": True})
     tr = Tracker(rig, config=cfg, skeleton=sk, fps=25.0)
     tr.history = [p.copy()]
     ff = tr.step(feats, frame=0)
@@ -176,8 +175,8 @@ def test_the_first_frame_keeps_the_better_explained_of_the_initialisation_and_it
         return Initialisation(q.copy(), sk, forward_kinematics(q, sk), {})
 
     monkeypatch.setattr(init_mod, "initialise", fake_initialise)
-    cfg = replace(FitConfig.named("robust"), init_poses=True, facing_from_motion=False, reinit_margin=margin,
-                  stages=("head",), swap_legs=False)  # the torso stays as started
+    cfg = FitConfig.named("robust").updated(init={"poses": True}, track={"facing_from_motion": False, "reinit_margin": margin},
+                                            search={"stages": ("head",), "swap_legs": False})  # the torso stays as started
     tr = Tracker(rig, config=cfg, skeleton=sk)
     ff = tr.step(feats, frame=0)
     assert [t[1] for t in tr.tried[:2]] == ["initialisation", "initialisation reflected"]
@@ -215,7 +214,7 @@ def test_a_recheck_refits_from_the_other_starts_a_track_wrong_from_its_start(wor
     true_joints = forward_kinematics(p, sk)
     out = {}
     for recheck in ((), (0.12,)):
-        cfg = replace(FitConfig.named("robust"), recheck_s=recheck)
+        cfg = FitConfig.named("robust").updated(track={"recheck_s": recheck})
         tr = Tracker(rig, config=cfg, skeleton=sk, fps=25.0)
         tr.history = [swap_leg_params(p), swap_leg_params(p)]  # tracking from a wrong start
         for k in range(4):

@@ -98,7 +98,6 @@ def test_the_ablation_table_summarises_each_rung():
 
 def test_a_fit_config_given_in_the_options_is_the_one_fitted(monkeypatch):
     """RunOptions.fit_config (the ablation's rungs) reaches the tracker instead of the preset."""
-    from dataclasses import replace
 
     import mvpose.fit.track as track
     from mvpose.fit.stages import FitConfig
@@ -112,7 +111,7 @@ def test_a_fit_config_given_in_the_options_is_the_one_fitted(monkeypatch):
             raise RuntimeError("stop")
 
     monkeypatch.setattr(track, "Tracker", Spy)
-    marked = replace(FitConfig.named("paper"), max_iter=123)
+    marked = FitConfig.named("paper").updated(search={"max_iter": 123})
 
     class NoFrames:
         rig, fps = None, 25.0

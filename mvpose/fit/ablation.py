@@ -2,43 +2,43 @@
 ``robust`` preset, one named addition at a time, so that the suite can say what each buys.
 
 :func:`ablation_ladder` returns ``(name, what it adds, FitConfig)`` rungs; each rung is the one
-before with one group of :class:`~mvpose.fit.stages.FitConfig` / ``ObjectiveConfig`` fields set to
-the robust preset's values, and the last rung *is* the robust preset (a test holds it to that).
+before with one group of fields of :class:`~mvpose.fit.config.FitConfig`'s sections set to the
+robust preset's values, and the last rung *is* the robust preset (a test holds it to that).
 """
 from __future__ import annotations
 
-from dataclasses import replace
-
-from .stages import FitConfig
+from .config import FitConfig
 
 
 def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
     """The rungs, the paper's objective first and the default (``robust``) last."""
     robust = FitConfig.named("robust")
-    o = robust.objective
 
-    def objective(cfg: FitConfig, *names) -> FitConfig:
-        return replace(cfg, objective=replace(cfg.objective, **{k: getattr(o, k) for k in names}))
-
-    def fit(cfg: FitConfig, *names) -> FitConfig:
-        return replace(cfg, **{k: getattr(robust, k) for k in names})
+    def take(cfg: FitConfig, *names) -> FitConfig:
+        """``cfg`` with the fields ``section.field`` of ``names`` set to the robust preset's."""
+        changes: dict[str, dict] = {}
+        for name in names:
+            section, key = name.split(".")
+            changes.setdefault(section, {})[key] = getattr(getattr(robust, section), key)
+        return cfg.updated(**changes)
 
     paper = FitConfig.named("paper")
     # eq. 4 point by point (capped), with what a per-point cost needs to work at all: fewer,
     # evenly spread samples, the limbs below the torso as context, sides re-split by the
     # predicted pose, degenerate sides skipped, the distance-transform lookup, the robust
     # preset's search budget and stopping tests and the face-based first facing
-    pointwise = objective(paper, "n_samples", "pointwise", "pointwise_cap",
-                          "context", "min_side_ratio", "resplit", "lookup")
-    pointwise = fit(pointwise, "xtol", "max_evals", "joint_tol", "init_face")
-    anchors = objective(pointwise, "anchors", "anchor_weights")
-    silhouette = objective(anchors, "outline", "outline_points", "inside")
-    limits = fit(objective(silhouette, "limits", "rest_prior", "rest_weight"), "init_rest_prior")
-    temporal = fit(objective(limits, "temporal"), "velocity", "velocity_legs")
-    swaps = fit(temporal, "swap_legs", "swap_legs_within", "swap_legs_margin", "facing_from_motion", "init_feet")
-    reinit = fit(swaps, "reinit", "reinit_window", "recheck_s", "init_limb_starts", "arm_search_every_s", "limb_search_on_loss",
-                 "research_stages", "limb_search_ratio", "limb_search_gap_s", "init_poses")
-    planted = objective(reinit, "plant")
+    pointwise = take(paper, "objective.n_samples", "objective.pointwise", "objective.pointwise_cap",
+                     "objective.context", "objective.min_side_ratio", "objective.resplit", "objective.lookup",
+                     "search.xtol", "search.max_evals", "search.joint_tol", "init.face")
+    anchors = take(pointwise, "objective.anchors", "objective.anchor_weights")
+    silhouette = take(anchors, "objective.outline", "objective.outline_points", "objective.inside")
+    limits = take(silhouette, "objective.limits", "objective.rest_prior", "objective.rest_weight", "init.rest_prior")
+    temporal = take(limits, "objective.temporal", "track.velocity", "track.velocity_legs")
+    swaps = take(temporal, "search.swap_legs", "search.swap_legs_within", "search.swap_legs_margin",
+                 "track.facing_from_motion", "init.feet")
+    reinit = take(swaps, "track.reinit", "track.reinit_window", "track.recheck_s", "init.limb_starts",
+                  "track.arm_search_every_s", "track.limb_search_on_loss", "init.poses")
+    planted = take(reinit, "objective.plant")
     return [
         ("paper", "the paper's eqs. 3-4 exactly (summed distances per bone and view)", paper),
         ("+pointwise", "eq. 4 point by point, capped; context limbs, re-split sides, 30 samples", pointwise),

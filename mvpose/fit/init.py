@@ -7,7 +7,7 @@ height is estimated from the silhouette top, the default skeleton is scaled to i
 is started standing at the triangulated root. The person's facing direction cannot be told from
 silhouettes alone (front / back and left / right are ambiguous), so several yaw hypotheses are
 each fitted on the whole frame and the one with the lowest cost is kept. With
-``FitConfig.init_face`` (the robust preset) the facing is first estimated from the face skin
+``InitConfig.face`` (the robust preset) the facing is first estimated from the face skin
 (:func:`facing_from_face`: a view facing the person sees the face, one behind sees hair) and only
 a few yaws around it are fitted; the 8 directions are the fallback when the face cannot tell.
 
@@ -27,10 +27,12 @@ from ..features.types import ViewFeatures
 from ..skeleton import JOINT_INDEX, Skeleton, forward_kinematics, standing_params
 from .poses import (CROWN, FACING_COS, FACING_MIN_TRAVEL, FACING_WINDOW_S, LIMB_STARTS, facing, limb_start,
                     other_side, params_from_joints, reflected_params, travel_direction, walks_backwards)
-from .stages import FitConfig, fit_frame, predicted_joints_2d
+from .config import FitConfig
+from .stages import fit_frame, predicted_joints_2d
 
 __all__ = ["Initialisation", "initialise", "robust_triangulate", "triangulate_keypoints", "estimate_height",
-           "facing_from_face", "limb_multistart", "feet_score", "LIMB_STARTS", "FEET_COST_MARGIN",
+           "facing_from_face", "limb_multistart", "feet_score", "LIMB_STARTS", "FEET_COST_MARGIN", "FACE_SPREAD_DEG",
+           "LIMB_SEARCH_KEEP",
            # the pose operations of mvpose.fit.poses that the initialisation uses, under their old home
            "CROWN", "FACING_COS", "FACING_MIN_TRAVEL", "FACING_WINDOW_S", "facing", "other_side",
            "params_from_joints", "reflected_params", "travel_direction", "walks_backwards"]
@@ -184,7 +186,7 @@ def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skelet
     better: dict = {}
     changed = False
     for stage, starts in LIMB_STARTS.items():
-        if stage not in stages or stage not in stage_cost or stage not in config.stages:
+        if stage not in stages or stage not in stage_cost or stage not in config.search.stages:
             continue
         for st in starts:
             q = limb_start(p, stage, st)
@@ -204,6 +206,11 @@ def limb_multistart(features: Sequence[ViewFeatures], rig: Rig, skeleton: Skelet
 
 #: the feet test (:func:`feet_score`) picks among hypotheses within this fraction of the best cost
 FEET_COST_MARGIN = 0.05
+#: with ``InitConfig.face``: the yaws fitted around the face's (degrees)
+FACE_SPREAD_DEG = (-45.0, -15.0, 0.0, 15.0, 45.0)
+#: with ``InitConfig.limb_starts``: the limbs of this many best hypotheses (and their
+#: reflections) are searched from :data:`mvpose.fit.poses.LIMB_STARTS`
+LIMB_SEARCH_KEEP = 2
 
 
 def feet_score(joints: np.ndarray, features: Sequence[ViewFeatures], rig: Rig, *, toe=(0.06, 0.18),
@@ -261,8 +268,8 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
         pose it started from.
     """
     info: dict = {}
-    if config.init_rest_prior is not None:
-        config = replace(config, objective=replace(config.objective, rest_prior=config.init_rest_prior))
+    if config.init.rest_prior is not None:
+        config = config.updated(objective={"rest_prior": config.init.rest_prior})
     height = estimate_height(features, rig, floor_z)
     info["height"] = height
     sk = skeleton if skeleton is not None else Skeleton.default(float(np.clip(height / CROWN, 1.0, 2.4)))
@@ -277,40 +284,28 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
         raise ValueError("cannot initialise: neither the silhouette centroid nor its top triangulates in two views")
     if yaws is None:
         face_yaw = None
-        if config.init_face:
+        if config.init.face:
             head = kp.get("head", kp.get("head_top"))
             face_yaw = facing_from_face(features, rig, head if head is not None else root + [0, 0, 0.6])
         info["face_yaw"] = face_yaw
         if face_yaw is not None:  # the face tells front from back: a few yaws around it
-            yaws = [face_yaw + np.deg2rad(d) for d in config.init_face_spread]
+            yaws = [face_yaw + np.deg2rad(d) for d in FACE_SPREAD_DEG]
         else:
             yaws = list(np.deg2rad(np.arange(0, 360, 45)))
     yaws = list(yaws)
     hyps = []
-    pre = config.init_stages
-    scored = []
     for yaw in yaws:
         p0 = standing_params(sk, floor_z=floor_z, xy=root[:2], yaw=float(yaw))
         feats = features
         if relabel is not None:
             feats = [relabel(vf, predicted_joints_2d(p0, sk, rig[vf.camera])) for vf in features]
-        if pre:
-            ff = fit_frame(feats, rig, sk, p0, config=replace(config, stages=tuple(pre), swap_legs=False), frame=0,
-                           want_samples=False)
-            scored.append((ff.cost, float(yaw), p0, feats))
-        else:
-            ff = fit_frame(feats, rig, sk, p0, config=config, frame=0, want_samples=False)
-            hyps.append((ff.cost, float(yaw), p0, ff))
-    if pre:
-        info["prescores"] = [(float(np.rad2deg(y)), c) for c, y, _, _ in scored]
-        for c, yaw, p0, feats in sorted(scored, key=lambda h: h[0])[: max(1, config.init_keep)]:
-            ff = fit_frame(feats, rig, sk, p0, config=config, frame=0, want_samples=False)
-            hyps.append((ff.cost, yaw, p0, ff))
+        ff = fit_frame(feats, rig, sk, p0, config=config, frame=0, want_samples=False)
+        hyps.append((ff.cost, float(yaw), p0, ff))
     info["hypotheses"] = [(float(np.rad2deg(y)), c) for c, y, _, _ in hyps]
-    if config.init_limb_starts:
+    if config.init.limb_starts:
         # a real first frame is mid-motion: the limbs searched from other starts too (arms
-        # raised either way, either leg forward), best hypotheses first
-        best = sorted(hyps, key=lambda h: h[0])[: max(1, config.init_keep)]
+        # raised either way, either leg forward), the LIMB_SEARCH_KEEP best hypotheses
+        best = sorted(hyps, key=lambda h: h[0])[:LIMB_SEARCH_KEEP]
         # ... and each one's reflection (facing the other way): front / back is what a
         # standing start gets wrong most easily
         near = lambda a, b: abs((a - b + np.pi) % (2 * np.pi) - np.pi) < 0.3  # noqa: E731
@@ -330,7 +325,7 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
         hyps = hyps + redo
         info["limb_multistart"] = [(float(np.rad2deg(y)), c) for c, y, _, _ in redo]
     cost, yaw, p0, ff = min(hyps, key=lambda h: h[0])
-    if config.init_feet:
+    if config.init.feet:
         # silhouettes hardly tell front from back: among the hypotheses that explain them about
         # as well as the best, the one whose feet point where the silhouettes' feet do
         close = [h for h in hyps if h[0] <= cost * (1.0 + FEET_COST_MARGIN)]

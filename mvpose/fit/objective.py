@@ -23,8 +23,6 @@ objective:
 ``pointwise``
     ``sum_j |d1_j - d2_j|`` instead of ``|sum_j d1_j - sum_j d2_j|``: every sample, not only the
     bone's average, must lie midway between the sides.
-``weighted``
-    ``|w1 sum d1 - w2 sum d2|`` per limb (limb -> (w1, w2)), for asymmetric parts.
 ``inside``
     weight of a penalty on sample points outside the silhouette: ``inside * sum_j D_out(S_j)``
     with ``D_out`` the distance (px) to the silhouette, a distance transform computed once per view.
@@ -42,8 +40,7 @@ objective:
 ``temporal``
     weight of a weak prior on the change from the predicted pose (the previous frame's, or its
     constant-velocity extrapolation): ``temporal * N * sum_k ((x_k - x_ref_k) / s_k)^2`` with
-    ``s = temporal_scale`` (metres for the translation, radians for the angles;
-    ``temporal_scale_legs`` radians for the leg angles if given).
+    ``s = temporal_scale`` (metres for the translation, radians for the angles).
 ``pointwise_cap``
     with ``pointwise``: each sample's ``|d1 - d2|`` is capped at this many pixels (0 = no cap),
     so a few samples next to a missing stretch of boundary cannot dominate.
@@ -58,7 +55,7 @@ objective:
     weight of a silhouette-outline term: the model's bones as capsules (radii
     :data:`OUTLINE_RADII`, fractions of the body height, projected at each bone's depth) should
     explain every point of the silhouette's outer contour (``outline_points`` of them per view):
-    ``outline * N * 14 * sum_c mean_q min(|dist(q, capsules) - r|, outline_cap)``. It makes the
+    ``outline * N * 14 * sum_c mean_q min(|dist(q, capsules) - r|, OUTLINE_CAP)``. It makes the
     torso's width in every view -- hence its yaw -- observable. With ``inside`` it is a two-way
     silhouette consistency.
 ``lookup``
@@ -108,19 +105,17 @@ from .types import BoneSamples
 class ObjectiveConfig:
     """Options of the objective. The defaults are the paper's objective exactly.
 
-    n_samples: N sample points per bone. pointwise, weighted, inside, limits, anchors, context:
-    see the module docstring. anchor_cap: pixel distance at which an anchor's pull saturates.
+    n_samples: N sample points per bone. pointwise, inside, limits, anchors, context: see the
+    module docstring (an anchor's pull saturates at :data:`ANCHOR_CAP` pixels).
     min_side_ratio: a view's limb is ignored if its shorter side has fewer than this fraction of
     the longer side's points (0 = trust the features' visibility flags, the paper's behaviour).
     """
 
     n_samples: int = 100
     pointwise: bool = False
-    weighted: dict | None = None
     inside: float = 0.0
     limits: float = 0.0
     anchors: float = 0.0
-    anchor_cap: float = 60.0
     context: bool = False
     min_side_ratio: float = 0.0
     temporal: float = 0.0
@@ -130,11 +125,9 @@ class ObjectiveConfig:
     anchor_weights: dict | None = None
     outline: float = 0.0
     outline_points: int = 200
-    outline_cap: float = 30.0
     lookup: str = "tree"
     dt_scale: float = 0.5
     rest_prior: dict | None = None
-    temporal_scale_legs: float | None = None
     rest_weight: float = 0.0
     plant: tuple = ()
 
@@ -157,6 +150,10 @@ ANCHOR_KEYPOINTS: dict[str, tuple[tuple[str, ...], ...]] = {
 ANCHOR_WEIGHT: dict[str, float] = {"pelvis": 0.3, "neck": 0.0, "head": 1.0, "left_ankle": 1.0, "right_ankle": 1.0,
                                    "left_hand": 1.0, "right_hand": 1.0, "left_elbow": 0.0, "right_elbow": 0.0}
 
+
+#: Pixel distance at which an anchor's pull saturates, and at which an outline point's gap does.
+ANCHOR_CAP = 60.0
+OUTLINE_CAP = 30.0
 
 #: Capsule radii of the outline term (fractions of the body height; generic anthropometry).
 OUTLINE_RADII: dict[str, float] = {
@@ -581,9 +578,8 @@ class StageObjective:
                  config: ObjectiveConfig = ObjectiveConfig(), reference=None):
         self.prepared = prepared
         self.reference = None if reference is None else np.asarray(reference, float)[np.asarray(param_index, int)]
-        self.ref_scale = np.array([config.temporal_scale[0] if i in TRANSLATION_PARAMS else
-                                   (config.temporal_scale_legs if (config.temporal_scale_legs and 6 <= i < 14)
-                                    else config.temporal_scale[1]) for i in param_index])
+        self.ref_scale = np.array([config.temporal_scale[0] if i in TRANSLATION_PARAMS else config.temporal_scale[1]
+                                   for i in param_index])
         self.skeleton = skeleton
         self.base = np.asarray(base_params, float).copy()
         self.stage = stage
@@ -622,8 +618,6 @@ class StageObjective:
         self.anchor_w = {j: float(aw.get(j, 0.0)) for j in ANCHOR_KEYPOINTS}
         self.anchor_joints = ([j for j in ANCHOR_KEYPOINTS if j in moved_joints and self.anchor_w[j] > 0]
                               if config.anchors > 0 else [])
-        w = config.weighted or {}
-        self.weights = {l: tuple(w.get(l, (1.0, 1.0))) for l in self.limbs}
         self.n_evals = 0
         self._joints_cache: dict[bytes, np.ndarray] = {}  # :meth:`joints`' last results
         self._seg_a = np.array([JOINT_INDEX[b.parent] for b in BONES])
@@ -672,7 +666,7 @@ class StageObjective:
         nb = len(self.fitted)
         self._fa = np.array([JOINT_INDEX[BONES[BONE_INDEX[b]].parent] for b in self.fitted], int)
         self._fb = np.array([JOINT_INDEX[BONES[BONE_INDEX[b]].child] for b in self.fitted], int)
-        sv, si, c1, c2, w1, w2 = [], [], [], [], [], []
+        sv, si, c1, c2 = [], [], [], []
         for k, v in enumerate(self.prepared.views):
             for r, b in enumerate(self.fitted):
                 limb = BONE_LIMB[b]
@@ -683,13 +677,8 @@ class StageObjective:
                 a, bb = _CHANNEL[limb]
                 c1.append(np.full(n, a))
                 c2.append(np.full(n, bb))
-                ww = self.weights[limb]
-                w1.append(np.full(n, ww[0]))
-                w2.append(np.full(n, ww[1]))
         cat = lambda L, dt=int: np.concatenate(L).astype(dt) if L else np.zeros(0, dt)  # noqa: E731
         self._sv, self._si, self._c1, self._c2 = cat(sv), cat(si), cat(c1), cat(c2)
-        self._w1, self._w2 = cat(w1, float), cat(w2, float)
-        self._unit_w = bool(np.all(self._w1 == 1) and np.all(self._w2 == 1))
         self._n_groups = len(self._sv) // n if n else 0
         self._in_v = np.repeat(np.arange(V), nb * n)
         self._in_i = np.tile(np.arange(nb * n), V)
@@ -775,7 +764,7 @@ class StageObjective:
             e = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
             e = np.fmin.reduce(e, axis=2)  # (V, A): the nearest candidate, NaN where none is (padding, behind)
             ok = np.isfinite(e)
-            total += cfg.anchors * n * float(_sum(np.minimum(np.where(ok, e, 0.0), cfg.anchor_cap) * self._an_w))
+            total += cfg.anchors * n * float(_sum(np.minimum(np.where(ok, e, 0.0), ANCHOR_CAP) * self._an_w))
             off += na
         if no:
             a = uv[:, off:off + no]
@@ -784,8 +773,8 @@ class StageObjective:
             dmin = M.outline_gap(a, b, r)  # (V, Q)
             if self._ol_fixed_v is not None:
                 dmin = np.minimum(dmin, self._ol_fixed_v)
-            dmin = np.where(np.isnan(dmin), cfg.outline_cap, dmin)
-            total += cfg.outline * n * len(BONES) * float(_sum(np.minimum(np.abs(dmin), cfg.outline_cap) * M.outline_w))
+            dmin = np.where(np.isnan(dmin), OUTLINE_CAP, dmin)
+            total += cfg.outline * n * len(BONES) * float(_sum(np.minimum(np.abs(dmin), OUTLINE_CAP) * M.outline_w))
         x = np.asarray(x, float)
         if cfg.limits > 0 and len(self._lim_k):
             xv = x[self._lim_k]
@@ -800,9 +789,6 @@ class StageObjective:
     def _side_cost(self, d1: np.ndarray, d2: np.ndarray) -> float:
         """Eq. 4 over the side points (pointwise and capped, or per bone and view)."""
         cfg = self.config
-        if not self._unit_w:
-            d1 = self._w1 * d1
-            d2 = self._w2 * d2
         if cfg.pointwise:
             dd = np.abs(d1 - d2)
             if cfg.pointwise_cap > 0:
@@ -935,16 +921,15 @@ class StageObjective:
                         continue
                     d1, i1 = t1.query(pts)
                     d2, i2 = t2.query(pts)
-                    w1, w2 = self.weights[limb]
                     d1b = d1.reshape(len(ks), n)
                     d2b = d2.reshape(len(ks), n)
                     if cfg.pointwise:
-                        dd = np.abs(w1 * d1b - w2 * d2b)
+                        dd = np.abs(d1b - d2b)
                         if cfg.pointwise_cap > 0:
                             dd = np.minimum(dd, cfg.pointwise_cap)
                         total += float(dd.sum())
                     else:
-                        total += float(np.abs(w1 * d1b.sum(axis=1) - w2 * d2b.sum(axis=1)).sum())
+                        total += float(np.abs(d1b.sum(axis=1) - d2b.sum(axis=1)).sum())
                     if want_samples:
                         for r, k in enumerate(ks):
                             sl = slice(r * n, (r + 1) * n)
@@ -973,7 +958,7 @@ class StageObjective:
         A = J[self._seg_a[mv]]
         B = J[self._seg_b[mv]]
         cost = 0.0
-        cap = self.config.outline_cap
+        cap = OUTLINE_CAP
         m = len(mv)
         for k, (v, pr) in enumerate(zip(self.prepared.views, self._proj)):
             Q = v.outline
@@ -990,7 +975,7 @@ class StageObjective:
 
     def _anchor_cost(self, J: np.ndarray) -> float:
         cost = 0.0
-        cap = self.config.anchor_cap
+        cap = ANCHOR_CAP
         idx = [JOINT_INDEX[j] for j in self.anchor_joints]
         for v, pr in zip(self.prepared.views, self._proj):
             if not v.anchors:

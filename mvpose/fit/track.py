@@ -27,11 +27,12 @@ from ..features.types import ViewFeatures
 from ..skeleton import JOINT_INDEX, Skeleton, forward_kinematics
 from . import init as initialisation
 from .init import limb_multistart, robust_triangulate
-from .poses import (CROWN, FACING_COS, FACING_WINDOW_S, LEGS, POSE_HYPOTHESES, facing, limb_params, other_side,
+from .poses import (CROWN, FACING_COS, FACING_WINDOW_S, LEGS, LIMB_STAGES, POSE_HYPOTHESES, facing, limb_params, other_side,
                     pose_hypothesis, reflected_params, swap_arm_params, swap_leg_params, travel_direction,
                     turned_params, walks_backwards, yaw_of)
 from .quality import FitQuality, fit_quality
-from .stages import FitConfig, fit_frame, legs_close, predicted_joints_2d
+from .config import FitConfig
+from .stages import fit_frame, predicted_joints_2d
 from .types import FrameFit
 
 __all__ = ["Tracker", "at_frame_rate", "init_window_frames", "REFERENCE_FPS",
@@ -40,6 +41,18 @@ __all__ = ["Tracker", "at_frame_rate", "init_window_frames", "REFERENCE_FPS",
 
 #: the leg parameters (the prediction's ``velocity_legs``)
 _LEG_PARAMS = limb_params(LEGS)
+#: The self-check says a track may be lost when its mean IoU falls more than REINIT_DROP below
+#: the upper quartile of the recent frames', or a stage's cost per sample rises above
+#: REINIT_JUMP times its recent median.
+REINIT_DROP = 0.06
+REINIT_JUMP = 2.5
+#: A candidate that exchanges limbs (which silhouettes hardly tell apart) replaces the fit only
+#: with an IoU higher by this, or higher by ``TrackConfig.reinit_margin`` at a lower fit cost.
+REINIT_SWAP_MARGIN = 0.04
+#: A limb looks lost when its cost per sample is over LIMB_SEARCH_RATIO times the other side's;
+#: it is searched again at most every LIMB_SEARCH_GAP_S seconds.
+LIMB_SEARCH_RATIO = 1.6
+LIMB_SEARCH_GAP_S = 0.2
 
 #: the frame rate the temporal prior's tolerances are set for
 REFERENCE_FPS = 25.0
@@ -56,10 +69,7 @@ def at_frame_rate(config: FitConfig, fps: float) -> FitConfig:
     k = REFERENCE_FPS / float(fps)
     if abs(k - 1.0) < 1e-9:
         return config
-    o = config.objective
-    legs = o.temporal_scale_legs * k if o.temporal_scale_legs else o.temporal_scale_legs
-    return replace(config, objective=replace(o, temporal_scale=tuple(float(x) * k for x in o.temporal_scale),
-                                             temporal_scale_legs=legs))
+    return config.updated(objective={"temporal_scale": tuple(float(x) * k for x in config.objective.temporal_scale)})
 
 
 class Tracker:
@@ -99,8 +109,8 @@ class Tracker:
         self._steps = 0
         #: the tracked steps (1 = the frame after the first) refitted from the multi-start's starts whatever the
         #: self-check says (FitConfig.recheck_s)
-        self._recheck_steps = {max(1, int(round(t * self.fps))) for t in self.config.recheck_s}
-        self.recent: deque[FitQuality] = deque(maxlen=max(3, int(config.reinit_window)))  # the self-checks
+        self._recheck_steps = {max(1, int(round(t * self.fps))) for t in self.config.track.recheck_s}
+        self.recent: deque[FitQuality] = deque(maxlen=max(3, int(config.track.reinit_window)))  # the self-checks
         self.restarts: list[tuple[int, str]] = []  # (frame, start kept) of every multi-start
         self.tried: list[tuple[int, str, float, float]] = []  # (frame, start, mean IoU, cost) of every start tried
         self._searched: dict[str, int] = {}  # limb stage -> the step it was last searched again
@@ -112,9 +122,10 @@ class Tracker:
         if not self.history:
             return None
         p = self.history[-1]
-        v = np.full(p.shape, float(self.config.velocity))
-        if self.config.velocity_legs is not None:
-            v[_LEG_PARAMS] = float(self.config.velocity_legs)
+        track = self.config.track
+        v = np.full(p.shape, float(track.velocity))
+        if track.velocity_legs is not None:
+            v[_LEG_PARAMS] = float(track.velocity_legs)
         if np.any(v > 0) and len(self.history) >= 2:
             p = p + v * (self.history[-1] - self.history[-2])
         return p.copy()
@@ -138,7 +149,7 @@ class Tracker:
         if not self.history:
             init, ff, q = self._initialise(views, frame)
             start = init.params
-            if self.config.init_poses:
+            if self.config.init.poses:
                 # (not turned round: with no walking seen yet, _turn_allowed would refuse it)
                 cands = [(name, pose_hypothesis(start, name), None) for name in POSE_HYPOTHESES]
                 best = self._best_start(views, cands, frame, (ff, q, "initialisation"))
@@ -151,8 +162,6 @@ class Tracker:
             start = self.predicted_params()
             ff = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame,
                            reference=start, tracked=True)
-            if self.relabel is not None and self.config.relabel_swap and legs_close(ff.params, self.skeleton, self.config):
-                ff = self._relabelled_leg_swap(views, ff, start, frame)
             self._steps += 1
             q = self._quality(views, ff, frame)
             search = self._limbs_to_search(ff, q)
@@ -165,8 +174,8 @@ class Tracker:
                                         reference=start, refit=False)
                 if found is not ff:
                     ff, q = found, self._quality(views, found, frame)
-            lost = self.config.reinit and self._lost(q)
-            if lost or (self.config.reinit and self._steps in self._recheck_steps):
+            lost = self.config.track.reinit and self._lost(q)
+            if lost or (self.config.track.reinit and self._steps in self._recheck_steps):
                 if lost and self.config.objective.plant:
                     # the hands were held where a doubtful prediction put them: the multi-start
                     # starts from the prediction refitted without that hold (not ``tracked``) if
@@ -174,7 +183,7 @@ class Tracker:
                     alt = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame,
                                     reference=start)
                     qa = self._quality(views, alt, frame)
-                    if qa.mean > q.mean + self.config.reinit_margin:
+                    if qa.mean > q.mean + self.config.track.reinit_margin:
                         ff, q = alt, qa
                 ff, q, label = self._multi_start(views, ff, q, frame)
                 self.restarts.append((frame, label))
@@ -182,7 +191,7 @@ class Tracker:
                     why = "self-check dropped" if lost else f"recheck at step {self._steps}"
                     ff = replace(ff, warnings=ff.warnings + (f"{why}: refitted, kept the start {label!r}",))
                     self.history = []  # no velocity carried over from the lost track
-        if self.config.facing_from_motion:
+        if self.config.track.facing_from_motion:
             flipped = self._check_facing(views, ff, frame)
             if flipped is not ff:
                 ff, q = flipped, self._quality(views, flipped, frame)
@@ -204,7 +213,7 @@ class Tracker:
         self.skeleton = init.skeleton
         best = None
         starts = [("initialisation", init.params)]
-        if self.config.init_poses:
+        if self.config.init.poses:
             starts.append(("initialisation reflected", reflected_params(init.params, self.skeleton)))
         for label, start in starts:
             rel = views
@@ -213,7 +222,7 @@ class Tracker:
             ff = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame)
             q = self._quality(rel, ff, frame)
             self.tried.append((frame, label, q.mean, ff.cost))
-            if best is None or (np.isfinite(q.mean) and q.mean > best[2].mean + self.config.reinit_margin):
+            if best is None or (np.isfinite(q.mean) and q.mean > best[2].mean + self.config.track.reinit_margin):
                 it = init if best is None else replace(init, params=ff.params.copy(), joints=ff.joints.copy(),
                                                        info={**init.info, "reflected": True})
                 best = (it, ff, q)
@@ -242,7 +251,7 @@ class Tracker:
         if self.relabel is not None:
             views = [self.relabel(v, predicted_joints_2d(q, self.skeleton, self.rig[v.camera])) for v in views]
         alt = fit_frame(views, self.rig, self.skeleton, q, config=self.config, frame=frame)
-        if self.config.init_limb_starts:  # the limbs of a reflection need a wider search, as at initialisation
+        if self.config.init.limb_starts:  # the limbs of a reflection need a wider search, as at initialisation
             alt = limb_multistart(views, self.rig, self.skeleton, alt, self.config)
         self.history = [alt.params.copy()]  # the velocity of the old facing means nothing now
         return replace(alt, warnings=alt.warnings + ("front and back exchanged: the fit walked backwards",))
@@ -258,11 +267,11 @@ class Tracker:
         if not vals or not np.isfinite(q.mean):
             return False
         base = float(np.percentile(vals, 75))
-        if q.mean < base - self.config.reinit_drop:
+        if q.mean < base - REINIT_DROP:
             return True
         for name, v in q.cost_per_sample.items():
             prev = [r.cost_per_sample[name] for r in self.recent if name in r.cost_per_sample]
-            if prev and v > self.config.reinit_jump * max(float(np.median(prev)), 0.5):
+            if prev and v > REINIT_JUMP * max(float(np.median(prev)), 0.5):
                 return True
         return False
 
@@ -292,12 +301,12 @@ class Tracker:
         may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
         try:
             yaw = yaw_of(ff.params)
-            init = initialisation.initialise(views, self.rig, config=replace(self.config, init_face=False), relabel=self.relabel,
+            init = initialisation.initialise(views, self.rig, config=self.config.updated(init={"face": False}), relabel=self.relabel,
                               skeleton=self.skeleton, yaws=[yaw, yaw + np.pi] if may_turn else [yaw])
             fi = init.info["fit"]
             qi = self._quality(views, fi, frame)
             self.tried.append((frame, "keypoints", qi.mean, fi.cost))
-            if qi.mean > best[1].mean + self.config.reinit_margin and self._turn_allowed(fi, ff):
+            if qi.mean > best[1].mean + self.config.track.reinit_margin and self._turn_allowed(fi, ff):
                 best = (replace(fi, frame=frame), qi, "keypoints")
         except ValueError:  # the keypoints do not triangulate: no fresh start
             pass
@@ -309,23 +318,23 @@ class Tracker:
         and, with ``limb_search_on_loss``, a limb that looks lost -- its stage found it in no view,
         or its cost per sample is over ``limb_search_ratio`` times the other side's -- unless it
         was searched less than ``limb_search_gap_s`` seconds ago."""
-        cfg = self.config
+        cfg = self.config.track
         every = int(round(cfg.arm_search_every_s * self.fps)) if cfg.arm_search_every_s else 0
         if every and self._steps % every == 0:
-            return tuple(cfg.research_stages)
+            return LIMB_STAGES
         if not cfg.limb_search_on_loss:
             return ()
-        gap = max(1, int(round(cfg.limb_search_gap_s * self.fps)))
+        gap = max(1, int(round(LIMB_SEARCH_GAP_S * self.fps)))
         used = {st.name: bool(st.views_used) for st in ff.stages}
         cps = q.cost_per_sample
         out = []
-        for name in cfg.research_stages:
+        for name in LIMB_STAGES:
             if name not in used or self._steps - self._searched.get(name, -gap) < gap:
                 continue
             other = other_side(name)
             lost = not used[name]
             if not lost and name in cps and other in cps and np.isfinite(cps[name]) and np.isfinite(cps[other]):
-                lost = cps[name] > cfg.limb_search_ratio * max(cps[other], 1e-9)
+                lost = cps[name] > LIMB_SEARCH_RATIO * max(cps[other], 1e-9)
             if lost:
                 out.append(name)
         return tuple(out)
@@ -373,9 +382,9 @@ class Tracker:
                 continue
             gain = qf.mean - best[1].mean if np.isfinite(qf.mean) else -np.inf
             if "exchanged" in label:  # silhouettes hardly tell the limbs apart: the labelled contours must agree
-                better = gain > self.config.reinit_swap_margin or (gain > self.config.reinit_margin and f.cost < best[0].cost)
+                better = gain > REINIT_SWAP_MARGIN or (gain > self.config.track.reinit_margin and f.cost < best[0].cost)
             else:
-                better = gain > self.config.reinit_margin
+                better = gain > self.config.track.reinit_margin
             if better:
                 best = (f, qf, label)
         return best
@@ -386,25 +395,11 @@ class Tracker:
         which should agree with ``ff`` outside those stages), the refitted stages last; its cost
         is the refitted stages' plus ``ff``'s others, their time ``seconds[seconds_key]``."""
         alt = fit_frame(views, self.rig, self.skeleton, start, frame=frame, reference=reference,
-                        config=replace(self.config, stages=tuple(stages), swap_legs=False))
+                        config=self.config.updated(search={"stages": tuple(stages), "swap_legs": False}))
         keep = tuple(s for s in ff.stages if s.name not in stages)
         return replace(ff, params=alt.params, joints=alt.joints, stages=keep + alt.stages,
                        seconds={**ff.seconds, seconds_key: alt.seconds.get("total", 0.0)},
                        cost=float(sum(s.search.cost for s in keep) + alt.cost))
-
-    def _relabelled_leg_swap(self, views, ff: FrameFit, start, frame: int) -> FrameFit:
-        """The legs exchanged, the views relabelled with that pose, the legs refitted: kept if
-        the two leg stages cost less than the fit's (each against its own labelling)."""
-        names = ("left_leg", "right_leg")
-        legs = [s for s in ff.stages if s.name in names][-2:]
-        if len(legs) < 2:
-            return ff
-        q = swap_leg_params(ff.params)
-        rel = [self.relabel(v, predicted_joints_2d(q, self.skeleton, self.rig[v.camera])) for v in views]
-        alt = self._refit_stages(rel, ff, q, names, frame, swap_leg_params(start), seconds_key="leg_swap")
-        if sum(s.search.cost for s in alt.stages[-2:]) < sum(s.search.cost for s in legs):
-            return replace(alt, warnings=ff.warnings + ("legs exchanged (relabelled swap test)",))
-        return ff
 
     def _update_height(self, views) -> None:
         sk = self.skeleton

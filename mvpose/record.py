@@ -91,7 +91,7 @@ import rerun.blueprint as rrb
 from .errors import InputError
 from .io.images import JPEG_QUALITY, JpegImage, encode_jpeg
 from .parts import LIMB_COLORS, LIMBS, PARTS, part_color
-from .skeleton import BONE_JOINT_PAIRS, BONES, JOINT_INDEX, JOINTS, STAGES, Skeleton
+from .skeleton import BONE_JOINT_PAIRS, BONES, JOINT_INDEX, JOINTS, STAGES, Skeleton, forward_kinematics_batch
 
 # ------------------------------------------------------------------------------------------
 # Class ids of the one annotation context (logged static at ``world``)
@@ -248,67 +248,20 @@ def _summary_markdown(summary: Mapping) -> str:
 # ------------------------------------------------------------------------------------------
 # Batched forward kinematics (the NM trace draws thousands of poses per frame)
 # ------------------------------------------------------------------------------------------
-def _rot_xyz(rx: np.ndarray, ry: np.ndarray, rz: np.ndarray) -> np.ndarray:
-    """Batched :func:`mvpose.skeleton.rotation_xyz`: (B,) angles -> (B, 3, 3)."""
-    cx, sx = np.cos(rx), np.sin(rx)
-    cy, sy = np.cos(ry), np.sin(ry)
-    cz, sz = np.cos(rz), np.sin(rz)
-    R = np.empty(rx.shape + (3, 3))
-    R[..., 0, 0] = cz * cy
-    R[..., 0, 1] = cz * sy * sx - sz * cx
-    R[..., 0, 2] = cz * sy * cx + sz * sx
-    R[..., 1, 0] = sz * cy
-    R[..., 1, 1] = sz * sy * sx + cz * cx
-    R[..., 1, 2] = sz * sy * cx - cz * sx
-    R[..., 2, 0] = -sy
-    R[..., 2, 1] = cy * sx
-    R[..., 2, 2] = cy * cx
-    return R
-
-
-def _needed_bones(bones: Iterable[str]) -> set[str]:
-    """The bones and all their ancestors (what forward kinematics must compute to place them)."""
-    by_name = {b.name: b for b in BONES}
-    need: set[str] = set()
-    for name in bones:
-        while name is not None and name not in need:
-            need.add(name)
-            name = by_name[name].parent_bone
-    return need
-
-
-def fk_batch(params: np.ndarray, skeleton: Skeleton, bones: Iterable[str] | None = None) -> np.ndarray:
-    """:func:`mvpose.skeleton.forward_kinematics` for a batch: (B, 29) -> (B, 15, 3).
-
-    With ``bones``, only those bones and their ancestors are computed (other joints stay 0).
-    """
-    P = np.asarray(params, float)
-    B = P.shape[0]
-    need = _needed_bones(bones) if bones is not None else None
-    joints = np.zeros((B, len(JOINTS), 3))
-    joints[:, 0] = P[:, 0:3]
-    frames: dict[str, np.ndarray] = {}
-    zero = np.zeros(B)
-    for b in BONES:
-        if need is not None and b.name not in need:
-            continue
-        ang = {"x": zero, "y": zero, "z": zero}
-        for axis, i in zip(b.axes, b.params):
-            ang[axis] = P[:, i]
-        R_local = _rot_xyz(ang["x"], ang["y"], ang["z"])
-        R = R_local if b.parent_bone is None else frames[b.parent_bone] @ R_local
-        frames[b.name] = R
-        joints[:, JOINT_INDEX[b.child]] = joints[:, JOINT_INDEX[b.parent]] + R @ skeleton.offset(b)
-    return joints
+#: Batched forward kinematics (:func:`mvpose.skeleton.forward_kinematics_batch`) under its
+#: recorder name.
+fk_batch = forward_kinematics_batch
 
 
 def stage_base_params(fit) -> list[np.ndarray]:
-    """The 29-vector each stage's search varied, one per stage: the parameters it did not own
-    are those of the initialisation updated by the earlier stages' results (Fig. 7)."""
+    """The 29-vector each stage's search varied, one per stage: the one the fit hands over
+    (``StageFit.base``), else rebuilt from the initialisation updated by the earlier stages'
+    results (Fig. 7; a fit made without the hand-over)."""
     current = np.asarray(fit.init_params, float).copy()
     out = []
     for st in fit.stages:
-        out.append(current.copy())
+        base = getattr(st, "base", None)
+        out.append(np.asarray(base, float).copy() if base is not None else current.copy())
         idx = list(st.param_index)
         if idx and np.asarray(st.search.x).size == len(idx):
             current[idx] = st.search.x

@@ -235,18 +235,33 @@ class Skeleton:
         return v
 
 
-def rotation_xyz(rx: float, ry: float, rz: float) -> np.ndarray:
-    """``Rz(rz) @ Ry(ry) @ Rx(rx)``: rotations about fixed x, then y, then z (radians)."""
+def rotation_xyz(rx, ry, rz) -> np.ndarray:
+    """``Rz(rz) @ Ry(ry) @ Rx(rx)``: rotations about fixed x, then y, then z (radians).
+
+    Three scalars give a (3, 3) matrix; three arrays of one shape (B,) give (B, 3, 3) (the same
+    arithmetic, element by element)."""
+    if np.ndim(rx) == 0:
+        # scalars: plain float arithmetic, a flat tuple reshaped (the objective's inner loop)
+        cx, sx = math.cos(rx), math.sin(rx)
+        cy, sy = math.cos(ry), math.sin(ry)
+        cz, sz = math.cos(rz), math.sin(rz)
+        return np.array((cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx,
+                         sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx,
+                         -sy, cy * sx, cy * cx)).reshape(3, 3)
     cx, sx = np.cos(rx), np.sin(rx)
     cy, sy = np.cos(ry), np.sin(ry)
     cz, sz = np.cos(rz), np.sin(rz)
-    return np.array(
-        [
-            [cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx],
-            [sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx],
-            [-sy, cy * sx, cy * cx],
-        ]
-    )
+    R = np.empty(np.shape(rx) + (3, 3))
+    R[..., 0, 0] = cz * cy
+    R[..., 0, 1] = cz * sy * sx - sz * cx
+    R[..., 0, 2] = cz * sy * cx + sz * sx
+    R[..., 1, 0] = sz * cy
+    R[..., 1, 1] = sz * sy * sx + cz * cx
+    R[..., 1, 2] = sz * sy * cx - cz * sx
+    R[..., 2, 0] = -sy
+    R[..., 2, 1] = cy * sx
+    R[..., 2, 2] = cy * cx
+    return R
 
 
 def euler_xyz(R: np.ndarray) -> np.ndarray:
@@ -261,11 +276,38 @@ def euler_xyz(R: np.ndarray) -> np.ndarray:
     return np.array([rx, ry, rz])
 
 
-def _local_rotation(bone: Bone, params: np.ndarray) -> np.ndarray:
-    angles = {"x": 0.0, "y": 0.0, "z": 0.0}
-    for axis, i in zip(bone.axes, bone.params):
-        angles[axis] = params[i]
-    return rotation_xyz(angles["x"], angles["y"], angles["z"])
+_AXIS = {"x": 0, "y": 1, "z": 2}
+
+
+class KinematicPlan:
+    """Forward kinematics over some bones (parents before children), set up once: per bone its
+    joints, parent bone, rest offset and the pose-vector entries of its rotation axes.
+
+    :meth:`apply` places those bones' joints and frames from a pose, in place, starting from
+    joints and frames that already hold every other bone's (a stage of the search recomputes
+    only the bones it moves). :func:`forward_kinematics_with_frames` is the plan over all bones.
+    """
+
+    def __init__(self, bones, skeleton: Skeleton):
+        names = set(bones)
+        self.steps = [(b.name, JOINT_INDEX[b.parent], JOINT_INDEX[b.child], b.parent_bone, skeleton.offset(b),
+                       tuple((_AXIS[a], i) for a, i in zip(b.axes, b.params)))
+                      for b in BONES if b.name in names]
+
+    def apply(self, p: np.ndarray, joints: np.ndarray, frames: dict[str, np.ndarray]) -> None:
+        """Place the plan's bones for the pose ``p`` into ``joints`` (15, 3) and ``frames``."""
+        for name, ja, jb, parent, off, axes in self.steps:
+            if axes:
+                a = [0.0, 0.0, 0.0]
+                for k, i in axes:
+                    a[k] = p[i]
+                R = rotation_xyz(a[0], a[1], a[2])
+                if parent is not None:
+                    R = frames[parent] @ R
+            else:
+                R = frames[parent] if parent is not None else np.eye(3)
+            frames[name] = R
+            joints[jb] = joints[ja] + R @ off
 
 
 def forward_kinematics_with_frames(params: np.ndarray, skeleton: Skeleton) -> tuple[np.ndarray, dict[str, np.ndarray]]:
@@ -276,12 +318,43 @@ def forward_kinematics_with_frames(params: np.ndarray, skeleton: Skeleton) -> tu
     joints = np.zeros((N_JOINTS, 3))
     joints[JOINT_INDEX["pelvis"]] = p[TRANSLATION]
     frames: dict[str, np.ndarray] = {}
-    for b in BONES:
-        parent_R = np.eye(3) if b.parent_bone is None else frames[b.parent_bone]
-        R = parent_R @ _local_rotation(b, p)
-        frames[b.name] = R
-        joints[JOINT_INDEX[b.child]] = joints[JOINT_INDEX[b.parent]] + R @ skeleton.offset(b)
+    KinematicPlan(BONE_NAMES, skeleton).apply(p, joints, frames)
     return joints, frames
+
+
+def bones_with_ancestors(bones) -> set[str]:
+    """The bones and all their ancestors (what forward kinematics must compute to place them)."""
+    need: set[str] = set()
+    for name in bones:
+        while name is not None and name not in need:
+            need.add(name)
+            name = BONES[BONE_INDEX[name]].parent_bone
+    return need
+
+
+def forward_kinematics_batch(params: np.ndarray, skeleton: Skeleton, bones=None) -> np.ndarray:
+    """:func:`forward_kinematics` for a batch of poses: (B, 29) -> (B, 15, 3).
+
+    With ``bones``, only those bones and their ancestors are computed (other joints stay 0).
+    """
+    P = np.asarray(params, float)
+    B = P.shape[0]
+    need = bones_with_ancestors(bones) if bones is not None else None
+    joints = np.zeros((B, N_JOINTS, 3))
+    joints[:, JOINT_INDEX["pelvis"]] = P[:, TRANSLATION]
+    frames: dict[str, np.ndarray] = {}
+    zero = np.zeros(B)
+    for b in BONES:
+        if need is not None and b.name not in need:
+            continue
+        ang = {"x": zero, "y": zero, "z": zero}
+        for axis, i in zip(b.axes, b.params):
+            ang[axis] = P[:, i]
+        R_local = rotation_xyz(ang["x"], ang["y"], ang["z"])
+        R = R_local if b.parent_bone is None else frames[b.parent_bone] @ R_local
+        frames[b.name] = R
+        joints[:, JOINT_INDEX[b.child]] = joints[:, JOINT_INDEX[b.parent]] + R @ skeleton.offset(b)
+    return joints
 
 
 def forward_kinematics(params: np.ndarray, skeleton: Skeleton) -> np.ndarray:

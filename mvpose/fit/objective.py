@@ -96,8 +96,8 @@ from ..features.silhouette import body_keypoints, cut_borders, near_border
 from ..features.types import ViewFeatures
 from ..parts import BONE_LIMB
 from ..skeleton import (BONE_INDEX, BONES, CHAINS, JOINT_INDEX, JOINT_LIMITS, STAGES, TORSO_ROTATION, TRANSLATION,
-                        TRANSLATION_PARAMS, Skeleton, by_name, chain_hinges,
-                        planted_params, two_bone_ik)
+                        TRANSLATION_PARAMS, KinematicPlan, Skeleton, by_name, chain_hinges, forward_kinematics_with_frames,
+                        planted_params, rotation_xyz, two_bone_ik)
 from .types import BoneSamples
 
 
@@ -528,17 +528,6 @@ def _tilt(R: np.ndarray) -> np.ndarray:
     return R @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _rot(rx: float, ry: float, rz: float) -> np.ndarray:
-    cx, sx = math.cos(rx), math.sin(rx)
-    cy, sy = math.cos(ry), math.sin(ry)
-    cz, sz = math.cos(rz), math.sin(rz)
-    # (a flat tuple reshaped: a quarter faster than nested lists, the same numbers)
-    return np.array((cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx,
-                     sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx,
-                     -sy, cy * sx, cy * cx)).reshape(3, 3)
-
-
-_AXIS = {"x": 0, "y": 1, "z": 2}
 _PELVIS = JOINT_INDEX["pelvis"]
 
 
@@ -595,15 +584,8 @@ class StageObjective:
         self.t = np.linspace(0.0, 1.0, self.n)
         # bones whose frames must be recomputed: the stage's bones and, for context, everything below
         self.moving = _descendants(stage_bones) if (config.context and stage == "torso") else list(stage_bones)
-        need = set(self.moving)
-        for b in fitted:  # make sure parents of fitted bones are available
-            need.add(b)
-        self.order = [b for b in BONES if b.name in need or b.name in self.moving]
         # fixed frames and joints from the base pose
-        from ..skeleton import forward_kinematics_with_frames
-
         self.base_joints, self.base_frames = forward_kinematics_with_frames(self.base, skeleton)
-        self.offsets = {b.name: skeleton.offset(b) for b in BONES}
         self.limbs = sorted({BONE_LIMB[b] for b in fitted})
         self.limb_bones = {l: [k for k, b in enumerate(fitted) if BONE_LIMB[b] == l] for l in self.limbs}
         self.limit_idx = [(k, JOINT_LIMITS[i]) for k, i in enumerate(self.index) if i in JOINT_LIMITS]
@@ -829,7 +811,7 @@ class StageObjective:
             p = self.base.copy()
             p[self.index] = x
             J = self.base_joints.copy()
-            R = _rot(*p[TORSO_ROTATION])
+            R = rotation_xyz(*p[TORSO_ROTATION])
             J[m] = p[TRANSLATION] + L @ R.T
             if self._planted:
                 # the ends turn with the torso's tilt about the start's pelvis
@@ -840,28 +822,11 @@ class StageObjective:
             return J
         plan = getattr(self, "_fk_plan", None)
         if plan is None:
-            plan = self._fk_plan = [
-                (b.name, JOINT_INDEX[b.parent], JOINT_INDEX[b.child], b.parent_bone, self.offsets[b.name],
-                 tuple((_AXIS[a], i) for a, i in zip(b.axes, b.params)))
-                for b in self.order if b.name in set(self.moving)]
+            plan = self._fk_plan = KinematicPlan(self.moving, self.skeleton)
         p = self.base.copy()
         p[self.index] = x
         J = self.base_joints.copy()
-        frames = self.base_frames.copy()
-        if self.stage == "torso":
-            J[_PELVIS] = p[TRANSLATION]
-        for name, ja, jb, parent, off, axes in plan:
-            if axes:
-                a = [0.0, 0.0, 0.0]
-                for k, i in axes:
-                    a[k] = p[i]
-                R = _rot(a[0], a[1], a[2])
-                if parent is not None:
-                    R = frames[parent] @ R
-            else:
-                R = frames[parent] if parent is not None else np.eye(3)
-            frames[name] = R
-            J[jb] = J[ja] + R @ off
+        plan.apply(p, J, self.base_frames.copy())
         return J
 
     def full_params(self, x) -> np.ndarray:

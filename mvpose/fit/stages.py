@@ -14,7 +14,7 @@ import numpy as np
 
 from ..cameras import Camera, Rig
 from ..features.types import ViewFeatures
-from ..skeleton import JOINTS, N_PARAMS, STAGES, TRANSLATION_PARAMS, Skeleton, forward_kinematics, stage_params
+from ..skeleton import JOINTS, N_PARAMS, TRANSLATION_PARAMS, Skeleton, forward_kinematics, stage_bones, stage_params
 from .config import FitConfig, InitConfig, SearchConfig, TrackConfig
 from .neldermead import minimize
 from .objective import PreparedFrame, StageObjective, prepare_frame
@@ -55,8 +55,8 @@ def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, s
                    max_iter=search.max_iter, max_evals=search.max_evals, embed=embed, etol=search.joint_tol or 0.0)
     out = obj.full_params(res.x)
     samples = obj.samples(res.x) if want_samples else ()
-    sf = StageFit(stage, tuple(dict(STAGES)[stage]), tuple(idx), res, samples, obj.views_used,
-                  time.perf_counter() - t0)
+    sf = StageFit(stage, stage_bones(stage), tuple(idx), res, samples, obj.views_used,
+                  time.perf_counter() - t0, base=np.asarray(params, float).copy())
     return out, sf
 
 

@@ -53,7 +53,8 @@ class StageFit:
     name: "torso", "head", "left_arm", ...; bones: bones it fits; param_index: indices into the
     29-vector it optimised; search: the Nelder-Mead trace (over those parameters only);
     samples: final-iteration samples per (camera, bone); views_used: cameras whose features
-    entered the objective.
+    entered the objective; base: (29,) the pose the search varied (its entries outside
+    ``param_index`` are what the stage held fixed; the recorder draws the trace from it).
     """
 
     name: str
@@ -63,6 +64,7 @@ class StageFit:
     samples: tuple[BoneSamples, ...]
     views_used: tuple[str, ...]
     seconds: float
+    base: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)

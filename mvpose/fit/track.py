@@ -1,10 +1,12 @@
 """Frame-to-frame tracking: the state the per-frame fit needs across frames.
 
 :class:`Tracker` holds the skeleton and the last poses. In the first frame it runs the automatic
-initialisation (:func:`mvpose.fit.init.initialise`); later frames start from a prediction of the
-pose (the previous pose, or a damped constant-velocity extrapolation when
-``FitConfig.velocity`` > 0) and the fit may be pulled weakly towards that prediction
-(``ObjectiveConfig.temporal``)::
+initialisation (:func:`mvpose.fit.init.initialise`) and chooses among the first frame's
+candidates; later frames go predict -> fit -> check -> recover (:meth:`Tracker.step`): a start
+predicted from the last poses (``TrackConfig.velocity``), the frame fitted from it (pulled
+weakly towards it: ``ObjectiveConfig.temporal``), its self-check (:mod:`mvpose.fit.quality`),
+and, when that drops, the frame refitted from the recovery :class:`Candidate` s and the best
+explained kept by one rule (:meth:`Tracker._choose`)::
 
     tracker = Tracker(rig, config=FitConfig.named("robust"), relabel=relabel)
     for frame in frames:
@@ -16,7 +18,7 @@ pose (the previous pose, or a damped constant-velocity extrapolation when
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Callable, Sequence
 
 import numpy as np
@@ -27,15 +29,18 @@ from ..features.types import ViewFeatures
 from ..skeleton import JOINT_INDEX, Skeleton, forward_kinematics
 from . import init as initialisation
 from .init import limb_multistart, robust_triangulate
-from .poses import (CROWN, FACING_COS, FACING_WINDOW_S, LEGS, LIMB_STAGES, POSE_HYPOTHESES, facing, limb_params, other_side,
+from .poses import (ARMS, CROWN, FACING_COS, FACING_WINDOW_S, LEGS, LIMB_STAGES, POSE_HYPOTHESES, facing,
+                    limb_params, other_side,
                     pose_hypothesis, reflected_params, swap_arm_params, swap_leg_params, travel_direction,
                     turned_params, walks_backwards, yaw_of)
-from .quality import FitQuality, fit_quality
 from .config import FitConfig
+from .quality import FitQuality, fit_quality
 from .stages import fit_frame, predicted_joints_2d
 from .types import FrameFit
 
-__all__ = ["Tracker", "at_frame_rate", "init_window_frames", "REFERENCE_FPS",
+__all__ = ["Tracker", "Candidate", "recovery_candidates", "first_frame_candidates", "at_frame_rate",
+           "init_window_frames", "REFERENCE_FPS", "REINIT_DROP", "REINIT_JUMP", "REINIT_SWAP_MARGIN",
+           "LIMB_SEARCH_RATIO", "LIMB_SEARCH_GAP_S",
            # the pose operations of mvpose.fit.poses the tracker uses, under their old home
            "POSE_HYPOTHESES", "pose_hypothesis", "swap_arm_params", "swap_leg_params", "turned_params"]
 
@@ -72,6 +77,56 @@ def at_frame_rate(config: FitConfig, fps: float) -> FitConfig:
     return config.updated(objective={"temporal_scale": tuple(float(x) * k for x in config.objective.temporal_scale)})
 
 
+@dataclass(frozen=True, eq=False)
+class Candidate:
+    """A start the tracker may fit a frame from, to recover or to choose among in the first frame.
+
+    label: its name (in :attr:`Tracker.tried`, :attr:`Tracker.restarts` and the warnings);
+    start: the pose (29,) its search starts from; reference: the temporal prior's pose (None:
+    no prior); stages: the stages refitted on the current fit (None: the whole frame);
+    exchanges: the limb stages it exchanges left for right (such a candidate needs more to be
+    kept: :meth:`Tracker._choose`); relabel: fit it on the views relabelled for its start;
+    free_facing: it may face the other way without :meth:`Tracker._turn_allowed`; fit: an
+    already fitted frame (the fresh initialisation), not fitted again.
+    """
+
+    label: str
+    start: np.ndarray
+    reference: np.ndarray | None = None
+    stages: tuple[str, ...] | None = None
+    exchanges: tuple[str, ...] = ()
+    relabel: bool = True
+    free_facing: bool = False
+    fit: FrameFit | None = None
+
+
+def recovery_candidates(fit_params, previous, prediction) -> list[Candidate]:
+    """The starts a lost (or rechecked) track is refitted from: the previous pose (no velocity),
+    the fit with the legs or the arms exchanged (only those limbs refitted, the rest of the body
+    as tracked; their temporal prior the prediction exchanged alike, so that their fit cost
+    compares with the tracked fit's on equal terms), and turned round (fitted even where a turn
+    could not be kept: its fit may swing back by up to 90 degrees)."""
+    return [Candidate("previous", previous, reference=previous),
+            Candidate("legs_exchanged", swap_leg_params(fit_params), reference=swap_leg_params(prediction),
+                      stages=LEGS, exchanges=LEGS),
+            Candidate("arms_exchanged", swap_arm_params(fit_params), reference=swap_arm_params(prediction),
+                      stages=ARMS, exchanges=ARMS),
+            Candidate("turned", turned_params(fit_params))]
+
+
+def first_frame_candidates(init_params, skeleton: Skeleton):
+    """The first frame's candidates: the initialisation reflected (front and back exchanged:
+    :func:`mvpose.fit.poses.reflected_params`; it may face the other way, as nothing is known
+    of the walking yet), and a function of the pose kept so far giving the pose hypotheses
+    (:data:`mvpose.fit.poses.POSE_HYPOTHESES`, set on that pose's torso and head)."""
+    reflected = Candidate("initialisation reflected", reflected_params(init_params, skeleton), free_facing=True)
+
+    def hypotheses(params) -> list[Candidate]:
+        return [Candidate(name, pose_hypothesis(params, name)) for name in POSE_HYPOTHESES]
+
+    return reflected, hypotheses
+
+
 class Tracker:
     """Initialise on the first :meth:`step`, then track.
 
@@ -103,12 +158,12 @@ class Tracker:
         self.refine_height = bool(refine_height) and skeleton is None
         self.history: list[np.ndarray] = []  # fitted params, most recent last
         self.init = None  # the Initialisation of the first frame
-        self._first_joints = None  # the facing-from-motion test (FitConfig.facing_from_motion)
+        self._first_joints = None  # the facing-from-motion test (TrackConfig.facing_from_motion)
         self._first_frame = 0
         self._facing_decided = False
         self._steps = 0
         #: the tracked steps (1 = the frame after the first) refitted from the multi-start's starts whatever the
-        #: self-check says (FitConfig.recheck_s)
+        #: self-check says (TrackConfig.recheck_s)
         self._recheck_steps = {max(1, int(round(t * self.fps))) for t in self.config.track.recheck_s}
         self.recent: deque[FitQuality] = deque(maxlen=max(3, int(config.track.reinit_window)))  # the self-checks
         self.restarts: list[tuple[int, str]] = []  # (frame, start kept) of every multi-start
@@ -139,58 +194,21 @@ class Tracker:
         return {c.name: predicted_joints_2d(p, self.skeleton, c) for c in self.rig}
 
     def step(self, views: Sequence[ViewFeatures], frame: int = 0) -> FrameFit:
-        """Fit one frame (initialising first if this is the first frame). The result carries
-        its self-check (``FrameFit.quality``); with ``FitConfig.reinit`` a frame whose
-        self-check drops, and the early steps of ``FitConfig.recheck_s``, are refitted from
-        several starts (:meth:`_multi_start`)."""
+        """Fit one frame: predict -> fit -> check -> recover (the first frame: initialise and
+        choose among the first frame's candidates). The result carries its self-check
+        (``FrameFit.quality``)."""
         views = list(views)
-        if self.history and self.refine_height:
-            self._update_height(views)
         if not self.history:
-            init, ff, q = self._initialise(views, frame)
-            start = init.params
-            if self.config.init.poses:
-                # (not turned round: with no walking seen yet, _turn_allowed would refuse it)
-                cands = [(name, pose_hypothesis(start, name), None) for name in POSE_HYPOTHESES]
-                best = self._best_start(views, cands, frame, (ff, q, "initialisation"))
-                ff, q, label = best
-                if label != "initialisation":
-                    self.init = replace(init, params=ff.params.copy(), joints=ff.joints.copy(),
-                                        info={**init.info, "pose_hypothesis": label})
-                self.restarts.append((frame, label))
+            ff, q = self._initialise(views, frame)
         else:
-            start = self.predicted_params()
+            if self.refine_height:
+                self._update_height(views)
+            start = self.predicted_params()                                  # predict
             ff = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame,
-                           reference=start, tracked=True)
+                           reference=start, tracked=True)                    # fit
             self._steps += 1
-            q = self._quality(views, ff, frame)
-            search = self._limbs_to_search(ff, q)
-            if search:
-                # the limbs searched again from the initialisation's starts: a lost arm (a hand
-                # far from its prediction is matched to nothing) comes back
-                for name in search:
-                    self._searched[name] = self._steps
-                found = limb_multistart(views, self.rig, self.skeleton, ff, self.config, stages=search,
-                                        reference=start, refit=False)
-                if found is not ff:
-                    ff, q = found, self._quality(views, found, frame)
-            lost = self.config.track.reinit and self._lost(q)
-            if lost or (self.config.track.reinit and self._steps in self._recheck_steps):
-                if lost and self.config.objective.plant:
-                    # the hands were held where a doubtful prediction put them: the multi-start
-                    # starts from the prediction refitted without that hold (not ``tracked``) if
-                    # that explains the views better (a track knocked 1.5 rad off stayed lost)
-                    alt = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame,
-                                    reference=start)
-                    qa = self._quality(views, alt, frame)
-                    if qa.mean > q.mean + self.config.track.reinit_margin:
-                        ff, q = alt, qa
-                ff, q, label = self._multi_start(views, ff, q, frame)
-                self.restarts.append((frame, label))
-                if label != "prediction":
-                    why = "self-check dropped" if lost else f"recheck at step {self._steps}"
-                    ff = replace(ff, warnings=ff.warnings + (f"{why}: refitted, kept the start {label!r}",))
-                    self.history = []  # no velocity carried over from the lost track
+            q = self._quality(views, ff, frame)                              # check
+            ff, q = self._recover(views, ff, q, start, frame)                # recover
         if self.config.track.facing_from_motion:
             flipped = self._check_facing(views, ff, frame)
             if flipped is not ff:
@@ -204,31 +222,62 @@ class Tracker:
 
     def _initialise(self, views, frame: int):
         """The first frame initialised (:func:`mvpose.fit.init.initialise`) and fitted; with
-        ``FitConfig.init_poses`` also fitted from the initialisation reflected (turned round,
-        left and right exchanged: :func:`mvpose.fit.init.reflected_params`), which is kept only
-        if its fit explains the views better by ``reinit_margin`` (mean IoU), as a multi-start's
-        start must. The initialisation's front / back is a guess when the face does not tell
-        (or tells wrong). Returns (Initialisation, FrameFit, FitQuality)."""
-        init = initialisation.initialise(views, self.rig, config=self.config, relabel=self.relabel, skeleton=self.skeleton)
+        ``InitConfig.poses`` also fitted from :func:`first_frame_candidates` (the initialisation
+        reflected, then the pose hypotheses), each kept by the rule of :meth:`_choose`. The
+        initialisation's front / back is a guess when the face does not tell (or tells wrong).
+        Returns (FrameFit, FitQuality) and sets :attr:`init`."""
+        init = initialisation.initialise(views, self.rig, config=self.config, relabel=self.relabel,
+                                         skeleton=self.skeleton)
         self.skeleton = init.skeleton
-        best = None
-        starts = [("initialisation", init.params)]
+        current = self._fit_candidate(views, Candidate("initialisation", init.params), frame, None)
+        self.tried.append((frame, current[2], current[1].mean, current[0].cost))
         if self.config.init.poses:
-            starts.append(("initialisation reflected", reflected_params(init.params, self.skeleton)))
-        for label, start in starts:
-            rel = views
-            if self.relabel is not None:
-                rel = [self.relabel(v, predicted_joints_2d(start, self.skeleton, self.rig[v.camera])) for v in views]
-            ff = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame)
-            q = self._quality(rel, ff, frame)
-            self.tried.append((frame, label, q.mean, ff.cost))
-            if best is None or (np.isfinite(q.mean) and q.mean > best[2].mean + self.config.track.reinit_margin):
-                it = init if best is None else replace(init, params=ff.params.copy(), joints=ff.joints.copy(),
-                                                       info={**init.info, "reflected": True})
-                best = (it, ff, q)
-        self.init = best[0]
-        self.skeleton = best[0].skeleton
-        return best
+            reflected, hypotheses = first_frame_candidates(init.params, self.skeleton)
+            best = self._choose(views, [reflected], frame, current, note_current=False)
+            if best is not current:
+                init = replace(init, params=best[0].params.copy(), joints=best[0].joints.copy(),
+                               info={**init.info, "reflected": True})
+            current = (best[0], best[1], "initialisation")
+            best = self._choose(views, hypotheses(init.params), frame, current)
+            if best[2] != "initialisation":
+                init = replace(init, params=best[0].params.copy(), joints=best[0].joints.copy(),
+                               info={**init.info, "pose_hypothesis": best[2]})
+            self.restarts.append((frame, best[2]))
+            current = best
+        self.init = init
+        return current[0], current[1]
+
+    def _recover(self, views, ff: FrameFit, q: FitQuality, start, frame: int):
+        """The tracked fit ``ff`` (self-check ``q``) after the recovery policies: the limbs that
+        look lost searched again (:meth:`_limbs_to_search`), and with ``TrackConfig.reinit``, when
+        the self-check drops or at a step of ``recheck_s``, the frame refitted from the
+        :func:`recovery_candidates` (:meth:`_multi_start`). Returns (fit, quality)."""
+        search = self._limbs_to_search(ff, q)
+        if search:
+            # the limbs searched again from the initialisation's starts: a lost arm (a hand
+            # far from its prediction is matched to nothing) comes back
+            for name in search:
+                self._searched[name] = self._steps
+            found = limb_multistart(views, self.rig, self.skeleton, ff, self.config, stages=search,
+                                    reference=start, refit=False)
+            if found is not ff:
+                ff, q = found, self._quality(views, found, frame)
+        track = self.config.track
+        lost = track.reinit and self._lost(q)
+        if not (lost or (track.reinit and self._steps in self._recheck_steps)):
+            return ff, q
+        if lost and self.config.objective.plant:
+            # the hands were held where a doubtful prediction put them: the prediction refitted
+            # without that hold (not ``tracked``) replaces the fit if it explains the views better
+            unheld = Candidate("prediction", start, reference=start, relabel=False, free_facing=True)
+            ff, q, _ = self._choose(views, [unheld], frame, (ff, q, "prediction"), note_current=False, note=False)
+        ff, q, label = self._multi_start(views, ff, q, frame)
+        self.restarts.append((frame, label))
+        if label != "prediction":
+            why = "self-check dropped" if lost else f"recheck at step {self._steps}"
+            ff = replace(ff, warnings=ff.warnings + (f"{why}: refitted, kept the start {label!r}",))
+            self.history = []  # no velocity carried over from the lost track
+        return ff, q
 
     def _check_facing(self, views, ff: FrameFit, frame: int) -> FrameFit:
         """Front / back from the motion (:func:`mvpose.fit.init.walks_backwards`), decided once
@@ -262,7 +311,7 @@ class Tracker:
 
     def _lost(self, q: FitQuality) -> bool:
         """Whether the self-check says the track may be lost: the mean IoU far below the upper
-        quartile of the recent frames', or a stage's cost per sample jumped (see ``FitConfig.reinit``)."""
+        quartile of the recent frames', or a stage's cost per sample jumped (:data:`REINIT_DROP`, :data:`REINIT_JUMP`)."""
         vals = [r.mean for r in self.recent if np.isfinite(r.mean)]
         if not vals or not np.isfinite(q.mean):
             return False
@@ -276,48 +325,32 @@ class Tracker:
         return False
 
     def _multi_start(self, views, ff: FrameFit, q: FitQuality, frame: int):
-        """Refit the frame from several starts and keep the best explained (by the mean IoU of
-        :func:`mvpose.fit.quality.fit_quality`): the previous pose (no velocity), the fit with
-        the legs or the arms exchanged (only those limbs refitted), turned round (kept only as
-        :meth:`_turn_allowed` says), and -- only if none of these explains the views again
-        (:meth:`_lost` still says so) -- a fresh initialisation from the keypoints at the
-        current facing (and its opposite when a turn would be kept). Returns (fit, quality,
-        start label)."""
-        prev = self.history[-1]
-        pred = self.predicted_params()
-        turned = turned_params(ff.params)
-        # an exchange's temporal prior is the prediction exchanged alike: its fit cost then
-        # compares with the tracked fit's (which carries the prior) on equal terms; the
-        # exchanged limbs are refitted alone (the rest of the body stays as tracked). The turned
-        # start is fitted even where a turn could not be kept: its fit may swing back by up to
-        # 90 degrees (a track knocked 86 degrees off recovers from it, tests/test_fit_quality.py)
-        cands = [("previous", prev, prev),
-                 ("legs_exchanged", swap_leg_params(ff.params), swap_leg_params(pred), ("left_leg", "right_leg")),
-                 ("arms_exchanged", swap_arm_params(ff.params), swap_arm_params(pred), ("left_arm", "right_arm")),
-                 ("turned", turned, None)]
-        best = self._best_start(views, cands, frame, (ff, q, "prediction"))
+        """Refit the frame from the :func:`recovery_candidates` and keep the best explained
+        (:meth:`_choose`), and -- only if none of these explains the views again (:meth:`_lost`
+        still says so) -- a fresh initialisation from the keypoints at the current facing (and
+        its opposite when a turn would be kept), by the same rule. Returns (fit, quality, label)."""
+        current = (ff, q, "prediction")
+        best = self._choose(views, recovery_candidates(ff.params, self.history[-1], self.predicted_params()),
+                            frame, current)
         if not self._lost(best[1]):
             return best
-        may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
+        may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned_params(ff.params), self.skeleton)), ff)
         try:
             yaw = yaw_of(ff.params)
-            init = initialisation.initialise(views, self.rig, config=self.config.updated(init={"face": False}), relabel=self.relabel,
-                              skeleton=self.skeleton, yaws=[yaw, yaw + np.pi] if may_turn else [yaw])
-            fi = init.info["fit"]
-            qi = self._quality(views, fi, frame)
-            self.tried.append((frame, "keypoints", qi.mean, fi.cost))
-            if qi.mean > best[1].mean + self.config.track.reinit_margin and self._turn_allowed(fi, ff):
-                best = (replace(fi, frame=frame), qi, "keypoints")
+            init = initialisation.initialise(views, self.rig, config=self.config.updated(init={"face": False}),
+                                             relabel=self.relabel, skeleton=self.skeleton,
+                                             yaws=[yaw, yaw + np.pi] if may_turn else [yaw])
         except ValueError:  # the keypoints do not triangulate: no fresh start
-            pass
-        return best
+            return best
+        fresh = Candidate("keypoints", init.params, relabel=False, fit=replace(init.info["fit"], frame=frame))
+        return self._choose(views, [fresh], frame, best, facing_of=ff, note_current=False)
 
     def _limbs_to_search(self, ff: FrameFit, q: FitQuality) -> tuple[str, ...]:
-        """The limb stages of ``FitConfig.research_stages`` to search again from the
-        initialisation's starts in this frame: all of them every ``arm_search_every_s`` seconds,
-        and, with ``limb_search_on_loss``, a limb that looks lost -- its stage found it in no view,
-        or its cost per sample is over ``limb_search_ratio`` times the other side's -- unless it
-        was searched less than ``limb_search_gap_s`` seconds ago."""
+        """The limb stages to search again from :data:`mvpose.fit.poses.LIMB_STARTS` in this
+        frame: all of them every ``TrackConfig.arm_search_every_s`` seconds, and, with
+        ``limb_search_on_loss``, a limb that looks lost -- its stage found it in no view, or its
+        cost per sample is over :data:`LIMB_SEARCH_RATIO` times the other side's -- unless it was
+        searched less than :data:`LIMB_SEARCH_GAP_S` seconds ago."""
         cfg = self.config.track
         every = int(round(cfg.arm_search_every_s * self.fps)) if cfg.arm_search_every_s else 0
         if every and self._steps % every == 0:
@@ -359,32 +392,47 @@ class Tracker:
         d = self.walking_direction()
         return d is not None and float(np.dot(a, d)) > FACING_COS and float(np.dot(b, d)) <= FACING_COS
 
-    def _best_start(self, views, candidates, frame: int, current):
-        """Fit the frame from each (label, start, reference) of ``candidates`` (the views relabelled
-        with each start) and return the best (fit, quality, label): ``current`` unless a candidate's
-        mean IoU beats it by more than ``reinit_margin`` (for a start with limbs exchanged: by
-        more than ``reinit_swap_margin``, or by ``reinit_margin`` at a lower fit cost). A start
-        that ends facing the other way from ``current`` is kept only as :meth:`_turn_allowed` says."""
-        best = current
-        self.tried.append((frame, current[2], current[1].mean, current[0].cost))
-        for label, start, reference, *only in candidates:
-            rel = views
-            if self.relabel is not None:
-                rel = [self.relabel(v, predicted_joints_2d(start, self.skeleton, self.rig[v.camera])) for v in views]
-            if only:
-                f = self._refit_stages(rel, current[0], start, only[0], frame, reference)
+    def _fit_candidate(self, views, cand: "Candidate", frame: int, current: FrameFit | None):
+        """``cand`` fitted: (fit, quality, label), on the views relabelled for its start
+        (``cand.relabel``); only its ``stages`` refitted on ``current`` if it names some."""
+        rel = views
+        if cand.fit is not None:
+            f = cand.fit
+        else:
+            if cand.relabel and self.relabel is not None:
+                rel = [self.relabel(v, predicted_joints_2d(cand.start, self.skeleton, self.rig[v.camera])) for v in views]
+            if cand.stages:
+                f = self._refit_stages(rel, current, cand.start, cand.stages, frame, cand.reference)
             else:
-                f = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame,
-                              reference=reference)
-            qf = self._quality(rel, f, frame)
-            self.tried.append((frame, label, qf.mean, f.cost))
-            if not self._turn_allowed(f, current[0]):
+                f = fit_frame(rel, self.rig, self.skeleton, cand.start, config=self.config, frame=frame,
+                              reference=cand.reference)
+        return f, self._quality(rel, f, frame), cand.label
+
+    def _choose(self, views, candidates, frame: int, current, *, facing_of: FrameFit | None = None,
+                note_current: bool = True, note: bool = True):
+        """Fit each of ``candidates`` and return the best (fit, quality, label) by one rule:
+        ``current`` unless a candidate's mean IoU beats the best so far by more than
+        ``TrackConfig.reinit_margin`` -- for a candidate that exchanges limbs (which silhouettes
+        hardly tell apart) by more than :data:`REINIT_SWAP_MARGIN`, or by ``reinit_margin`` at
+        a lower fit cost. A candidate whose fit faces the other way from ``facing_of`` (default:
+        ``current``'s fit) is kept only as :meth:`_turn_allowed` says, unless it is
+        ``free_facing``. Every fit is noted in :attr:`tried` (with ``note``)."""
+        best = current
+        against = current[0] if facing_of is None else facing_of
+        margin = self.config.track.reinit_margin
+        if note and note_current:
+            self.tried.append((frame, current[2], current[1].mean, current[0].cost))
+        for cand in candidates:
+            f, qf, label = self._fit_candidate(views, cand, frame, against)
+            if note:
+                self.tried.append((frame, label, qf.mean, f.cost))
+            if not cand.free_facing and not self._turn_allowed(f, against):
                 continue
             gain = qf.mean - best[1].mean if np.isfinite(qf.mean) else -np.inf
-            if "exchanged" in label:  # silhouettes hardly tell the limbs apart: the labelled contours must agree
-                better = gain > REINIT_SWAP_MARGIN or (gain > self.config.track.reinit_margin and f.cost < best[0].cost)
+            if cand.exchanges:
+                better = gain > REINIT_SWAP_MARGIN or (gain > margin and f.cost < best[0].cost)
             else:
-                better = gain > self.config.track.reinit_margin
+                better = gain > margin
             if better:
                 best = (f, qf, label)
         return best

@@ -1,6 +1,7 @@
 """The package's shape (docs/architecture.md): no import cycle between its modules, the test
-oracle used by no production module, rerun imported only where it is recorded, and a short
-``pipeline.run``."""
+oracle used by no production module, rerun imported only where it is recorded, a short
+``pipeline.run``, no raw index into a pose vector or its joints outside skeleton.py and no
+private name imported across modules."""
 import ast
 from pathlib import Path
 
@@ -84,3 +85,54 @@ def test_pipeline_run_is_short():
     tree = ast.parse((PKG / "pipeline.py").read_text())
     run = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "run")
     assert run.end_lineno - run.lineno + 1 <= 60
+
+
+# -- the named pose layout and the modules' privacy (docs/architecture.md, "The engine") ------
+#: the names the method's modules give a pose vector or its joints
+POSE_NAMES = {"p", "q", "x", "x0", "xs", "params", "start", "base", "pose", "prev", "pred", "prediction", "theta",
+              "init", "best", "cand", "J", "joints", "base_joints"}
+#: the method's modules: everything that handles poses, except the layout itself (skeleton.py)
+#: and the test oracle
+METHOD = [p for p in PKG.rglob("*.py") if p.parent.name in ("fit", "features") and p.name != "oracle.py"] + \
+    [PKG / "record.py", PKG / "pipeline.py"]
+
+
+def _raw_pose_indices(src: str) -> list[int]:
+    """Line numbers of integer literals >= 3 that index a pose vector or its joints (also in a
+    slice), or key a dict display: what a named layout (skeleton.PARAMS, JOINT_INDEX) says."""
+    out = []
+    for node in ast.walk(ast.parse(src)):
+        if isinstance(node, ast.Subscript):
+            v = node.value
+            name = v.id if isinstance(v, ast.Name) else v.attr if isinstance(v, ast.Attribute) else None
+            if name in POSE_NAMES:
+                out += [n.lineno for n in ast.walk(node.slice)
+                        if isinstance(n, ast.Constant) and type(n.value) is int and n.value >= 3]
+        elif isinstance(node, ast.Dict):
+            out += [k.lineno for k in node.keys if isinstance(k, ast.Constant) and type(k.value) is int and k.value >= 3]
+    return sorted(out)
+
+
+def _private_imports(src: str) -> list[int]:
+    """Line numbers of ``from .module import _name``: a module's private names stay its own."""
+    return [n.lineno for n in ast.walk(ast.parse(src)) if isinstance(n, ast.ImportFrom) and n.level
+            and any(a.name.startswith("_") and not a.name.startswith("__") for a in n.names)]
+
+
+def test_the_detectors_see_raw_indices_and_private_imports():
+    assert _raw_pose_indices("q[5] = q[5] + 1\nx = J[2] - J[5]\np[6:14] = 0\nd = {17: 0.15}\n") == [1, 1, 2, 3, 3, 4]
+    assert _raw_pose_indices("q[YAW] = 0\nJ[JOINT_INDEX['neck']]\nuv[:, 2]\nd = {'left_clavicle.ry': 0.15}\n") == []
+    assert _private_imports("from .stages import _legs_close\nfrom .init import CROWN\nfrom . import init\n") == [1]
+
+
+def test_no_raw_pose_index_outside_the_layout():
+    """Parameters and joints are indexed by name (skeleton.PARAM_INDEX, JOINT_INDEX) outside
+    skeleton.py: adding a degree of freedom then breaks no literal."""
+    found = {str(p.relative_to(PKG.parent)): lines for p in METHOD if (lines := _raw_pose_indices(p.read_text()))}
+    assert found == {}
+
+
+def test_no_private_import_across_modules():
+    found = {str(p.relative_to(PKG.parent)): lines for p in PKG.rglob("*.py")
+             if (lines := _private_imports(p.read_text()))}
+    assert found == {}

@@ -98,3 +98,34 @@ def test_euler_near_keeps_the_free_angle_at_the_gimbal_lock():
     got = _euler_near(R, a + [0.02, 0.0, 0.02])
     assert np.allclose(rotation_xyz(*got), R, atol=1e-5)
     assert np.abs(got - a).max() < 0.05  # not euler_xyz's split (rx = 0 or a jump of pi)
+
+
+def test_the_pose_layout_is_named_from_the_bones():
+    """skeleton.PARAMS: Table 1's order, each entry named ``bone.axis``, each bone's indices its
+    own axes' names; the mirror tables exchange left for right and flip the y / z rotations."""
+    from mvpose.skeleton import (MIRROR, MIRROR_SIGN, PARAM_INDEX, PARAMS, TORSO_ROTATION, TRANSLATION, YAW,
+                                 JOINT_LIMITS, JOINT_LIMITS_BY_NAME, by_name, param_index)
+
+    assert PARAMS[:6] == ("torso.tx", "torso.ty", "torso.tz", "torso.rx", "torso.ry", "torso.rz")
+    assert PARAMS[9] == "left_shin.rx" and PARAMS[22] == "left_forearm.rx" and PARAMS[-1] == "right_forearm.rx"
+    for b in BONES:
+        assert [PARAMS[i] for i in b.params] == [f"{b.name}.r{a}" for a in b.axes]
+    assert list(range(N_PARAMS))[TRANSLATION] == [0, 1, 2] and list(range(N_PARAMS))[TORSO_ROTATION] == [3, 4, 5]
+    assert YAW == 5 and param_index(["left_clavicle.ry", "right_thigh.rz"]) == (17, 12)
+    assert [PARAMS[MIRROR[PARAM_INDEX[n]]] for n in ("left_thigh.rx", "right_upper_arm.rz", "head.ry")] == \
+        ["right_thigh.rx", "left_upper_arm.rz", "head.ry"]
+    assert all(MIRROR[MIRROR[i]] == i for i in range(N_PARAMS))
+    flipped = {PARAMS[i] for i in range(N_PARAMS) if MIRROR_SIGN[i] < 0}
+    assert "left_thigh.ry" in flipped and "right_clavicle.rz" in flipped
+    assert not flipped & {"left_thigh.rx", "left_shin.rx", "torso.rz", "head.rz"}
+    assert JOINT_LIMITS == by_name(JOINT_LIMITS_BY_NAME) and JOINT_LIMITS[PARAM_INDEX["left_shin.rx"]] == (-2.4, 0.05)
+
+
+def test_batched_kinematics_and_rotation_equal_the_single_ones():
+    from mvpose.skeleton import forward_kinematics_batch
+
+    sk = Skeleton.default(1.7)
+    P = np.random.default_rng(3).normal(0, 1, (5, N_PARAMS))
+    np.testing.assert_array_equal(forward_kinematics_batch(P, sk), np.stack([forward_kinematics(p, sk) for p in P]))
+    a = np.random.default_rng(4).normal(0, 2, (3, 7))
+    np.testing.assert_array_equal(rotation_xyz(*a), np.stack([rotation_xyz(*a[:, k]) for k in range(7)]))

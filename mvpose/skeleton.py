@@ -66,7 +66,6 @@ JOINT_INDEX: dict[str, int] = {n: i for i, n in enumerate(JOINTS)}
 N_JOINTS = len(JOINTS)
 
 _LEFT = np.array([-1.0, 0.0, 0.0])
-_RIGHT = np.array([1.0, 0.0, 0.0])
 _UP = np.array([0.0, 0.0, 1.0])
 _DOWN = np.array([0.0, 0.0, -1.0])
 
@@ -92,24 +91,31 @@ class Bone:
 #: The root bone's translation (the pelvis's world position), the first entries of the pose vector.
 TRANSLATION_NAMES: tuple[str, ...] = ("torso.tx", "torso.ty", "torso.tz")
 
-#: The 14 bones of Table 1, parents before children: (name, parent joint, child joint, rotation
-#: axes, rest direction, parent bone). Their parameters follow in this order.
-_BONE_TABLE = (
-    ("torso", "pelvis", "neck", "xyz", _UP, None),
-    ("left_hip", "pelvis", "left_hip", "", _LEFT, "torso"),
-    ("left_thigh", "left_hip", "left_knee", "xyz", _DOWN, "torso"),
-    ("left_shin", "left_knee", "left_ankle", "x", _DOWN, "left_thigh"),
-    ("right_hip", "pelvis", "right_hip", "", _RIGHT, "torso"),
-    ("right_thigh", "right_hip", "right_knee", "xyz", _DOWN, "torso"),
-    ("right_shin", "right_knee", "right_ankle", "x", _DOWN, "right_thigh"),
-    ("head", "neck", "head", "xyz", _UP, "torso"),
-    ("left_clavicle", "neck", "left_shoulder", "yz", _LEFT, "torso"),
-    ("left_upper_arm", "left_shoulder", "left_elbow", "xyz", _DOWN, "left_clavicle"),
-    ("left_forearm", "left_elbow", "left_hand", "x", _DOWN, "left_upper_arm"),
-    ("right_clavicle", "neck", "right_shoulder", "yz", _RIGHT, "torso"),
-    ("right_upper_arm", "right_shoulder", "right_elbow", "xyz", _DOWN, "right_clavicle"),
-    ("right_forearm", "right_elbow", "right_hand", "x", _DOWN, "right_upper_arm"),
-)
+def other_side(name: str) -> str:
+    """``left_x`` <-> ``right_x`` (a joint, bone, stage or parameter name); a name of neither
+    side as it is."""
+    return name.replace("left_", "right_") if name.startswith("left_") else name.replace("right_", "left_")
+
+
+def _mirror_bones(rows):
+    """The right side's bones from the left side's: names exchanged, the rest direction
+    mirrored through the sagittal plane (x negated)."""
+    flip = lambda v: (-v[0] if v[0] else 0.0, v[1], v[2])  # noqa: E731 (no -0.0)
+    return tuple((other_side(n), other_side(a), other_side(c), axes, flip(rest), parent and other_side(parent))
+                 for n, a, c, axes, rest, parent in rows)
+
+
+#: The bones of Table 1, parents before children: (name, parent joint, child joint, rotation
+#: axes, rest direction, parent bone); the right limbs mirror the left ones. Their parameters
+#: follow in this order.
+_LEFT_LEG = (("left_hip", "pelvis", "left_hip", "", _LEFT, "torso"),
+             ("left_thigh", "left_hip", "left_knee", "xyz", _DOWN, "torso"),
+             ("left_shin", "left_knee", "left_ankle", "x", _DOWN, "left_thigh"))
+_LEFT_ARM = (("left_clavicle", "neck", "left_shoulder", "yz", _LEFT, "torso"),
+             ("left_upper_arm", "left_shoulder", "left_elbow", "xyz", _DOWN, "left_clavicle"),
+             ("left_forearm", "left_elbow", "left_hand", "x", _DOWN, "left_upper_arm"))
+_BONE_TABLE = (("torso", "pelvis", "neck", "xyz", _UP, None), *_LEFT_LEG, *_mirror_bones(_LEFT_LEG),
+               ("head", "neck", "head", "xyz", _UP, "torso"), *_LEFT_ARM, *_mirror_bones(_LEFT_ARM))
 
 
 def _layout():
@@ -148,12 +154,6 @@ def param_index(names) -> tuple[int, ...]:
 def by_name(values: dict[str, float]) -> dict[int, float]:
     """A table keyed by parameter name, keyed by index into the pose vector (order kept)."""
     return {PARAM_INDEX[n]: v for n, v in values.items()}
-
-
-def other_side(name: str) -> str:
-    """``left_x`` <-> ``right_x`` (a joint, bone, stage or parameter name); a name of neither
-    side as it is."""
-    return name.replace("left_", "right_") if name.startswith("left_") else name.replace("right_", "left_")
 
 
 #: The left / right mirror of every parameter (itself for the torso and head) and the sign its

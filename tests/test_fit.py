@@ -148,9 +148,10 @@ def test_objective_paper_definition(world):
 
 @pytest.mark.parametrize("stage", ["torso", "head", "left_arm", "right_leg"])
 def test_distance_transform_lookup_matches_the_trees(world, stage):
-    """lookup="dt" (bilinear distance-transform lookups, batched over views) gives the tree
-    objective's values within 0.5 % at full resolution, for every term of the robust preset, near
-    and far from the optimum; the recorded samples are the exact tree ones. (At the preset's
+    """lookup="dt" (eq. 4's sides by bilinear distance-transform lookups, batched over views)
+    gives the KD-tree sides' values within 0.5 % at full resolution, with every term of the robust
+    preset (the other terms go through the maps either way), near and far from the optimum; the
+    recorded samples are the exact tree ones. (At the preset's
     dt_scale=0.5 the side rasterisation moves each side by up to 1 px: ~10 % of the small optimum
     cost in these 480x270 views, ~1 % at 1080p.)"""
     rig, sk, p, J, feats = world
@@ -158,10 +159,11 @@ def test_distance_transform_lookup_matches_the_trees(world, stage):
     tree, dt = replace(base, lookup="tree"), replace(base, lookup="dt")
     pose = {c.name: predicted_joints_2d(p, sk, c) for c in rig}
     pt, pd = prepare_frame(feats, rig, tree, pose_2d=pose), prepare_frame(feats, rig, dt, pose_2d=pose)
-    assert pt.maps is None and pd.maps is not None
+    assert pt.maps is not None and pd.maps is not None
     idx = stage_params(stage)
     ot = StageObjective(pt, sk, p, stage, idx, tree, reference=p)
     od = StageObjective(pd, sk, p, stage, idx, dt, reference=p)
+    assert not ot._fast and od._fast  # the backend of the sides, chosen once
     rng = np.random.default_rng(1)
     x0 = p[list(idx)]
     for k in range(6):

@@ -12,10 +12,14 @@ over the views where the limb is visible (for the arms also where that hand is v
 :attr:`mvpose.features.types.Skin.hand_visible`). A stage's cost is the sum of ``F_i`` over the
 bones it fits. Units: pixels (sum over samples).
 
-The KD-trees of the boundary sides, the silhouette distance transforms and the 2D keypoints are
-built once per frame by :func:`prepare_frame`; each evaluation only runs the stage's forward
-kinematics, one projection per view and the tree queries of all sample points of a view and limb
-at once.
+One objective, :class:`StageObjective`: each term has its setup (``__init__`` and
+:meth:`StageObjective._setup_maps`) and its cost (one method each: ``_side_cost``,
+``_samples_cost`` for the sides and ``inside``, ``_anchors_cost``, ``_outline_cost``,
+``_limits_cost``, ``_temporal_cost``, ``_rest_cost``), all over the per-frame tables that
+:func:`prepare_frame` builds once: the KD-trees of the boundary sides and, when a term needs them
+(:func:`uses_maps`), the :class:`DistanceMaps` (side and silhouette distance transforms, anchors,
+outline points, stacked over the views). The lookup backend of eq. 4's sides is chosen once per
+stage (``lookup``); every other term has one implementation, over the maps.
 
 Options (:class:`ObjectiveConfig`), all off by default so the default **is** the paper's
 objective:
@@ -25,7 +29,7 @@ objective:
     bone's average, must lie midway between the sides.
 ``inside``
     weight of a penalty on sample points outside the silhouette: ``inside * sum_j D_out(S_j)``
-    with ``D_out`` the distance (px) to the silhouette, a distance transform computed once per view.
+    with ``D_out`` the distance (px) to the silhouette (channel 0 of the :class:`DistanceMaps`).
 ``limits``
     weight of a joint-limit penalty: ``limits * N * violation`` (violation in degrees, of the
     stage's parameters against :data:`mvpose.skeleton.JOINT_LIMITS`).
@@ -59,11 +63,12 @@ objective:
     torso's width in every view -- hence its yaw -- observable. With ``inside`` it is a two-way
     silhouette consistency.
 ``lookup``
-    ``"tree"`` (default, exact): nearest boundary distances by KD-tree queries. ``"dt"``: by
-    bilinear lookups in distance transforms of each side, computed once per frame on the
-    silhouette's crop at ``dt_scale`` of the resolution (about 1 px error at 0.5), with every
-    view and term of an evaluation batched into a few array operations -- several times faster.
-    The recorded samples (:meth:`StageObjective.samples`) always come from the exact trees.
+    the backend of eq. 4's sides. ``"tree"`` (default, exact): nearest boundary distances by
+    KD-tree queries. ``"dt"``: by bilinear lookups in distance transforms of each side, computed
+    once per frame on the silhouette's crop at ``dt_scale`` of the resolution (about 1 px error
+    at 0.5), with every view and term of an evaluation batched into a few array operations --
+    several times faster. The recorded samples (:meth:`StageObjective.samples`) always come from
+    the exact trees.
 ``rest_prior`` / ``rest_weight``
     a prior pulling parameters towards the rest pose: ``rest_weight * N * sum_k (x_k / s_k)^2``
     over ``rest_prior`` = {parameter name: s_k (radians)}, e.g. the clavicles, which the
@@ -170,7 +175,6 @@ class ViewData:
     camera: object
     trees: dict  # limb -> (tree1, tree2, side1 (K1,2), side2 (K2,2))
     visible: dict  # limb -> bool (limb visible and, for arms, the hand visible)
-    outside: np.ndarray | None  # (H, W) float32 distance to the silhouette, px (0 inside)
     anchors: dict  # joint -> (M, 2) candidate pixels
     outline: np.ndarray | None = None  # (Q, 2) silhouette contour points (the outline term)
 
@@ -442,6 +446,12 @@ def resplit_sides(vf: ViewFeatures, limb: str, proximal_xy, min_points: int = 8)
     return s1, s2
 
 
+def uses_maps(config: ObjectiveConfig) -> bool:
+    """Whether the objective needs the frame's :class:`DistanceMaps`: the ``"dt"`` lookup, or
+    a term that only the maps serve (inside, anchors, outline)."""
+    return config.lookup == "dt" or config.inside > 0 or config.anchors > 0 or config.outline > 0
+
+
 def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveConfig = ObjectiveConfig(),
                   pose_2d: dict | None = None) -> PreparedFrame:
     """Build the KD-trees (one per view, limb and side), distance transforms and anchors.
@@ -483,10 +493,6 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
                 ok = vis[limb] = len(s1) >= 3 and len(s2) >= 3
             if ok:
                 trees[limb] = (cKDTree(s1), cKDTree(s2), s1, s2)
-        outside = None
-        if config.inside > 0 and config.lookup != "dt":
-            m = np.asarray(vf.silhouette.mask, bool)
-            outside = _outside_distance(m)
         anchors = {}
         if config.anchors > 0:
             # where the image border cuts the silhouette, its keypoints there are the border's
@@ -510,8 +516,8 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
             if len(c) >= 8:
                 k = np.linspace(0, len(c), min(len(c), config.outline_points), endpoint=False).astype(int)
                 outline = c[k]
-        views.append(ViewData(cam, trees, vis, outside, anchors, outline))
-    maps = build_maps(features, views, config) if config.lookup == "dt" else None
+        views.append(ViewData(cam, trees, vis, anchors, outline))
+    maps = build_maps(features, views, config) if uses_maps(config) else None
     return PreparedFrame(views, [vf.camera for vf in features], maps)
 
 
@@ -613,18 +619,10 @@ class StageObjective:
             mv = list(range(len(BONES))) if config.context else mv
         self._ol_move = np.array(mv, int)
         self._ol_still = np.array([k for k in range(len(BONES)) if k not in set(mv)], int)
-        self._ol_fixed = []
-        if config.outline > 0 and prepared.maps is None:
-            fx = self._ol_still
-            for v, pr in zip(prepared.views, self._proj):
-                if v.outline is None or not len(fx):
-                    self._ol_fixed.append(None)
-                    continue
-                A, B = self.base_joints[self._seg_a[fx]], self.base_joints[self._seg_b[fx]]
-                uv, _ = pr(np.concatenate([A, B]))
-                _, z = pr(0.5 * (A + B))
-                r = v.camera.K[0, 0] * self._radii[fx] / np.maximum(z, 0.1)
-                self._ol_fixed.append(np.min(_seg_dist(v.outline, uv[: len(fx)], uv[len(fx):]) - r[None], axis=1))
+        # the parameters' terms: limits, temporal and rest priors
+        self._lim_k = np.array([k for k, _ in self.limit_idx], int)
+        self._lim_lo = np.array([lh[0] for _, lh in self.limit_idx], float)
+        self._lim_hi = np.array([lh[1] for _, lh in self.limit_idx], float)
         # plant: these limbs' ends held in the torso stage, the limbs following by IK
         self._planted = []
         self._plant_chains = tuple(config.plant) if (config.context and stage == "torso") else ()
@@ -635,12 +633,14 @@ class StageObjective:
                 self._planted.append((JOINT_INDEX[c.root], JOINT_INDEX[c.mid], JOINT_INDEX[c.end],
                                       self.base_joints[JOINT_INDEX[c.end]].copy(), axis, side,
                                       skeleton.lengths[c.upper], skeleton.lengths[c.lower]))
-        self._fast = prepared.maps is not None
-        if self._fast:
-            self._setup_fast()
+        # the lookup backend, chosen once: the distance maps (``lookup="dt"``) or the KD-trees
+        # for eq. 4's sides; the other image terms always go through the maps
+        self._fast = config.lookup == "dt" and prepared.maps is not None
+        if prepared.maps is not None:
+            self._setup_maps()
 
-    def _setup_fast(self):
-        """Index tables of the batched ``lookup="dt"`` evaluation."""
+    def _setup_maps(self):
+        """Each term's setup over the distance maps: index tables of the batched evaluation."""
         M = self.prepared.maps
         cfg = self.config
         V = len(self.prepared.views)
@@ -667,9 +667,6 @@ class StageObjective:
         self._tab_sides = M.table(self._sv, (self._c1, self._c2)) if len(self._sv) else None
         self._tab_in = M.table(self._in_v, (0,))
         self._side_k = self._sv * (nb * n) + self._si  # each side point's row among all sample points
-        self._lim_k = np.array([k for k, _ in self.limit_idx], int)
-        self._lim_lo = np.array([lh[0] for _, lh in self.limit_idx], float)
-        self._lim_hi = np.array([lh[1] for _, lh in self.limit_idx], float)
         names = list(ANCHOR_KEYPOINTS)
         aj = [names.index(j) for j in self.anchor_joints]
         self._an_idx = np.array([JOINT_INDEX[j] for j in self.anchor_joints], int)
@@ -689,7 +686,11 @@ class StageObjective:
                 r = M.focal[:, None] * self._radii[fx][None] / np.maximum(z[:, 2 * f:], 0.1)
                 self._ol_fixed_v = M.outline_gap(uv[:, :f], uv[:, f:2 * f], r)
 
-    def _evaluate_fast(self, x) -> float:
+    # -- the terms: each one's cost once, over the distance maps ------------------------------
+    def _evaluate_maps(self, x, sides: bool = True) -> float:
+        """The cost of ``x`` over the distance maps: every term's points projected at once, then
+        each term's cost in order (eq. 4's sides -- unless ``sides`` is False, when the KD-trees
+        give them -- inside, anchors, outline, limits, temporal, rest)."""
         M = self.prepared.maps
         cfg = self.config
         n = self.n
@@ -711,62 +712,53 @@ class StageObjective:
         total = 0.0
         if parts:
             uv, z = M.project(np.concatenate(parts) if len(parts) > 1 else parts[0])
+        off = 0
         if nb:
-            ns = nb * n
-            pin = uv[:, :ns].reshape(-1, 2)
-            finite = math.isfinite(float(_sum(pin)))
-            if cfg.inside > 0 and len(self._sv) and finite:
-                # the usual case, in one pass: the bilinear terms of every sample point serve
-                # the inside term and, selected, the side terms
-                terms = M.bilinear(self._tab_in, pin)
-                (din,) = M.gather(terms, self._tab_in[4])
-                d1, d2 = M.gather(tuple(t[self._side_k] for t in terms), self._tab_sides[4])
-                total += self._side_cost(d1, d2)
-                total += cfg.inside * float(_sum(din))
-            elif len(self._sv):
-                pts = uv[self._sv, self._si]
-                if not math.isfinite(float(pts.sum())):
-                    bad = ~np.all(np.isfinite(pts), axis=1)
-                    total += 1e6 * n * float(np.any(bad.reshape(-1, n), axis=1).sum())
-                    pts = np.where(bad[:, None], 0.0, pts)
-                d1, d2 = M.lookup_table(self._tab_sides, pts)
-                total += self._side_cost(d1, d2)
-            if cfg.inside > 0 and not (len(self._sv) and finite):
-                if not finite:
-                    ok = np.all(np.isfinite(pin), axis=1)
-                    total += cfg.inside * float(M.lookup(self._in_v[ok], pin[ok], (0,))[0].sum())
-                else:
-                    total += cfg.inside * float(_sum(M.lookup_table(self._tab_in, pin)[0]))
-            off = ns
-        else:
-            off = 0
+            for c in self._samples_cost(uv[:, :nb * n].reshape(-1, 2), sides):
+                total += c
+            off = nb * n
         if na:
-            u = uv[:, off:off + na]  # (V, A, 2)
-            d = self._an_c - u[:, :, None, :]
-            e = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
-            e = np.fmin.reduce(e, axis=2)  # (V, A): the nearest candidate, NaN where none is (padding, behind)
-            ok = np.isfinite(e)
-            total += cfg.anchors * n * float(_sum(np.minimum(np.where(ok, e, 0.0), ANCHOR_CAP) * self._an_w))
+            total += self._anchors_cost(uv[:, off:off + na])
             off += na
         if no:
-            a = uv[:, off:off + no]
-            b = uv[:, off + no:off + 2 * no]
-            r = self._ol_fr / np.maximum(z[:, off + 2 * no:off + 3 * no], 0.1)
-            dmin = M.outline_gap(a, b, r)  # (V, Q)
-            if self._ol_fixed_v is not None:
-                dmin = np.minimum(dmin, self._ol_fixed_v)
-            dmin = np.where(np.isnan(dmin), OUTLINE_CAP, dmin)
-            total += cfg.outline * n * len(BONES) * float(_sum(np.minimum(np.abs(dmin), OUTLINE_CAP) * M.outline_w))
+            total += self._outline_cost(uv[:, off:off + no], uv[:, off + no:off + 2 * no], z[:, off + 2 * no:off + 3 * no])
         x = np.asarray(x, float)
-        if cfg.limits > 0 and len(self._lim_k):
-            xv = x[self._lim_k]
-            viol = float(_sum(np.maximum(self._lim_lo - xv, 0)) + _sum(np.maximum(xv - self._lim_hi, 0)))
-            total += cfg.limits * n * math.degrees(viol)
-        if cfg.temporal > 0 and self.reference is not None:
-            total += cfg.temporal * n * float(_sum(((x - self.reference) / self.ref_scale) ** 2))
-        if cfg.rest_weight > 0 and len(self._rest_k):
-            total += cfg.rest_weight * n * float(_sum((x[self._rest_k] / self._rest_s) ** 2))
+        total += self._limits_cost(x)
+        total += self._temporal_cost(x)
+        total += self._rest_cost(x)
         return total
+
+    def _samples_cost(self, pin: np.ndarray, sides: bool) -> list[float]:
+        """The terms over the bones' sample points ``pin`` (V * B * N, 2): eq. 4's sides (with
+        a penalty for points behind a camera) and ``inside``, in the order they are added."""
+        M = self.prepared.maps
+        cfg = self.config
+        n = self.n
+        out = []
+        use_sides = sides and len(self._sv)
+        finite = math.isfinite(float(_sum(pin)))
+        if cfg.inside > 0 and use_sides and finite:
+            # the usual case, in one pass: the bilinear terms of every sample point serve the
+            # inside term and, selected, the side terms
+            terms = M.bilinear(self._tab_in, pin)
+            (din,) = M.gather(terms, self._tab_in[4])
+            d1, d2 = M.gather(tuple(t[self._side_k] for t in terms), self._tab_sides[4])
+            return [self._side_cost(d1, d2), cfg.inside * float(_sum(din))]
+        if use_sides:
+            pts = pin.reshape(len(self.prepared.views), -1, 2)[self._sv, self._si]
+            if not math.isfinite(float(pts.sum())):
+                bad = ~np.all(np.isfinite(pts), axis=1)
+                out.append(1e6 * n * float(np.any(bad.reshape(-1, n), axis=1).sum()))
+                pts = np.where(bad[:, None], 0.0, pts)
+            d1, d2 = M.lookup_table(self._tab_sides, pts)
+            out.append(self._side_cost(d1, d2))
+        if cfg.inside > 0:
+            if not finite:
+                ok = np.all(np.isfinite(pin), axis=1)
+                out.append(cfg.inside * float(M.lookup(self._in_v[ok], pin[ok], (0,))[0].sum()))
+            else:
+                out.append(cfg.inside * float(_sum(M.lookup_table(self._tab_in, pin)[0])))
+        return out
 
     def _side_cost(self, d1: np.ndarray, d2: np.ndarray) -> float:
         """Eq. 4 over the side points (pointwise and capped, or per bone and view)."""
@@ -777,6 +769,46 @@ class StageObjective:
                 dd = np.minimum(dd, cfg.pointwise_cap)
             return float(_sum(dd))
         return float(np.abs((d1 - d2).reshape(-1, self.n).sum(axis=1)).sum())
+
+    def _anchors_cost(self, u: np.ndarray) -> float:
+        """``anchors``: each anchored joint's projection ``u`` (V, A, 2) to its nearest candidate
+        keypoint, capped at :data:`ANCHOR_CAP`, weighted per joint."""
+        d = self._an_c - u[:, :, None, :]
+        e = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
+        e = np.fmin.reduce(e, axis=2)  # (V, A): the nearest candidate, NaN where none is (padding, behind)
+        ok = np.isfinite(e)
+        return self.config.anchors * self.n * float(_sum(np.minimum(np.where(ok, e, 0.0), ANCHOR_CAP) * self._an_w))
+
+    def _outline_cost(self, a: np.ndarray, b: np.ndarray, zmid: np.ndarray) -> float:
+        """``outline``: the moving bones' capsules a -> b (V, S, 2) at depths ``zmid`` (V, S)
+        with the still bones' (set up once) against each view's outline points."""
+        M = self.prepared.maps
+        r = self._ol_fr / np.maximum(zmid, 0.1)
+        dmin = M.outline_gap(a, b, r)  # (V, Q)
+        if self._ol_fixed_v is not None:
+            dmin = np.minimum(dmin, self._ol_fixed_v)
+        dmin = np.where(np.isnan(dmin), OUTLINE_CAP, dmin)
+        return self.config.outline * self.n * len(BONES) * float(_sum(np.minimum(np.abs(dmin), OUTLINE_CAP) * M.outline_w))
+
+    def _limits_cost(self, x: np.ndarray) -> float:
+        """``limits``: degrees outside :data:`mvpose.skeleton.JOINT_LIMITS` of the stage's parameters."""
+        if not (self.config.limits > 0 and len(self._lim_k)):
+            return 0.0
+        xv = x[self._lim_k]
+        viol = float(_sum(np.maximum(self._lim_lo - xv, 0)) + _sum(np.maximum(xv - self._lim_hi, 0)))
+        return self.config.limits * self.n * math.degrees(viol)
+
+    def _temporal_cost(self, x: np.ndarray) -> float:
+        """``temporal``: the change from the reference (predicted) pose, in ``temporal_scale`` units."""
+        if not (self.config.temporal > 0 and self.reference is not None):
+            return 0.0
+        return self.config.temporal * self.n * float(_sum(((x - self.reference) / self.ref_scale) ** 2))
+
+    def _rest_cost(self, x: np.ndarray) -> float:
+        """The rest prior: ``rest_prior``'s parameters away from rest, in their own scales."""
+        if not (self.config.rest_weight > 0 and len(self._rest_k)):
+            return 0.0
+        return self.config.rest_weight * self.n * float(_sum((x[self._rest_k] / self._rest_s) ** 2))
 
     # -- kinematics -------------------------------------------------------------------------
     def params(self, x) -> np.ndarray:
@@ -859,102 +891,62 @@ class StageObjective:
         return self.evaluate(x)[0]
 
     def evaluate(self, x, want_samples: bool = False):
-        """Cost of ``x`` and, if asked, the :class:`BoneSamples` of every (view, fitted bone)."""
+        """Cost of ``x`` and, if asked, the :class:`BoneSamples` of every (view, fitted bone).
+
+        With ``lookup="dt"`` every term goes through the distance maps (:meth:`_evaluate_maps`);
+        with ``"tree"`` (and always when samples are asked for) eq. 4's sides are the exact
+        KD-tree distances and the other terms the same as over the maps."""
         self.n_evals += 1
         if self._fast and not want_samples:
-            return self._evaluate_fast(x), None
-        J = self.joints(x)
+            return self._evaluate_maps(x), None
+        total, samples = self._sides_by_trees(self.joints(x), want_samples)
+        if self.prepared.maps is not None:
+            total += self._evaluate_maps(x, sides=False)
+        else:  # no map term is on: the parameters' terms alone
+            xv = np.asarray(x, float)
+            total += self._limits_cost(xv) + self._temporal_cost(xv) + self._rest_cost(xv)
+        return (total, samples) if want_samples else (total, None)
+
+    def _sides_by_trees(self, J: np.ndarray, want_samples: bool):
+        """Eq. 4 with the exact nearest-boundary distances of the KD-trees (and the samples)."""
         cfg = self.config
         n = self.n
         total = 0.0
         samples = []
-        if self.fitted:
-            P3 = self.sample_points(J)  # (B, N, 3)
-            nb = P3.shape[0]
-            flat = P3.reshape(-1, 3)
-            for v, pr in zip(self.prepared.views, self._proj):
-                uv = pr(flat)[0].reshape(nb, n, 2)
-                for limb in self.limbs:
-                    if not v.visible.get(limb, False):
-                        continue
-                    t1, t2, s1, s2 = v.trees[limb]
-                    ks = self.limb_bones[limb]
-                    pts = uv[ks].reshape(-1, 2)
-                    good = np.all(np.isfinite(pts), axis=1)
-                    if not good.all():
-                        total += 1e6 * n
-                        continue
-                    d1, i1 = t1.query(pts)
-                    d2, i2 = t2.query(pts)
-                    d1b = d1.reshape(len(ks), n)
-                    d2b = d2.reshape(len(ks), n)
-                    if cfg.pointwise:
-                        dd = np.abs(d1b - d2b)
-                        if cfg.pointwise_cap > 0:
-                            dd = np.minimum(dd, cfg.pointwise_cap)
-                        total += float(dd.sum())
-                    else:
-                        total += float(np.abs(d1b.sum(axis=1) - d2b.sum(axis=1)).sum())
-                    if want_samples:
-                        for r, k in enumerate(ks):
-                            sl = slice(r * n, (r + 1) * n)
-                            samples.append(BoneSamples(v.camera.name, self.fitted[k], pts[sl].copy(), d1[sl].copy(),
-                                                       d2[sl].copy(), s1[i1[sl]].copy(), s2[i2[sl]].copy()))
-                if cfg.inside > 0 and v.outside is not None:
-                    total += cfg.inside * _lookup(v.outside, uv.reshape(-1, 2))
-        if cfg.limits > 0 and self.limit_idx:
-            xv = np.asarray(x, float)
-            viol = 0.0
-            for k, (lo, hi) in self.limit_idx:
-                viol += max(0.0, lo - xv[k]) + max(0.0, xv[k] - hi)
-            total += cfg.limits * n * math.degrees(viol)
-        if cfg.anchors > 0 and self.anchor_joints:
-            total += cfg.anchors * n * self._anchor_cost(J)
-        if cfg.outline > 0:
-            total += cfg.outline * n * len(BONES) * self._outline_cost(J)
-        if cfg.temporal > 0 and self.reference is not None:
-            total += cfg.temporal * n * float(np.sum(((np.asarray(x, float) - self.reference) / self.ref_scale) ** 2))
-        if cfg.rest_weight > 0 and len(self._rest_k):
-            total += cfg.rest_weight * n * float(np.sum((np.asarray(x, float)[self._rest_k] / self._rest_s) ** 2))
-        return (total, samples) if want_samples else (total, None)
-
-    def _outline_cost(self, J: np.ndarray) -> float:
-        mv = self._ol_move
-        A = J[self._seg_a[mv]]
-        B = J[self._seg_b[mv]]
-        cost = 0.0
-        cap = OUTLINE_CAP
-        m = len(mv)
-        for k, (v, pr) in enumerate(zip(self.prepared.views, self._proj)):
-            Q = v.outline
-            if Q is None:
-                continue
-            uv, z = pr(np.concatenate([A, B, 0.5 * (A + B)]))
-            r = v.camera.K[0, 0] * self._radii[mv] / np.maximum(z[2 * m:], 0.1)
-            dmin = np.min(_seg_dist(Q, uv[:m], uv[m:2 * m]) - r[None], axis=1)
-            fixed = self._ol_fixed[k] if k < len(self._ol_fixed) else None
-            if fixed is not None:
-                dmin = np.minimum(dmin, fixed)
-            cost += float(np.mean(np.minimum(np.abs(dmin), cap)))
-        return cost
-
-    def _anchor_cost(self, J: np.ndarray) -> float:
-        cost = 0.0
-        cap = ANCHOR_CAP
-        idx = [JOINT_INDEX[j] for j in self.anchor_joints]
+        if not self.fitted:
+            return total, samples
+        P3 = self.sample_points(J)  # (B, N, 3)
+        nb = P3.shape[0]
+        flat = P3.reshape(-1, 3)
         for v, pr in zip(self.prepared.views, self._proj):
-            if not v.anchors:
-                continue
-            uv = pr(J[idx])[0]
-            for r, j in enumerate(self.anchor_joints):
-                c = v.anchors.get(j)
-                if c is None:
+            uv = pr(flat)[0].reshape(nb, n, 2)
+            for limb in self.limbs:
+                if not v.visible.get(limb, False):
                     continue
-                d = c - uv[r]
-                e = float(np.sqrt(np.min(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])))
-                if e == e:  # skip NaN (behind the camera)
-                    cost += self.anchor_w[j] * min(e, cap)
-        return cost
+                t1, t2, s1, s2 = v.trees[limb]
+                ks = self.limb_bones[limb]
+                pts = uv[ks].reshape(-1, 2)
+                good = np.all(np.isfinite(pts), axis=1)
+                if not good.all():
+                    total += 1e6 * n
+                    continue
+                d1, i1 = t1.query(pts)
+                d2, i2 = t2.query(pts)
+                d1b = d1.reshape(len(ks), n)
+                d2b = d2.reshape(len(ks), n)
+                if cfg.pointwise:
+                    dd = np.abs(d1b - d2b)
+                    if cfg.pointwise_cap > 0:
+                        dd = np.minimum(dd, cfg.pointwise_cap)
+                    total += float(dd.sum())
+                else:
+                    total += float(np.abs(d1b.sum(axis=1) - d2b.sum(axis=1)).sum())
+                if want_samples:
+                    for r, k in enumerate(ks):
+                        sl = slice(r * n, (r + 1) * n)
+                        samples.append(BoneSamples(v.camera.name, self.fitted[k], pts[sl].copy(), d1[sl].copy(),
+                                                   d2[sl].copy(), s1[i1[sl]].copy(), s2[i2[sl]].copy()))
+        return total, samples
 
     def samples(self, x) -> tuple[BoneSamples, ...]:
         """The BoneSamples of an evaluation at ``x`` (for the recording)."""
@@ -967,28 +959,6 @@ class StageObjective:
             if any(v.visible.get(l, False) for l in self.limbs):
                 names.append(name)
         return tuple(names)
-
-
-def _outside_distance(m: np.ndarray) -> np.ndarray:
-    """Distance (px) of every pixel to the silhouette ``m`` (0 inside), float32 (H, W).
-
-    Computed on the silhouette's bounding box plus a margin; farther pixels get the distance to
-    that box plus the box's border value (a lower bound, enough for a penalty)."""
-    H, W = m.shape
-    ys, xs = np.nonzero(m)
-    if not len(xs):
-        return np.full((H, W), 1e3, np.float32)
-    pad = 64
-    y0, y1 = max(0, ys.min() - pad), min(H, ys.max() + pad + 1)
-    x0, x1 = max(0, xs.min() - pad), min(W, xs.max() + pad + 1)
-    sub = cv2.distanceTransform((~m[y0:y1, x0:x1]).astype(np.uint8), cv2.DIST_L2, 5).astype(np.float32)
-    yy = np.arange(H, dtype=np.float32)
-    xx = np.arange(W, dtype=np.float32)
-    dy = np.maximum(np.maximum(y0 - yy, yy - (y1 - 1)), 0)
-    dx = np.maximum(np.maximum(x0 - xx, xx - (x1 - 1)), 0)
-    out = np.hypot(dy[:, None], dx[None, :]).astype(np.float32) + float(pad)
-    out[y0:y1, x0:x1] = sub
-    return out
 
 
 def _projector(cam):
@@ -1008,16 +978,6 @@ def _projector(cam):
         uv[z <= 1e-9] = np.nan
         return uv, X @ KR + Rt
     return f
-
-
-def _seg_dist(Q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(Q, S) distances of points Q (Q, 2) to segments a -> b (S, 2)."""
-    ab = b - a
-    den = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-9)
-    aqx = Q[:, 0:1] - a[None, :, 0]
-    aqy = Q[:, 1:2] - a[None, :, 1]
-    t = np.clip((aqx * ab[None, :, 0] + aqy * ab[None, :, 1]) / den[None], 0.0, 1.0)
-    return np.hypot(aqx - t * ab[None, :, 0], aqy - t * ab[None, :, 1])
 
 
 def _seg_dist_vs(Qx: np.ndarray, Qy: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -1043,14 +1003,3 @@ def _seg_dist_vs(Qx: np.ndarray, Qy: np.ndarray, a: np.ndarray, b: np.ndarray) -
     dy *= dy
     dx += dy
     return np.sqrt(dx, out=dx)
-
-
-def _lookup(img: np.ndarray, uv: np.ndarray) -> float:
-    """Sum of ``img`` at pixels ``uv`` (N, 2) (nearest pixel; outside the image: clamped + distance)."""
-    h, w = img.shape
-    u = np.rint(uv[:, 0]).astype(int)
-    v = np.rint(uv[:, 1]).astype(int)
-    uc = np.clip(u, 0, w - 1)
-    vc = np.clip(v, 0, h - 1)
-    extra = np.abs(u - uc) + np.abs(v - vc)
-    return float(img[vc, uc].sum() + extra.sum())

@@ -108,7 +108,7 @@ def run(
     detail: str = typer.Option("default", "--detail", callback=_parsed(parse_detail),
                                help="What the recording holds: 'full' (every Nelder-Mead iteration of every frame), 'default' (the searches of every 10th frame and of flagged ones), 'light' (images, silhouette outlines, skeletons, errors and the self-check)."),
     no_fit: bool = typer.Option(False, "--no-fit", help="Stop after feature extraction."),
-    objective: str = typer.Option("robust", "--objective", help="Fitting preset: 'robust' (eq. 4 per bone plus keypoint anchors, silhouette terms, tracking prior; the default) or 'paper' (eqs. 3-4 exactly). See README."),
+    preset: str = typer.Option("robust", "--preset", "--objective", help="Fitting preset (mvpose/fit/config.py): 'robust' (eq. 4 per bone plus keypoint anchors, silhouette terms, tracking prior; the default) or 'paper' (eqs. 3-4 exactly). --objective is an older name for it. See README."),
     threads: int = typer.Option(2, "--threads", min=1, max=64, help="Threads for per-view feature extraction."),
     feature_process: bool = typer.Option(True, "--feature-process/--no-feature-process",
                                          help="Read frames and extract features in a second process while this one fits (same results)."),
@@ -136,13 +136,13 @@ def run(
     from .export import check_writable
 
     check_writable([summary, csv, trc, c3d, bvh])  # before minutes of frames, not after
-    from .fit.stages import FitConfig
+    from .fit.config import FitConfig
 
-    if hasattr(FitConfig, "NAMED") and objective not in FitConfig.NAMED:
-        raise typer.BadParameter(f"{objective!r}: choose one of {', '.join(FitConfig.NAMED)}", param_hint="--objective")
+    if preset not in FitConfig.NAMED:
+        raise typer.BadParameter(f"{preset!r}: choose one of {', '.join(FitConfig.NAMED)}", param_hint="--preset / --objective")
     opts = RunOptions(data=data, calibration=calibration, cameras=cameras, frames=frames,
                       background_frames=background_frames, save=save, connect=url if connect else None, spawn=spawn, summary=summary,
-                      csv=csv, trc=trc, c3d=c3d, bvh=bvh, fps=fps, raw_images=raw_images, fit=not no_fit, objective=objective, threads=threads,
+                      csv=csv, trc=trc, c3d=c3d, bvh=bvh, fps=fps, raw_images=raw_images, fit=not no_fit, preset=preset, threads=threads,
                       feature_process=feature_process, seed=seed, height=height, masks=masks, reference=reference,
                       detail=detail)
     if quiet:

@@ -15,7 +15,7 @@ from mvpose.fit.export import read_csv, read_trc, write_csv, write_trc
 from mvpose.fit.init import params_from_joints, robust_triangulate
 from mvpose.fit.neldermead import minimize
 from mvpose.fit.objective import ObjectiveConfig, StageObjective, prepare_frame
-from mvpose.fit.stages import FitConfig, fit_frame, predicted_joints_2d, swap_leg_params
+from mvpose.fit.stages import FitConfig, SearchConfig, fit_frame, predicted_joints_2d, swap_leg_params
 from mvpose.skeleton import JOINTS, Skeleton, forward_kinematics, skeleton_from_joints, stage_params
 
 from capsule_world import oracle_views, ring_rig, walking_pose
@@ -148,9 +148,10 @@ def test_objective_paper_definition(world):
 
 @pytest.mark.parametrize("stage", ["torso", "head", "left_arm", "right_leg"])
 def test_distance_transform_lookup_matches_the_trees(world, stage):
-    """lookup="dt" (bilinear distance-transform lookups, batched over views) gives the tree
-    objective's values within 0.5 % at full resolution, for every term of the robust preset, near
-    and far from the optimum; the recorded samples are the exact tree ones. (At the preset's
+    """lookup="dt" (eq. 4's sides by bilinear distance-transform lookups, batched over views)
+    gives the KD-tree sides' values within 0.5 % at full resolution, with every term of the robust
+    preset (the other terms go through the maps either way), near and far from the optimum; the
+    recorded samples are the exact tree ones. (At the preset's
     dt_scale=0.5 the side rasterisation moves each side by up to 1 px: ~10 % of the small optimum
     cost in these 480x270 views, ~1 % at 1080p.)"""
     rig, sk, p, J, feats = world
@@ -158,10 +159,11 @@ def test_distance_transform_lookup_matches_the_trees(world, stage):
     tree, dt = replace(base, lookup="tree"), replace(base, lookup="dt")
     pose = {c.name: predicted_joints_2d(p, sk, c) for c in rig}
     pt, pd = prepare_frame(feats, rig, tree, pose_2d=pose), prepare_frame(feats, rig, dt, pose_2d=pose)
-    assert pt.maps is None and pd.maps is not None
+    assert pt.maps is not None and pd.maps is not None
     idx = stage_params(stage)
     ot = StageObjective(pt, sk, p, stage, idx, tree, reference=p)
     od = StageObjective(pd, sk, p, stage, idx, dt, reference=p)
+    assert not ot._fast and od._fast  # the backend of the sides, chosen once
     rng = np.random.default_rng(1)
     x0 = p[list(idx)]
     for k in range(6):
@@ -264,7 +266,7 @@ def test_limb_hidden_in_one_view_is_fitted_from_the_others(world):
                                    type(vf.contour)(vf.contour.points, vf.contour.labels, sides, vf.contour.keypoints)))
     start = p.copy()
     start[6:10] += np.array([0.08, -0.06, 0.05, 0.1])
-    ff = fit_frame(hidden, rig, sk, start, config=FitConfig(objective=GOOD, stages=("left_leg",)))
+    ff = fit_frame(hidden, rig, sk, start, config=FitConfig(objective=GOOD, search=SearchConfig(stages=("left_leg",))))
     st = ff.stages[0]
     assert "c0" not in st.views_used and len(st.views_used) == 2
     assert all(s.camera != "c0" for s in st.samples)
@@ -452,10 +454,10 @@ def test_leg_swap_margin(world):
     rig, sk, p, J, feats = world
 
     start = swap_leg_params(p)
-    base = FitConfig(objective=GOOD, stages=("left_leg", "right_leg"))
+    base = FitConfig(objective=GOOD, search=SearchConfig(stages=("left_leg", "right_leg")))
     no_swap = fit_frame(feats, rig, sk, start, config=base)
-    swapped = fit_frame(feats, rig, sk, start, config=replace(base, swap_legs=True, swap_legs_margin=0.0))
-    held = fit_frame(feats, rig, sk, start, config=replace(base, swap_legs=True, swap_legs_margin=1.0))
+    swapped = fit_frame(feats, rig, sk, start, config=base.updated(search={"swap_legs": True, "swap_legs_margin": 0.0}))
+    held = fit_frame(feats, rig, sk, start, config=base.updated(search={"swap_legs": True, "swap_legs_margin": 1.0}))
     cost = lambda ff: sum(s.search.cost for s in ff.stages if s.name.endswith("_leg"))  # noqa: E731
     assert cost(swapped) < cost(no_swap)
     assert joint_errors(swapped.joints, J).mean() < joint_errors(no_swap.joints, J).mean()

@@ -1,10 +1,12 @@
 """Frame-to-frame tracking: the state the per-frame fit needs across frames.
 
 :class:`Tracker` holds the skeleton and the last poses. In the first frame it runs the automatic
-initialisation (:func:`mvpose.fit.init.initialise`); later frames start from a prediction of the
-pose (the previous pose, or a damped constant-velocity extrapolation when
-``FitConfig.velocity`` > 0) and the fit may be pulled weakly towards that prediction
-(``ObjectiveConfig.temporal``)::
+initialisation (:func:`mvpose.fit.init.initialise`) and chooses among the first frame's
+candidates; later frames go predict -> fit -> check -> recover (:meth:`Tracker.step`): a start
+predicted from the last poses (``TrackConfig.velocity``), the frame fitted from it (pulled
+weakly towards it: ``ObjectiveConfig.temporal``), its self-check (:mod:`mvpose.fit.quality`),
+and, when that drops, the frame refitted from the recovery :class:`Candidate` s and the best
+explained kept by one rule (:meth:`Tracker._choose`)::
 
     tracker = Tracker(rig, config=FitConfig.named("robust"), relabel=relabel)
     for frame in frames:
@@ -16,7 +18,7 @@ pose (the previous pose, or a damped constant-velocity extrapolation when
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Callable, Sequence
 
 import numpy as np
@@ -25,76 +27,104 @@ from ..cameras import Rig
 from ..features.silhouette import body_keypoints
 from ..features.types import ViewFeatures
 from ..skeleton import JOINT_INDEX, Skeleton, forward_kinematics
+from . import init as initialisation
+from .init import limb_multistart, robust_triangulate
+from .poses import (ARMS, CROWN, FACING_COS, FACING_WINDOW_S, LEGS, LIMB_STAGES, POSE_HYPOTHESES, facing,
+                    limb_params, other_side,
+                    pose_hypothesis, reflected_params, swap_arm_params, swap_leg_params, travel_direction,
+                    turned_params, walks_backwards, yaw_of)
+from .config import FitConfig
 from .quality import FitQuality, fit_quality
-from .stages import FitConfig, _legs_close, fit_frame, predicted_joints_2d, swap_leg_params
+from .stages import fit_frame, predicted_joints_2d
 from .types import FrameFit
 
-_ARM_SWAP = ((17, 23), (18, 24), (19, 25), (20, 26), (21, 27), (22, 28))
+__all__ = ["Tracker", "Candidate", "recovery_candidates", "first_frame_candidates", "at_frame_rate",
+           "init_window_frames", "REFERENCE_FPS", "REINIT_DROP", "REINIT_JUMP", "REINIT_SWAP_MARGIN",
+           "LIMB_SEARCH_RATIO", "LIMB_SEARCH_GAP_S",
+           # the pose operations of mvpose.fit.poses the tracker uses, under their old home
+           "POSE_HYPOTHESES", "pose_hypothesis", "swap_arm_params", "swap_leg_params", "turned_params"]
 
-
-def swap_arm_params(p) -> np.ndarray:
-    """The 29-vector with the two arms' parameters exchanged (y / z rotations mirrored)."""
-    p = np.asarray(p, float)
-    q = p.copy()
-    for a, b in _ARM_SWAP:
-        q[a], q[b] = p[b], p[a]
-    for i in (17, 18, 20, 21, 23, 24, 26, 27):
-        q[i] = -q[i]
-    return q
-
-
-def turned_params(p) -> np.ndarray:
-    """The pose turned round (yaw + 180 degrees, the torso's lean mirrored), the limbs'
-    local angles kept: the front / back confusion of silhouettes."""
-    q = np.asarray(p, float).copy()
-    q[5] = q[5] + np.pi
-    q[3], q[4] = -q[3], -q[4]
-    return q
-
-
-#: Pose hypotheses of the first frame (local limb angles, radians, set on the initialisation's
-#: fitted torso and head), each fitted with the views relabelled for it: a start in mid-stride
-#: either way, the legs apart. (Arms held out or forwards need no hypothesis of their own: the
-#: initialisation already searches each arm from those starts, :data:`mvpose.fit.init.LIMB_STARTS`.)
-POSE_HYPOTHESES: dict[str, dict[int, float]] = {
-    "stride_left_forward": {6: 0.35, 9: -0.1, 10: -0.3, 13: -0.4, 19: -0.3, 25: 0.3},
-    "stride_right_forward": {6: -0.3, 9: -0.4, 10: 0.35, 13: -0.1, 19: 0.3, 25: -0.3},
-    "legs_apart": {7: 0.25, 11: -0.25},
-}
-
-
-def pose_hypothesis(p, name: str) -> np.ndarray:
-    """``p`` with its limbs set to :data:`POSE_HYPOTHESES` ``[name]`` (the rest of the limbs at rest)."""
-    q = np.asarray(p, float).copy()
-    q[6:14] = 0.0
-    q[17:29] = 0.0
-    for i, v in POSE_HYPOTHESES[name].items():
-        q[i] = v
-    return q
-
+#: the leg parameters (the prediction's ``velocity_legs``)
+_LEG_PARAMS = limb_params(LEGS)
+#: The self-check says a track may be lost when its mean IoU falls more than REINIT_DROP below
+#: the upper quartile of the recent frames', or a stage's cost per sample rises above
+#: REINIT_JUMP times its recent median.
+REINIT_DROP = 0.06
+REINIT_JUMP = 2.5
+#: A candidate that exchanges limbs (which silhouettes hardly tell apart) replaces the fit only
+#: with an IoU higher by this, or higher by ``TrackConfig.reinit_margin`` at a lower fit cost.
+REINIT_SWAP_MARGIN = 0.04
+#: A limb looks lost when its cost per sample is over LIMB_SEARCH_RATIO times the other side's;
+#: it is searched again at most every LIMB_SEARCH_GAP_S seconds.
+LIMB_SEARCH_RATIO = 1.6
+LIMB_SEARCH_GAP_S = 0.2
 
 #: the frame rate the temporal prior's tolerances are set for
 REFERENCE_FPS = 25.0
 
 
 def init_window_frames(fps: float) -> int:
-    """Frames in :data:`mvpose.fit.init.FACING_WINDOW_S` at ``fps``."""
-    from .init import FACING_WINDOW_S
-
+    """Frames in :data:`mvpose.fit.poses.FACING_WINDOW_S` at ``fps``."""
     return int(round(FACING_WINDOW_S * fps))
 
 
 def at_frame_rate(config: FitConfig, fps: float) -> FitConfig:
     """``config`` with the temporal prior's per-frame tolerances scaled from 25 fps to ``fps``."""
-    from dataclasses import replace
 
     k = REFERENCE_FPS / float(fps)
     if abs(k - 1.0) < 1e-9:
         return config
-    o = config.objective
-    legs = o.temporal_scale_legs * k if o.temporal_scale_legs else o.temporal_scale_legs
-    return replace(config, objective=replace(o, temporal_scale=tuple(float(x) * k for x in o.temporal_scale),
-                                             temporal_scale_legs=legs))
+    return config.updated(objective={"temporal_scale": tuple(float(x) * k for x in config.objective.temporal_scale)})
+
+
+@dataclass(frozen=True, eq=False)
+class Candidate:
+    """A start the tracker may fit a frame from, to recover or to choose among in the first frame.
+
+    label: its name (in :attr:`Tracker.tried`, :attr:`Tracker.restarts` and the warnings);
+    start: the pose (29,) its search starts from; reference: the temporal prior's pose (None:
+    no prior); stages: the stages refitted on the current fit (None: the whole frame);
+    exchanges: the limb stages it exchanges left for right (such a candidate needs more to be
+    kept: :meth:`Tracker._choose`); relabel: fit it on the views relabelled for its start;
+    free_facing: it may face the other way without :meth:`Tracker._turn_allowed`; fit: an
+    already fitted frame (the fresh initialisation), not fitted again.
+    """
+
+    label: str
+    start: np.ndarray
+    reference: np.ndarray | None = None
+    stages: tuple[str, ...] | None = None
+    exchanges: tuple[str, ...] = ()
+    relabel: bool = True
+    free_facing: bool = False
+    fit: FrameFit | None = None
+
+
+def recovery_candidates(fit_params, previous, prediction) -> list[Candidate]:
+    """The starts a lost (or rechecked) track is refitted from: the previous pose (no velocity),
+    the fit with the legs or the arms exchanged (only those limbs refitted, the rest of the body
+    as tracked; their temporal prior the prediction exchanged alike, so that their fit cost
+    compares with the tracked fit's on equal terms), and turned round (fitted even where a turn
+    could not be kept: its fit may swing back by up to 90 degrees)."""
+    return [Candidate("previous", previous, reference=previous),
+            Candidate("legs_exchanged", swap_leg_params(fit_params), reference=swap_leg_params(prediction),
+                      stages=LEGS, exchanges=LEGS),
+            Candidate("arms_exchanged", swap_arm_params(fit_params), reference=swap_arm_params(prediction),
+                      stages=ARMS, exchanges=ARMS),
+            Candidate("turned", turned_params(fit_params))]
+
+
+def first_frame_candidates(init_params, skeleton: Skeleton):
+    """The first frame's candidates: the initialisation reflected (front and back exchanged:
+    :func:`mvpose.fit.poses.reflected_params`; it may face the other way, as nothing is known
+    of the walking yet), and a function of the pose kept so far giving the pose hypotheses
+    (:data:`mvpose.fit.poses.POSE_HYPOTHESES`, set on that pose's torso and head)."""
+    reflected = Candidate("initialisation reflected", reflected_params(init_params, skeleton), free_facing=True)
+
+    def hypotheses(params) -> list[Candidate]:
+        return [Candidate(name, pose_hypothesis(params, name)) for name in POSE_HYPOTHESES]
+
+    return reflected, hypotheses
 
 
 class Tracker:
@@ -114,10 +144,8 @@ class Tracker:
         allow the same speed in metres and radians per second at any frame rate.
     refine_height : with no ``skeleton`` given, rescale the default skeleton whenever a frame's
         triangulated silhouette top shows the person taller than so far (mid-stride crowns are
-        3-7 cm low, so the first frame's estimate is usually short; the default walk's skeleton
-        stays 2.5 % short: dividing by the crown's height in the fitted pose instead fixed that
-        but fed back on real footage -- a skeleton too tall fits bent, which makes it taller --
-        and grew the demo's person to 1.93 m).
+        low, so the first frame's estimate is usually short; the crown's height in the fitted pose
+        is not used instead: a skeleton too tall fits bent, which makes it taller).
     """
 
     def __init__(self, rig: Rig, config: FitConfig = FitConfig(), relabel: Callable | None = None,
@@ -130,14 +158,14 @@ class Tracker:
         self.refine_height = bool(refine_height) and skeleton is None
         self.history: list[np.ndarray] = []  # fitted params, most recent last
         self.init = None  # the Initialisation of the first frame
-        self._first_joints = None  # the facing-from-motion test (FitConfig.facing_from_motion)
+        self._first_joints = None  # the facing-from-motion test (TrackConfig.facing_from_motion)
         self._first_frame = 0
         self._facing_decided = False
         self._steps = 0
         #: the tracked steps (1 = the frame after the first) refitted from the multi-start's starts whatever the
-        #: self-check says (FitConfig.recheck_s)
-        self._recheck_steps = {max(1, int(round(t * self.fps))) for t in self.config.recheck_s}
-        self.recent: deque[FitQuality] = deque(maxlen=max(3, int(config.reinit_window)))  # the self-checks
+        #: self-check says (TrackConfig.recheck_s)
+        self._recheck_steps = {max(1, int(round(t * self.fps))) for t in self.config.track.recheck_s}
+        self.recent: deque[FitQuality] = deque(maxlen=max(3, int(config.track.reinit_window)))  # the self-checks
         self.restarts: list[tuple[int, str]] = []  # (frame, start kept) of every multi-start
         self.tried: list[tuple[int, str, float, float]] = []  # (frame, start, mean IoU, cost) of every start tried
         self._searched: dict[str, int] = {}  # limb stage -> the step it was last searched again
@@ -149,9 +177,10 @@ class Tracker:
         if not self.history:
             return None
         p = self.history[-1]
-        v = np.full(p.shape, float(self.config.velocity))
-        if self.config.velocity_legs is not None:
-            v[6:14] = float(self.config.velocity_legs)
+        track = self.config.track
+        v = np.full(p.shape, float(track.velocity))
+        if track.velocity_legs is not None:
+            v[_LEG_PARAMS] = float(track.velocity_legs)
         if np.any(v > 0) and len(self.history) >= 2:
             p = p + v * (self.history[-1] - self.history[-2])
         return p.copy()
@@ -165,63 +194,22 @@ class Tracker:
         return {c.name: predicted_joints_2d(p, self.skeleton, c) for c in self.rig}
 
     def step(self, views: Sequence[ViewFeatures], frame: int = 0) -> FrameFit:
-        """Fit one frame (initialising first if this is the first frame). The result carries
-        its self-check (``FrameFit.quality``); with ``FitConfig.reinit`` a frame whose
-        self-check drops, and the early steps of ``FitConfig.recheck_s``, are refitted from
-        several starts (:meth:`_multi_start`)."""
+        """Fit one frame: predict -> fit -> check -> recover (the first frame: initialise and
+        choose among the first frame's candidates). The result carries its self-check
+        (``FrameFit.quality``)."""
         views = list(views)
-        if self.history and self.refine_height:
-            self._update_height(views)
         if not self.history:
-            init, ff, q = self._initialise(views, frame)
-            start = init.params
-            if self.config.init_poses:
-                # (not turned round: with no walking seen yet, _turn_allowed would refuse it)
-                cands = [(name, pose_hypothesis(start, name), None) for name in POSE_HYPOTHESES]
-                best = self._best_start(views, cands, frame, (ff, q, "initialisation"))
-                ff, q, label = best
-                if label != "initialisation":
-                    self.init = replace(init, params=ff.params.copy(), joints=ff.joints.copy(),
-                                        info={**init.info, "pose_hypothesis": label})
-                self.restarts.append((frame, label))
+            ff, q = self._initialise(views, frame)
         else:
-            start = self.predicted_params()
+            if self.refine_height:
+                self._update_height(views)
+            start = self.predicted_params()                                  # predict
             ff = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame,
-                           reference=start, tracked=True)
-            if self.relabel is not None and self.config.relabel_swap and _legs_close(ff.params, self.skeleton, self.config):
-                ff = self._relabelled_leg_swap(views, ff, start, frame)
+                           reference=start, tracked=True)                    # fit
             self._steps += 1
-            q = self._quality(views, ff, frame)
-            search = self._limbs_to_search(ff, q)
-            if search:
-                # the limbs searched again from the initialisation's starts: a lost arm (a hand
-                # far from its prediction is matched to nothing) comes back
-                from .init import limb_multistart
-
-                for name in search:
-                    self._searched[name] = self._steps
-                found = limb_multistart(views, self.rig, self.skeleton, ff, self.config, stages=search,
-                                        reference=start, refit=False)
-                if found is not ff:
-                    ff, q = found, self._quality(views, found, frame)
-            lost = self.config.reinit and self._lost(q)
-            if lost or (self.config.reinit and self._steps in self._recheck_steps):
-                if lost and self.config.objective.plant:
-                    # the hands were held where a doubtful prediction put them: the multi-start
-                    # starts from the prediction refitted without that hold (not ``tracked``) if
-                    # that explains the views better (a track knocked 1.5 rad off stayed lost)
-                    alt = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame,
-                                    reference=start)
-                    qa = self._quality(views, alt, frame)
-                    if qa.mean > q.mean + self.config.reinit_margin:
-                        ff, q = alt, qa
-                ff, q, label = self._multi_start(views, ff, q, frame)
-                self.restarts.append((frame, label))
-                if label != "prediction":
-                    why = "self-check dropped" if lost else f"recheck at step {self._steps}"
-                    ff = replace(ff, warnings=ff.warnings + (f"{why}: refitted, kept the start {label!r}",))
-                    self.history = []  # no velocity carried over from the lost track
-        if self.config.facing_from_motion:
+            q = self._quality(views, ff, frame)                              # check
+            ff, q = self._recover(views, ff, q, start, frame)                # recover
+        if self.config.track.facing_from_motion:
             flipped = self._check_facing(views, ff, frame)
             if flipped is not ff:
                 ff, q = flipped, self._quality(views, flipped, frame)
@@ -234,42 +222,66 @@ class Tracker:
 
     def _initialise(self, views, frame: int):
         """The first frame initialised (:func:`mvpose.fit.init.initialise`) and fitted; with
-        ``FitConfig.init_poses`` also fitted from the initialisation reflected (turned round,
-        left and right exchanged: :func:`mvpose.fit.init.reflected_params`), which is kept only
-        if its fit explains the views better by ``reinit_margin`` (mean IoU), as a multi-start's
-        start must. The initialisation's front / back is a guess when the face does not tell
-        (or tells wrong): the other CMU subject's first frame was turned round with the
-        clavicles' prior in the initialisation (246 mm; reflected 52 mm, IoU 0.76 against
-        0.72), the real demo at half size with the thighs' prior as well (359 mm). Returns
-        (Initialisation, FrameFit, FitQuality)."""
-        from .init import initialise, reflected_params
-
-        init = initialise(views, self.rig, config=self.config, relabel=self.relabel, skeleton=self.skeleton)
+        ``InitConfig.poses`` also fitted from :func:`first_frame_candidates` (the initialisation
+        reflected, then the pose hypotheses), each kept by the rule of :meth:`_choose`. The
+        initialisation's front / back is a guess when the face does not tell (or tells wrong).
+        Returns (FrameFit, FitQuality) and sets :attr:`init`."""
+        init = initialisation.initialise(views, self.rig, config=self.config, relabel=self.relabel,
+                                         skeleton=self.skeleton)
         self.skeleton = init.skeleton
-        best = None
-        starts = [("initialisation", init.params)]
-        if self.config.init_poses:
-            starts.append(("initialisation reflected", reflected_params(init.params, self.skeleton)))
-        for label, start in starts:
-            rel = views
-            if self.relabel is not None:
-                rel = [self.relabel(v, predicted_joints_2d(start, self.skeleton, self.rig[v.camera])) for v in views]
-            ff = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame)
-            q = self._quality(rel, ff, frame)
-            self.tried.append((frame, label, q.mean, ff.cost))
-            if best is None or (np.isfinite(q.mean) and q.mean > best[2].mean + self.config.reinit_margin):
-                it = init if best is None else replace(init, params=ff.params.copy(), joints=ff.joints.copy(),
-                                                       info={**init.info, "reflected": True})
-                best = (it, ff, q)
-        self.init = best[0]
-        self.skeleton = best[0].skeleton
-        return best
+        current = self._fit_candidate(views, Candidate("initialisation", init.params), frame, None)
+        self.tried.append((frame, current[2], current[1].mean, current[0].cost))
+        if self.config.init.poses:
+            reflected, hypotheses = first_frame_candidates(init.params, self.skeleton)
+            best = self._choose(views, [reflected], frame, current, note_current=False)
+            if best is not current:
+                init = replace(init, params=best[0].params.copy(), joints=best[0].joints.copy(),
+                               info={**init.info, "reflected": True})
+            current = (best[0], best[1], "initialisation")
+            best = self._choose(views, hypotheses(init.params), frame, current)
+            if best[2] != "initialisation":
+                init = replace(init, params=best[0].params.copy(), joints=best[0].joints.copy(),
+                               info={**init.info, "pose_hypothesis": best[2]})
+            self.restarts.append((frame, best[2]))
+            current = best
+        self.init = init
+        return current[0], current[1]
+
+    def _recover(self, views, ff: FrameFit, q: FitQuality, start, frame: int):
+        """The tracked fit ``ff`` (self-check ``q``) after the recovery policies: the limbs that
+        look lost searched again (:meth:`_limbs_to_search`), and with ``TrackConfig.reinit``, when
+        the self-check drops or at a step of ``recheck_s``, the frame refitted from the
+        :func:`recovery_candidates` (:meth:`_multi_start`). Returns (fit, quality)."""
+        search = self._limbs_to_search(ff, q)
+        if search:
+            # the limbs searched again from the initialisation's starts: a lost arm (a hand
+            # far from its prediction is matched to nothing) comes back
+            for name in search:
+                self._searched[name] = self._steps
+            found = limb_multistart(views, self.rig, self.skeleton, ff, self.config, stages=search,
+                                    reference=start, refit=False)
+            if found is not ff:
+                ff, q = found, self._quality(views, found, frame)
+        track = self.config.track
+        lost = track.reinit and self._lost(q)
+        if not (lost or (track.reinit and self._steps in self._recheck_steps)):
+            return ff, q
+        if lost and self.config.objective.plant:
+            # the hands were held where a doubtful prediction put them: the prediction refitted
+            # without that hold (not ``tracked``) replaces the fit if it explains the views better
+            unheld = Candidate("prediction", start, reference=start, relabel=False, free_facing=True)
+            ff, q, _ = self._choose(views, [unheld], frame, (ff, q, "prediction"), note_current=False, note=False)
+        ff, q, label = self._multi_start(views, ff, q, frame)
+        self.restarts.append((frame, label))
+        if label != "prediction":
+            why = "self-check dropped" if lost else f"recheck at step {self._steps}"
+            ff = replace(ff, warnings=ff.warnings + (f"{why}: refitted, kept the start {label!r}",))
+            self.history = []  # no velocity carried over from the lost track
+        return ff, q
 
     def _check_facing(self, views, ff: FrameFit, frame: int) -> FrameFit:
         """Front / back from the motion (:func:`mvpose.fit.init.walks_backwards`), decided once
         in the first second: a fit walking backwards is refitted from its reflection."""
-        from .init import reflected_params, walks_backwards
-
         if self._facing_decided:
             return ff
         if self._first_joints is None:
@@ -288,9 +300,7 @@ class Tracker:
         if self.relabel is not None:
             views = [self.relabel(v, predicted_joints_2d(q, self.skeleton, self.rig[v.camera])) for v in views]
         alt = fit_frame(views, self.rig, self.skeleton, q, config=self.config, frame=frame)
-        if self.config.init_limb_starts:  # the limbs of a reflection need a wider search, as at initialisation
-            from .init import limb_multistart
-
+        if self.config.init.limb_starts:  # the limbs of a reflection need a wider search, as at initialisation
             alt = limb_multistart(views, self.rig, self.skeleton, alt, self.config)
         self.history = [alt.params.copy()]  # the velocity of the old facing means nothing now
         return replace(alt, warnings=alt.warnings + ("front and back exchanged: the fit walked backwards",))
@@ -301,86 +311,63 @@ class Tracker:
 
     def _lost(self, q: FitQuality) -> bool:
         """Whether the self-check says the track may be lost: the mean IoU far below the upper
-        quartile of the recent frames', or a stage's cost per sample jumped (see ``FitConfig.reinit``)."""
+        quartile of the recent frames', or a stage's cost per sample jumped (:data:`REINIT_DROP`, :data:`REINIT_JUMP`)."""
         vals = [r.mean for r in self.recent if np.isfinite(r.mean)]
         if not vals or not np.isfinite(q.mean):
             return False
         base = float(np.percentile(vals, 75))
-        if q.mean < base - self.config.reinit_drop:
+        if q.mean < base - REINIT_DROP:
             return True
         for name, v in q.cost_per_sample.items():
             prev = [r.cost_per_sample[name] for r in self.recent if name in r.cost_per_sample]
-            if prev and v > self.config.reinit_jump * max(float(np.median(prev)), 0.5):
+            if prev and v > REINIT_JUMP * max(float(np.median(prev)), 0.5):
                 return True
         return False
 
     def _multi_start(self, views, ff: FrameFit, q: FitQuality, frame: int):
-        """Refit the frame from several starts and keep the best explained (by the mean IoU of
-        :func:`mvpose.fit.quality.fit_quality`): the previous pose (no velocity), the fit with
-        the legs or the arms exchanged (only those limbs refitted), turned round (kept only as
-        :meth:`_turn_allowed` says), and -- only if none of these explains the views again
-        (:meth:`_lost` still says so) -- a fresh initialisation from the keypoints at the
-        current facing (and its opposite when a turn would be kept). Returns (fit, quality,
-        start label)."""
-        from .init import initialise
-
-        prev = self.history[-1]
-        pred = self.predicted_params()
-        turned = turned_params(ff.params)
-        # an exchange's temporal prior is the prediction exchanged alike: its fit cost then
-        # compares with the tracked fit's (which carries the prior) on equal terms; the
-        # exchanged limbs are refitted alone (the rest of the body stays as tracked). The turned
-        # start is fitted even where a turn could not be kept: its fit may swing back by up to
-        # 90 degrees (a track knocked 86 degrees off recovers from it, tests/test_fit_quality.py)
-        cands = [("previous", prev, prev),
-                 ("legs_exchanged", swap_leg_params(ff.params), swap_leg_params(pred), ("left_leg", "right_leg")),
-                 ("arms_exchanged", swap_arm_params(ff.params), swap_arm_params(pred), ("left_arm", "right_arm")),
-                 ("turned", turned, None)]
-        best = self._best_start(views, cands, frame, (ff, q, "prediction"))
+        """Refit the frame from the :func:`recovery_candidates` and keep the best explained
+        (:meth:`_choose`), and -- only if none of these explains the views again (:meth:`_lost`
+        still says so) -- a fresh initialisation from the keypoints at the current facing (and
+        its opposite when a turn would be kept), by the same rule. Returns (fit, quality, label)."""
+        current = (ff, q, "prediction")
+        best = self._choose(views, recovery_candidates(ff.params, self.history[-1], self.predicted_params()),
+                            frame, current)
         if not self._lost(best[1]):
-            # (a fresh start only after a stage's cost jumped, with the IoU fine, was tried: it
-            # kept the 4-camera suite case's legs named right -- 48.9 -> 39.2 mm -- but lost
-            # more elsewhere: radius_2.5 53.9 -> 56.1, arc_120 35.3 -> 40.1, the default 33.1 -> 35.9)
             return best
-        may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned, self.skeleton)), ff)
+        may_turn = self._turn_allowed(replace(ff, joints=forward_kinematics(turned_params(ff.params), self.skeleton)), ff)
         try:
-            yaw = float(ff.params[5])
-            init = initialise(views, self.rig, config=replace(self.config, init_face=False), relabel=self.relabel,
-                              skeleton=self.skeleton, yaws=[yaw, yaw + np.pi] if may_turn else [yaw])
-            fi = init.info["fit"]
-            qi = self._quality(views, fi, frame)
-            self.tried.append((frame, "keypoints", qi.mean, fi.cost))
-            if qi.mean > best[1].mean + self.config.reinit_margin and self._turn_allowed(fi, ff):
-                best = (replace(fi, frame=frame), qi, "keypoints")
+            yaw = yaw_of(ff.params)
+            init = initialisation.initialise(views, self.rig, config=self.config.updated(init={"face": False}),
+                                             relabel=self.relabel, skeleton=self.skeleton,
+                                             yaws=[yaw, yaw + np.pi] if may_turn else [yaw])
         except ValueError:  # the keypoints do not triangulate: no fresh start
-            pass
-        return best
+            return best
+        fresh = Candidate("keypoints", init.params, relabel=False, fit=replace(init.info["fit"], frame=frame))
+        return self._choose(views, [fresh], frame, best, facing_of=ff, note_current=False)
 
     def _limbs_to_search(self, ff: FrameFit, q: FitQuality) -> tuple[str, ...]:
-        """The limb stages of ``FitConfig.research_stages`` to search again from the
-        initialisation's starts in this frame: all of them every ``arm_search_every_s`` seconds,
-        and, with ``limb_search_on_loss``, a limb that looks lost -- its stage found it in no view,
-        or its cost per sample is over ``limb_search_ratio`` times the other side's -- unless it
-        was searched less than ``limb_search_gap_s`` seconds ago."""
-        from .init import other_side
-
-        cfg = self.config
+        """The limb stages to search again from :data:`mvpose.fit.poses.LIMB_STARTS` in this
+        frame: all of them every ``TrackConfig.arm_search_every_s`` seconds, and, with
+        ``limb_search_on_loss``, a limb that looks lost -- its stage found it in no view, or its
+        cost per sample is over :data:`LIMB_SEARCH_RATIO` times the other side's -- unless it was
+        searched less than :data:`LIMB_SEARCH_GAP_S` seconds ago."""
+        cfg = self.config.track
         every = int(round(cfg.arm_search_every_s * self.fps)) if cfg.arm_search_every_s else 0
         if every and self._steps % every == 0:
-            return tuple(cfg.research_stages)
+            return LIMB_STAGES
         if not cfg.limb_search_on_loss:
             return ()
-        gap = max(1, int(round(cfg.limb_search_gap_s * self.fps)))
+        gap = max(1, int(round(LIMB_SEARCH_GAP_S * self.fps)))
         used = {st.name: bool(st.views_used) for st in ff.stages}
         cps = q.cost_per_sample
         out = []
-        for name in cfg.research_stages:
+        for name in LIMB_STAGES:
             if name not in used or self._steps - self._searched.get(name, -gap) < gap:
                 continue
             other = other_side(name)
             lost = not used[name]
             if not lost and name in cps and other in cps and np.isfinite(cps[name]) and np.isfinite(cps[other]):
-                lost = cps[name] > cfg.limb_search_ratio * max(cps[other], 1e-9)
+                lost = cps[name] > LIMB_SEARCH_RATIO * max(cps[other], 1e-9)
             if lost:
                 out.append(name)
         return tuple(out)
@@ -389,8 +376,6 @@ class Tracker:
         """The horizontal direction (unit (2,)) the pelvis moved in over the last
         :data:`mvpose.fit.init.FACING_WINDOW_S` of tracked frames, or None while it moved less
         than :data:`mvpose.fit.init.FACING_MIN_TRAVEL` (standing, or just started)."""
-        from .init import travel_direction
-
         return travel_direction(self._pelvis[0], self._pelvis[-1]) if len(self._pelvis) >= 2 else None
 
     def _turn_allowed(self, fit: FrameFit, current: FrameFit) -> bool:
@@ -400,8 +385,6 @@ class Tracker:
         only when the walking so far says ``fit`` faces forwards (:func:`mvpose.fit.init.facing`
         within 60 degrees of :meth:`walking_direction`) and the last frame did not. Starts that
         keep the facing are always allowed."""
-        from .init import FACING_COS, facing
-
         ref = forward_kinematics(self.history[-1], self.skeleton) if self.history else current.joints
         a, b = facing(fit.joints), facing(ref)
         if float(np.dot(a, b)) >= 0.0:
@@ -409,32 +392,47 @@ class Tracker:
         d = self.walking_direction()
         return d is not None and float(np.dot(a, d)) > FACING_COS and float(np.dot(b, d)) <= FACING_COS
 
-    def _best_start(self, views, candidates, frame: int, current):
-        """Fit the frame from each (label, start, reference) of ``candidates`` (the views relabelled
-        with each start) and return the best (fit, quality, label): ``current`` unless a candidate's
-        mean IoU beats it by more than ``reinit_margin`` (for a start with limbs exchanged: by
-        more than ``reinit_swap_margin``, or by ``reinit_margin`` at a lower fit cost). A start
-        that ends facing the other way from ``current`` is kept only as :meth:`_turn_allowed` says."""
-        best = current
-        self.tried.append((frame, current[2], current[1].mean, current[0].cost))
-        for label, start, reference, *only in candidates:
-            rel = views
-            if self.relabel is not None:
-                rel = [self.relabel(v, predicted_joints_2d(start, self.skeleton, self.rig[v.camera])) for v in views]
-            if only:
-                f = self._refit_stages(rel, current[0], start, only[0], frame, reference)
+    def _fit_candidate(self, views, cand: "Candidate", frame: int, current: FrameFit | None):
+        """``cand`` fitted: (fit, quality, label), on the views relabelled for its start
+        (``cand.relabel``); only its ``stages`` refitted on ``current`` if it names some."""
+        rel = views
+        if cand.fit is not None:
+            f = cand.fit
+        else:
+            if cand.relabel and self.relabel is not None:
+                rel = [self.relabel(v, predicted_joints_2d(cand.start, self.skeleton, self.rig[v.camera])) for v in views]
+            if cand.stages:
+                f = self._refit_stages(rel, current, cand.start, cand.stages, frame, cand.reference)
             else:
-                f = fit_frame(rel, self.rig, self.skeleton, start, config=self.config, frame=frame,
-                              reference=reference)
-            qf = self._quality(rel, f, frame)
-            self.tried.append((frame, label, qf.mean, f.cost))
-            if not self._turn_allowed(f, current[0]):
+                f = fit_frame(rel, self.rig, self.skeleton, cand.start, config=self.config, frame=frame,
+                              reference=cand.reference)
+        return f, self._quality(rel, f, frame), cand.label
+
+    def _choose(self, views, candidates, frame: int, current, *, facing_of: FrameFit | None = None,
+                note_current: bool = True, note: bool = True):
+        """Fit each of ``candidates`` and return the best (fit, quality, label) by one rule:
+        ``current`` unless a candidate's mean IoU beats the best so far by more than
+        ``TrackConfig.reinit_margin`` -- for a candidate that exchanges limbs (which silhouettes
+        hardly tell apart) by more than :data:`REINIT_SWAP_MARGIN`, or by ``reinit_margin`` at
+        a lower fit cost. A candidate whose fit faces the other way from ``facing_of`` (default:
+        ``current``'s fit) is kept only as :meth:`_turn_allowed` says, unless it is
+        ``free_facing``. Every fit is noted in :attr:`tried` (with ``note``)."""
+        best = current
+        against = current[0] if facing_of is None else facing_of
+        margin = self.config.track.reinit_margin
+        if note and note_current:
+            self.tried.append((frame, current[2], current[1].mean, current[0].cost))
+        for cand in candidates:
+            f, qf, label = self._fit_candidate(views, cand, frame, against)
+            if note:
+                self.tried.append((frame, label, qf.mean, f.cost))
+            if not cand.free_facing and not self._turn_allowed(f, against):
                 continue
             gain = qf.mean - best[1].mean if np.isfinite(qf.mean) else -np.inf
-            if "exchanged" in label:  # silhouettes hardly tell the limbs apart: the labelled contours must agree
-                better = gain > self.config.reinit_swap_margin or (gain > self.config.reinit_margin and f.cost < best[0].cost)
+            if cand.exchanges:
+                better = gain > REINIT_SWAP_MARGIN or (gain > margin and f.cost < best[0].cost)
             else:
-                better = gain > self.config.reinit_margin
+                better = gain > margin
             if better:
                 best = (f, qf, label)
         return best
@@ -445,29 +443,13 @@ class Tracker:
         which should agree with ``ff`` outside those stages), the refitted stages last; its cost
         is the refitted stages' plus ``ff``'s others, their time ``seconds[seconds_key]``."""
         alt = fit_frame(views, self.rig, self.skeleton, start, frame=frame, reference=reference,
-                        config=replace(self.config, stages=tuple(stages), swap_legs=False))
+                        config=self.config.updated(search={"stages": tuple(stages), "swap_legs": False}))
         keep = tuple(s for s in ff.stages if s.name not in stages)
         return replace(ff, params=alt.params, joints=alt.joints, stages=keep + alt.stages,
                        seconds={**ff.seconds, seconds_key: alt.seconds.get("total", 0.0)},
                        cost=float(sum(s.search.cost for s in keep) + alt.cost))
 
-    def _relabelled_leg_swap(self, views, ff: FrameFit, start, frame: int) -> FrameFit:
-        """The legs exchanged, the views relabelled with that pose, the legs refitted: kept if
-        the two leg stages cost less than the fit's (each against its own labelling)."""
-        names = ("left_leg", "right_leg")
-        legs = [s for s in ff.stages if s.name in names][-2:]
-        if len(legs) < 2:
-            return ff
-        q = swap_leg_params(ff.params)
-        rel = [self.relabel(v, predicted_joints_2d(q, self.skeleton, self.rig[v.camera])) for v in views]
-        alt = self._refit_stages(rel, ff, q, names, frame, swap_leg_params(start), seconds_key="leg_swap")
-        if sum(s.search.cost for s in alt.stages[-2:]) < sum(s.search.cost for s in legs):
-            return replace(alt, warnings=ff.warnings + ("legs exchanged (relabelled swap test)",))
-        return ff
-
     def _update_height(self, views) -> None:
-        from .init import _CROWN, robust_triangulate
-
         sk = self.skeleton
         if sk is None or not np.isfinite(sk.height):
             return
@@ -479,6 +461,6 @@ class Tracker:
                 uv[c] = p
         X, _ = robust_triangulate(sub, uv, 25.0)
         if np.all(np.isfinite(X)):
-            h = float(X[2]) / _CROWN
+            h = float(X[2]) / CROWN
             if 0.9 < h < 2.5 and h > sk.height * 1.005:
                 self.skeleton = Skeleton.default(h)

@@ -15,12 +15,15 @@ Layout read by ``mvpose run --data DIR`` (the same that ``mvpose synth`` writes)
     DIR/ground_truth/joints.csv   optional ground truth, long form frame,joint,x,y,z (metres)
     DIR/ground_truth/{silhouettes,parts,skin}/<cam>/<frame>.png   optional ground-truth maps
 
-A Pose2Sim project folder works as it is: the calibration may be ``DIR/calibration/*.toml`` or a
-Qualisys ``DIR/calibration/*.qca.txt``. A video or image a few pixels smaller than the
+A Pose2Sim project works as it is: the calibration may be in a calibration folder
+(``calibration/`` or any ``*Calibration*/``, a ``*.toml`` or a Qualisys ``*.qca.txt``) of DIR, of
+its parent or of their parent (a trial ``SESSION/PARTICIPANT/TRIAL`` finds its session's
+``S00_Calibration/``). When the calibration's camera names are not the footage's but the counts
+agree, they are paired in sorted order as Pose2Sim does (:func:`pair_cameras`). A video or image a few pixels smaller than the
 calibration's sensor window (a 1080-wide video of a 1088-wide Qualisys sensor) gives its own size
 to the camera, with a warning.
 
-Camera names in the calibration map to the folder or file names. Frame ids are taken from the
+Camera names in the calibration map to the folder or file names (or are paired, above). Frame ids are taken from the
 digits of the image file names (``000012.png`` is frame 12), or are 0.. for videos.
 
 The frame rate (:attr:`Footage.fps`, frame ``f`` is at ``f / fps`` seconds): ``capture.json``'s
@@ -48,6 +51,8 @@ from ..skeleton import JOINT_INDEX, N_JOINTS
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 VIDEO_EXTS = (".mp4", ".avi", ".mov", ".mkv", ".m4v", ".webm", ".mpg", ".mpeg")
 CALIBRATION_NAMES = ("calibration.toml", "Calib.toml", "calib.toml", "camera_calibration.toml")
+#: TOML files that are never a calibration (Pose2Sim's settings, in its session and trial folders)
+NOT_CALIBRATION_NAMES = {"config.toml"}
 #: the capture's metadata file (the frame rate), beside the calibration
 CAPTURE_FILE = "capture.json"
 #: the rate assumed for image folders that say nothing
@@ -89,23 +94,51 @@ def frame_id_of(path: Path) -> int | None:
     return int(m.group(1)) if m else None
 
 
+def _calibration_in(folder: Path) -> Path | None:
+    """The calibration file (or EasyMocap folder) directly in ``folder``, or None."""
+    for n in CALIBRATION_NAMES:
+        if (folder / n).is_file():
+            return folder / n
+    tomls = sorted(f for f in folder.glob("*.toml") if f.name.lower() not in NOT_CALIBRATION_NAMES)
+    if tomls:
+        return tomls[0]
+    qcas = sorted(folder.glob("*.qca.txt")) + sorted(folder.glob("*.qca"))
+    if qcas:
+        return qcas[0]
+    if (folder / "intri.yml").is_file() and (folder / "extri.yml").is_file():
+        return folder
+    return None
+
+
+def _calibration_folders(folder: Path) -> list[Path]:
+    """The sub-folders of ``folder`` that Pose2Sim takes for calibration folders: ``calibration/``
+    and any whose name holds "calib" (``S00_Calibration/``), in sorted order."""
+    if not folder.is_dir():
+        return []
+    return sorted(d for d in folder.iterdir() if d.is_dir() and "calib" in d.name.lower())
+
+
+#: how many folders above the data folder a calibration folder is looked for: a Pose2Sim trial
+#: (SESSION/PARTICIPANT/TRIAL) has its calibration in its participant's or session's folder
+CALIBRATION_LEVELS_UP = 2
+
+
 def find_calibration(root: Path) -> Path:
-    for folder in (root, root / "calibration"):  # the second: a Pose2Sim project
-        if not folder.is_dir():
-            continue
-        for n in CALIBRATION_NAMES:
-            if (folder / n).is_file():
-                return folder / n
-        tomls = sorted(folder.glob("*.toml"))
-        if tomls:
-            return tomls[0]
-        qcas = sorted(folder.glob("*.qca.txt")) + sorted(folder.glob("*.qca"))
-        if qcas:
-            return qcas[0]
-        if (folder / "intri.yml").is_file() and (folder / "extri.yml").is_file():
-            return folder
-    raise InputError(f"{root}: no calibration found (expected calibration.toml, calibration/*.toml, "
-                     "calibration/*.qca.txt, or intri.yml and extri.yml)")
+    """The calibration of a data folder: a file in the folder itself, else in a calibration folder
+    (``calibration/`` or ``*Calibration*/``) of the folder, of its parent or of its parent's parent,
+    the nearest first -- where Pose2Sim looks for a trial's (its session's ``S00_Calibration/``)."""
+    found = _calibration_in(root)
+    if found is not None:
+        return found
+    levels = [root] + list(root.resolve().parents)[:CALIBRATION_LEVELS_UP]
+    for level in levels:
+        for folder in _calibration_folders(level):
+            found = _calibration_in(folder)
+            if found is not None:
+                return found
+    raise InputError(f"{root}: no calibration found (expected calibration.toml, intri.yml and extri.yml, or a "
+                     "*.toml / *.qca.txt in a calibration/ or *Calibration*/ folder of the data folder, "
+                     "its parent or their parent)")
 
 
 @dataclass
@@ -170,7 +203,8 @@ class CameraStream:
             self._cap = None
 
 
-def _open_stream(root: Path, name: str) -> CameraStream:
+def _open_stream(root: Path, name: str) -> CameraStream | None:
+    """The stream of camera ``name`` in ``root`` (layout in the module docstring), or None."""
     for folder in (root / "images" / name, root / name):
         if folder.is_dir():
             files: dict[int, Path] = {}
@@ -192,7 +226,69 @@ def _open_stream(root: Path, name: str) -> CameraStream:
                     if n <= 0:
                         raise InputError(f"{cand}: not a readable video")
                     return CameraStream(name, cand, None, n, fps if 0.5 < fps < 10000 else None)
-    raise InputError(f"{root}: no image folder or video for camera {name} (looked for images/{name}/, {name}/, videos/{name}.mp4)")
+    return None
+
+
+#: folders of a data folder that are never a camera's image folder
+NOT_CAMERA_FOLDERS = {"images", "videos", "masks", "background", "ground_truth", "reference"}
+
+
+def _has_images(folder: Path) -> bool:
+    return any(f.suffix.lower() in IMAGE_EXTS for f in folder.iterdir())
+
+
+def camera_names(root: Path) -> list[str]:
+    """The cameras the footage of a data folder names, without a calibration: its image folders
+    (``images/<cam>/``, else ``<cam>/``) or its videos (``videos/<cam>.mp4``, else
+    ``<cam>.mp4``), in natural order (cam2 before cam10)."""
+    names: set[str] = set()
+    if (root / "images").is_dir():
+        names |= {d.name for d in (root / "images").iterdir() if d.is_dir() and _has_images(d)}
+    if (root / "videos").is_dir():
+        names |= {f.stem for f in (root / "videos").iterdir() if f.is_file() and f.suffix.lower() in VIDEO_EXTS}
+    if not names:
+        names |= {d.name for d in root.iterdir() if d.is_dir() and d.name not in NOT_CAMERA_FOLDERS
+                  and "calib" not in d.name.lower() and _has_images(d)}
+        names |= {f.stem for f in root.iterdir() if f.is_file() and f.suffix.lower() in VIDEO_EXTS}
+    return sorted(names, key=natural_key)
+
+
+def natural_key(name: str) -> list:
+    """Sort key that orders the numbers in a name by value (cam2 before cam10)."""
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
+
+
+def open_streams(root: Path, names: Sequence[str]) -> dict[str, CameraStream]:
+    """The streams of the named cameras; InputError naming the first camera without footage."""
+    streams = {}
+    for name in names:
+        s = _open_stream(root, name)
+        if s is None:
+            raise InputError(f"{root}: no image folder or video for camera {name} "
+                             f"(looked for images/{name}/, {name}/, videos/{name}.mp4)")
+        streams[name] = s
+    return streams
+
+
+def pair_cameras(rig: Rig, root: Path, warnings: list[str]) -> Rig:
+    """The rig with its cameras named as the footage's when the calibration's names are not the
+    footage's but the counts agree: both in sorted (natural) order, paired one to one, as
+    Pose2Sim pairs its calibration with its videos (``cam_01`` of a Qualisys file with
+    ``cam01.mp4``). A warning names each pair. Names that both sides have must pair with
+    themselves; otherwise (or when the counts differ) the rig is returned as it is and opening
+    the streams names the camera without footage."""
+    from dataclasses import replace
+
+    if all(_open_stream(root, n) is not None for n in rig.names):
+        return rig
+    footage = camera_names(root)
+    calib = sorted(rig.names, key=natural_key)
+    if len(footage) != len(calib) or any(a != b and (a in footage or b in calib) for a, b in zip(calib, footage)):
+        return rig
+    pairs = dict(zip(calib, footage))
+    warnings.append("the calibration's camera names are not the footage's: paired in sorted order, as Pose2Sim does: "
+                    + ", ".join(f"{a} -> {b}" for a, b in pairs.items()))
+    return Rig(tuple(replace(c, name=pairs[c.name]) for c in rig), dict(rig.metadata))
 
 
 def read_joints_csv(path: Path) -> tuple[list[int], np.ndarray]:
@@ -291,12 +387,15 @@ def open_footage(
         raise InputError(f"{root}: data folder not found")
     calib_path = Path(calibration) if calibration else find_calibration(root)
     rig = load_calibration(calib_path)
-    if cameras:
-        rig = rig.select(list(cameras))
+    warnings: list[str] = []
+    full = rig
+    rig = pair_cameras(rig, root, warnings)
+    if cameras:  # by the footage's names, or by the calibration's when they were paired
+        renamed = dict(zip(full.names, rig.names))
+        rig = rig.select([renamed.get(c, c) if c not in rig.names else c for c in cameras])
     if len(rig) < 2:
         raise InputError(f"{calib_path}: at least 2 cameras are needed, got {len(rig)}")
-    streams = {c.name: _open_stream(root, c.name) for c in rig}
-    warnings: list[str] = []
+    streams = open_streams(root, rig.names)
     rig = adopt_image_sizes(rig, streams, warnings)
     # frames: the union over cameras; a frame missing from one camera fails only that frame
     all_ids = sorted(set().union(*[set(s.frame_ids()) for s in streams.values()]))

@@ -154,6 +154,8 @@ def run(
                + (f", mean joint error {e} mm" if e is not None else "")
                + (f", {len(result['failed_frames'])} failed frames" if result["failed_frames"] else "")
                + (f"; recording {save}" if save else ""))
+    for w in [w for w in result.get("warnings", []) if not w.startswith("frame ")][:10]:  # the input's, not per frame
+        typer.echo(f"warning: {w}", err=True)
     if result.get("frame_rate_source") == "default":
         typer.echo(f"note: no frame rate in the data; assumed {result['frame_rate']:g} fps (set --fps)", err=True)
 
@@ -252,6 +254,36 @@ def inspect(recording: Path = typer.Argument(..., help="An .rrd recording writte
     from .inspect import print_inspect
 
     print_inspect(recording)
+
+
+@app.command("masks")
+@friendly
+def masks_command(
+    data: Path = typer.Argument(..., help="Data folder: videos/<cam>.mp4 or images/<cam>/ (or <cam>.mp4, <cam>/)."),
+    frames: Optional[str] = typer.Option(None, "--frames", callback=_parsed(parse_frames), help="Frames A:B or A:B:STEP (B exclusive); default all."),
+    cameras: Optional[str] = typer.Option(None, "--cameras", help="Cameras to segment, e.g. cam01,cam02 (default all)."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+):
+    """Person masks DATA/masks/<cam>/<frame>.png from the footage, for mvpose run (needs the 'masks' extra)."""
+    from .masks import opencv_mix, segmenter_name, write_masks
+
+    segmenter_name()  # one line of what to install, before any progress bar
+    mix = opencv_mix()
+    if mix:
+        typer.echo(f"warning: {mix}", err=True)
+    names = [c.strip() for c in cameras.split(",") if c.strip()] if cameras else None
+    if quiet:
+        rep = write_masks(data, frames, names)
+    else:
+        update, prog = _progress("masks")
+        with prog:
+            rep = write_masks(data, frames, names, progress=update)
+    typer.echo(f"{rep.written} masks of {len(rep.cameras)} cameras ({', '.join(rep.cameras)}) in {rep.root}: "
+               f"{rep.seconds_per_image:.3f} s per image to segment, {rep.wall_seconds / max(1, rep.written):.3f} s per image "
+               f"in all ({rep.segmenter})")
+    if rep.empty:
+        typer.echo(f"warning: no person found in {len(rep.empty)} images ({', '.join(rep.empty[:5])}"
+                   f"{', ...' if len(rep.empty) > 5 else ''}): their masks are empty and mvpose run fails those frames", err=True)
 
 
 @skin_app.command("train")

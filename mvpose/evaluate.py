@@ -149,7 +149,7 @@ class Evaluation:
             return format_table(table2(np.stack(self.estimates), np.stack(self.truths))) if self.truths else ""
 
     def figures(self) -> dict:
-        """The summary's ``error_mm`` (README, "The summary")."""
+        """The summary's ``error_mm`` (docs/recording.md, "The summary")."""
         if not self.errors:
             return {"mean": None, "limb_mean": None, "per_joint": {}, "init_mean": None}
         import warnings

@@ -131,7 +131,7 @@ def _add(seconds: dict, name: str, dt: float) -> None:
 
 def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
         on_frame: Callable[[int, dict], None] | None = None) -> dict:
-    """Run the whole pipeline; returns the summary (the ``--summary`` JSON, see README).
+    """Run the whole pipeline; returns the summary (the ``--summary`` JSON, see docs/recording.md).
 
     ``progress(done, total)`` and ``on_frame(frame, {"error_mm": mean or None})`` are called
     after every frame. Reading, feature extraction, fitting and logging overlap as

@@ -1,4 +1,4 @@
-"""The run summary (``--summary out.json``, README "The summary") and the run's description
+"""The run summary (``--summary out.json``, docs/recording.md "The summary") and the run's description
 document, built from the consumers that watched the frame results go by.
 
 :class:`Timings` sums each stage's seconds over the frames, :class:`RunLog` keeps the failed

@@ -278,9 +278,9 @@ def masks_command(
         update, prog = _progress("masks")
         with prog:
             rep = write_masks(data, frames, names, progress=update)
-    typer.echo(f"{rep.written} masks of {len(rep.cameras)} cameras ({', '.join(rep.cameras)}) in {rep.root}: "
-               f"{rep.seconds_per_image:.3f} s per image to segment, {rep.wall_seconds / max(1, rep.written):.3f} s per image "
-               f"in all ({rep.segmenter})")
+    typer.echo(f"{rep.written} masks ({rep.frames} frames of {len(rep.cameras)} cameras: {', '.join(rep.cameras)}) in {rep.root}; "
+               f"{rep.wall_seconds / max(1, rep.frames):.2f} s per frame in all, {rep.seconds_per_image:.3f} s per image "
+               f"to segment ({rep.segmenter})")
     if rep.empty:
         typer.echo(f"warning: no person found in {len(rep.empty)} images ({', '.join(rep.empty[:5])}"
                    f"{', ...' if len(rep.empty) > 5 else ''}): their masks are empty and mvpose run fails those frames", err=True)

@@ -36,12 +36,14 @@ from .io.footage import camera_names, open_streams
 #: probability above one half (its own examples' threshold; not tuned on any footage)
 PERSON_PROBABILITY = 0.5
 #: how far around the previous frame's person (a fraction of its height) a blob of this frame may
-#: lie and still be that person; a blob farther away is someone else (or noise)
+#: lie and still be that person; a blob farther away is someone else (or noise). Walking moves a
+#: person about 0.04 of their height per frame at 25 fps, running about 0.1; when no blob is that
+#: near (the person left and came back) the largest blob starts the track again
 TRACK_MARGIN = 0.15
 #: the legacy Pose model whose weights are inside the MediaPipe wheel (0 and 2 download at run time)
 MODEL_COMPLEXITY = 1
 MODEL_FILE = ("modules", "pose_landmark", "pose_landmark_full.tflite")
-INSTALL_HINT = "pip install 'mvpose[masks]' (MediaPipe 0.10.14; wheels for Python 3.9-3.12)"
+INSTALL_HINT = "pip install 'mvpose[masks]' (MediaPipe 0.10.14; wheels for Python 3.10-3.12)"
 
 
 class SegmenterMissing(MvposeError):
@@ -160,6 +162,7 @@ class MasksReport:
     root: Path
     cameras: tuple[str, ...]
     written: int
+    frames: int  # distinct frames segmented (over the cameras)
     seconds_per_image: float  # segmentation and clean-up of one image (reading and writing not included)
     wall_seconds: float  # the whole command, reading, segmenting and writing
     empty: tuple[str, ...]  # "<cam> frame <f>" of masks where no person was found
@@ -202,7 +205,8 @@ def write_masks(root: str | Path, frames: tuple[int, int, int] | None = None, ca
         warnings.filterwarnings("ignore", message=r"SymbolDatabase\.GetPrototype\(\) is deprecated")
         for cam, ids in todo.items():
             done, seconds = _segment_camera(streams[cam], ids, out / cam, done, total, seconds, empty, progress)
-    return MasksReport(out, tuple(names), done, seconds / done, time.perf_counter() - start, tuple(empty), name)
+    n_frames = len(set().union(*map(set, todo.values())))
+    return MasksReport(out, tuple(names), done, n_frames, seconds / done, time.perf_counter() - start, tuple(empty), name)
 
 
 def _segment_camera(s, ids, folder: Path, done: int, total: int, seconds: float, empty: list, progress):

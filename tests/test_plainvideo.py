@@ -91,6 +91,11 @@ def test_calibration_search_nearest_first_and_config_toml_is_not_one(seq_dir, tm
     (lone / "Config.toml").write_text("[project]\n")
     with pytest.raises(InputError, match="no calibration found"):
         find_calibration(lone)
+    # a sibling whose name merely holds "calib" (as pytest's own folders do) is not a calibration folder
+    (tmp_path / "test_calib_check0").mkdir()
+    shutil.copy(seq_dir / "calibration.toml", tmp_path / "test_calib_check0" / "calibration.toml")
+    with pytest.raises(InputError, match="no calibration found"):
+        find_calibration(lone)
 
 
 def test_camera_names_of_the_footage(tmp_path):

@@ -16,7 +16,7 @@ Layout read by ``mvpose run --data DIR`` (the same that ``mvpose synth`` writes)
     DIR/ground_truth/{silhouettes,parts,skin}/<cam>/<frame>.png   optional ground-truth maps
 
 A Pose2Sim project works as it is: the calibration may be in a calibration folder
-(``calibration/`` or any ``*Calibration*/``, a ``*.toml`` or a Qualisys ``*.qca.txt``) of DIR, of
+(``calibration/`` or any ``*Calibration/``, a ``*.toml`` or a Qualisys ``*.qca.txt``) of DIR, of
 its parent or of their parent (a trial ``SESSION/PARTICIPANT/TRIAL`` finds its session's
 ``S00_Calibration/``). When the calibration's camera names are not the footage's but the counts
 agree, they are paired in sorted order as Pose2Sim does (:func:`pair_cameras`). A video or image a few pixels smaller than the
@@ -111,11 +111,13 @@ def _calibration_in(folder: Path) -> Path | None:
 
 
 def _calibration_folders(folder: Path) -> list[Path]:
-    """The sub-folders of ``folder`` that Pose2Sim takes for calibration folders: ``calibration/``
-    and any whose name holds "calib" (``S00_Calibration/``), in sorted order."""
+    """The sub-folders of ``folder`` named as Pose2Sim names its calibration folders:
+    ``calibration/`` or any name ending in "calibration" (``S00_Calibration/``), in sorted order.
+    (Pose2Sim itself takes any name holding "calib"; so loose a rule, applied above the data
+    folder, would take a sibling's folder such as ``test_calib_check0/`` for one.)"""
     if not folder.is_dir():
         return []
-    return sorted(d for d in folder.iterdir() if d.is_dir() and "calib" in d.name.lower())
+    return sorted(d for d in folder.iterdir() if d.is_dir() and d.name.lower().endswith("calibration"))
 
 
 #: how many folders above the data folder a calibration folder is looked for: a Pose2Sim trial
@@ -125,7 +127,7 @@ CALIBRATION_LEVELS_UP = 2
 
 def find_calibration(root: Path) -> Path:
     """The calibration of a data folder: a file in the folder itself, else in a calibration folder
-    (``calibration/`` or ``*Calibration*/``) of the folder, of its parent or of its parent's parent,
+    (``calibration/`` or ``*Calibration/``) of the folder, of its parent or of its parent's parent,
     the nearest first -- where Pose2Sim looks for a trial's (its session's ``S00_Calibration/``)."""
     found = _calibration_in(root)
     if found is not None:
@@ -137,7 +139,7 @@ def find_calibration(root: Path) -> Path:
             if found is not None:
                 return found
     raise InputError(f"{root}: no calibration found (expected calibration.toml, intri.yml and extri.yml, or a "
-                     "*.toml / *.qca.txt in a calibration/ or *Calibration*/ folder of the data folder, "
+                     "*.toml / *.qca.txt in a calibration/ or *Calibration/ folder of the data folder, "
                      "its parent or their parent)")
 
 

@@ -369,6 +369,14 @@ class Footage:
             s.close()
 
 
+def _select(paired: Rig, calibrated: Rig, cameras: Sequence[str] | None) -> Rig:
+    """The ``cameras`` of the paired rig, named as the footage's or as the calibration's."""
+    if not cameras:
+        return paired
+    renamed = dict(zip(calibrated.names, paired.names))
+    return paired.select([c if c in paired.names else renamed.get(c, c) for c in cameras])
+
+
 def open_footage(
     root: str | Path,
     calibration: str | Path | None = None,
@@ -390,11 +398,7 @@ def open_footage(
     calib_path = Path(calibration) if calibration else find_calibration(root)
     rig = load_calibration(calib_path)
     warnings: list[str] = []
-    full = rig
-    rig = pair_cameras(rig, root, warnings)
-    if cameras:  # by the footage's names, or by the calibration's when they were paired
-        renamed = dict(zip(full.names, rig.names))
-        rig = rig.select([renamed.get(c, c) if c not in rig.names else c for c in cameras])
+    rig = _select(pair_cameras(rig, root, warnings), rig, cameras)
     if len(rig) < 2:
         raise InputError(f"{calib_path}: at least 2 cameras are needed, got {len(rig)}")
     streams = open_streams(root, rig.names)

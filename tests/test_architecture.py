@@ -45,26 +45,36 @@ def _graph():
     return mods, {m: _imports(m, p, mods) for m, p in mods.items()}
 
 
-def test_no_import_cycle():
-    mods, deps = _graph()
-    names = sorted(mods)
+def _cycles(deps: dict[str, set[str]]) -> list[list[str]]:
+    """The import cycles of a module graph: its strong components of more than one module."""
+    names = sorted(deps)
     idx = {m: i for i, m in enumerate(names)}
     rows = [idx[a] for a in names for b in deps[a]]
     cols = [idx[b] for a in names for b in deps[a]]
     g = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(names), len(names)))
     n, labels = connected_components(g, directed=True, connection="strong")
-    cycles = [sorted(m for m in names if labels[idx[m]] == k) for k in range(n)
-              if np.count_nonzero(labels == k) > 1]
-    assert cycles == []
+    return [sorted(m for m in names if labels[idx[m]] == k) for k in range(n) if np.count_nonzero(labels == k) > 1]
+
+
+def test_no_import_cycle():
+    _, deps = _graph()
+    assert _cycles(deps) == []
 
 
 def test_the_graph_sees_a_cycle_when_there_is_one(tmp_path):
-    """The detector itself: two modules importing each other form one strong component."""
-    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    """The detector itself: two modules importing each other form one strong component, found
+    by the same ``_cycles`` as above; a third module importing one of them is not in it."""
+    a, b, c = tmp_path / "a.py", tmp_path / "b.py", tmp_path / "c.py"
     a.write_text("from . import b\n")
     b.write_text("from .a import x\n")
-    mods = {"pkg.a": a, "pkg.b": b}
-    assert _imports("pkg.a", a, mods) == {"pkg.b"} and _imports("pkg.b", b, mods) == {"pkg.a"}
+    c.write_text("from .a import x\n")
+    mods = {"pkg.a": a, "pkg.b": b, "pkg.c": c}
+    deps = {m: _imports(m, p, mods) for m, p in mods.items()}
+    assert deps == {"pkg.a": {"pkg.b"}, "pkg.b": {"pkg.a"}, "pkg.c": {"pkg.a"}}
+    assert _cycles(deps) == [["pkg.a", "pkg.b"]]
+    c.write_text("x = 1\n")
+    b.write_text("from . import c\n")
+    assert _cycles({m: _imports(m, p, mods) for m, p in mods.items()}) == []
 
 
 def test_rules_of_the_layers():

@@ -1,4 +1,4 @@
-"""The command line: every command listed, one-line errors and non-zero exits on bad input."""
+"""The command line: every command listed in the help, one-line errors and non-zero exits on bad input."""
 from __future__ import annotations
 
 import subprocess
@@ -26,13 +26,32 @@ def one_line_error(p: subprocess.CompletedProcess) -> str:
     return " ".join(lines)
 
 
+def _listed_commands(help_text: str) -> list[str]:
+    """The command names of a help text's "Commands:" section, in order."""
+    section = help_text.split("\nCommands:\n", 1)[1]
+    rows = []
+    for line in section.splitlines():
+        if not line.startswith("  "):
+            break
+        rows.append(line.split()[0])
+    return rows
+
+
 def test_help_lists_every_command():
+    """Every registered command and sub-command is a row of its group's help (not merely a word
+    somewhere in it: "run" is in "Rerun")."""
+    import typer.main
+
+    root = typer.main.get_command(app)
     r = runner.invoke(app, ["--help"])
     assert r.exit_code == 0
-    for cmd in ("run", "synth", "inspect", "skin", "calib", "batch", "bench"):
-        assert cmd in r.output
-    assert "train" in runner.invoke(app, ["skin", "--help"]).output
-    assert "convert" in runner.invoke(app, ["calib", "--help"]).output
+    listed = _listed_commands(r.output)
+    assert listed == ["run", "export", "synth", "inspect", "batch", "bench", "skin", "calib"]
+    assert sorted(listed) == sorted(root.commands)
+    for group, subcommands in (("skin", ["train"]), ("calib", ["convert", "check"])):
+        sub = runner.invoke(app, [group, "--help"])
+        assert sub.exit_code == 0 and _listed_commands(sub.output) == subcommands, group
+        assert sorted(subcommands) == sorted(root.commands[group].commands)
 
 
 def test_parse_frames():

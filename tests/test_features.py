@@ -171,7 +171,11 @@ def test_degenerate_inputs():
     m[30:, 0:40] = 1
     sil = S.from_mask(m)
     assert sil.area == 70 * 40 and "root" in sil.keypoints
-    C.label_segments(sil, None, None)
+    cl = C.label_segments(sil, None, None)  # a box cut by the border: labelled, no arms made up
+    assert np.array_equal(cl.points, sil.contour.reshape(-1, 2)) and cl.labels.shape == (len(sil.contour),)
+    assert cl.labels.min() > 0 and set(np.unique(cl.labels)) <= set(range(1, 7))
+    assert cl.sides["head"].visible and cl.sides["torso"].visible
+    assert not cl.sides["left_arm"].visible and not cl.sides["right_arm"].visible
     # a person without skin (all clothes)
     img2 = _figure()
     img2[(img2 == (205, 150, 112)).all(2)] = (48, 128, 78)

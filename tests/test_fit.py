@@ -149,8 +149,9 @@ def test_objective_paper_definition(world):
 @pytest.mark.parametrize("stage", ["torso", "head", "left_arm", "right_leg"])
 def test_distance_transform_lookup_matches_the_trees(world, stage):
     """lookup="dt" (bilinear distance-transform lookups, batched over views) gives the tree
-    objective's values within 0.5 % at full resolution, for every term of the robust preset, near
-    and far from the optimum; the recorded samples are the exact tree ones. (At the preset's
+    objective's values within 0.2 % at full resolution (measured: at most 0.1 %), for every term
+    of the robust preset, near and far from the optimum; the recorded samples are the exact tree
+    ones. (At the preset's
     dt_scale=0.5 the side rasterisation moves each side by up to 1 px: ~10 % of the small optimum
     cost in these 480x270 views, ~1 % at 1080p.)"""
     rig, sk, p, J, feats = world
@@ -167,7 +168,7 @@ def test_distance_transform_lookup_matches_the_trees(world, stage):
     for k in range(6):
         x = x0 + rng.normal(0, 0.04 * k, len(idx))
         a, b = ot(x), od(x)
-        assert b == pytest.approx(a, rel=0.005, abs=5.0), (k, a, b)
+        assert b == pytest.approx(a, rel=0.002, abs=0.0), (k, a, b)
     sd, st = od.samples(x0), ot.samples(x0)
     assert len(sd) == len(st) and all(np.array_equal(u.d1, v.d1) for u, v in zip(sd, st))
 
@@ -239,15 +240,16 @@ def test_fit_recovers_pose_from_perturbed_start(world):
     start[6:] += rng.normal(0, 0.05, 23)
     cfg = FitConfig(objective=GOOD)
     ff = fit_frame(feats, rig, sk, start, config=cfg)
-    err = joint_errors(ff.joints, J)
-    err0 = joint_errors(forward_kinematics(start, sk), J)
-    assert err.mean() < err0.mean()
+    errors = joint_errors(ff.joints, J)
+    start_errors = joint_errors(forward_kinematics(start, sk), J)
+    assert errors.mean() < start_errors.mean()
     # the paper's exact objective cannot do this (the torso drifts along its own axis: ~100 mm);
-    # the recommended options recover all but the right clavicle (shoulder ~60 mm, see report)
+    # these options recover all but the right clavicle (measured: mean 15.3 mm, the right
+    # shoulder 60.8 mm, every joint listed here under 12 mm)
     legs = [JOINTS.index(n) for n in ("left_knee", "left_ankle", "right_knee", "right_ankle", "neck", "head",
                                       "left_shoulder", "left_elbow", "left_hand")]
-    assert np.all(err[legs] < 20.0), err[legs]
-    assert err.mean() < 20.0, err
+    assert np.all(errors[legs] < 20.0), errors[legs]
+    assert errors.mean() < 20.0, errors
     assert [s.name for s in ff.stages] == ["torso", "head", "left_arm", "right_arm", "left_leg", "right_leg"]
     assert ff.params.shape == (29,) and ff.joints.shape == (15, 3)
 
@@ -268,13 +270,18 @@ def test_limb_hidden_in_one_view_is_fitted_from_the_others(world):
     st = ff.stages[0]
     assert "c0" not in st.views_used and len(st.views_used) == 2
     assert all(s.camera != "c0" for s in st.samples)
-    err = joint_errors(ff.joints, J)
-    err0 = joint_errors(forward_kinematics(start, sk), J)
+    errors = joint_errors(ff.joints, J)
+    start_errors = joint_errors(forward_kinematics(start, sk), J)
     k, a = JOINTS.index("left_knee"), JOINTS.index("left_ankle")
-    assert err[k] + err[a] < err0[k] + err0[a]
-    if not (err[k] < 20 and err[a] < 25):
-        pytest.xfail(f"known weakness: from two views the leg is only roughly recovered (knee {err[k]:.0f} mm,"
-                     f" ankle {err[a]:.0f} mm; start {err0[k]:.0f} / {err0[a]:.0f} mm)")
+    assert errors[k] + errors[a] < start_errors[k] + start_errors[a]
+    # from two views the knee is only roughly recovered: measured knee 30.9 mm, ankle 4.3 mm
+    # (from 37.7 / 117.5 mm at the start)
+    assert errors[k] < HIDDEN_KNEE_BOUND_MM, errors[k]
+    assert errors[a] < HIDDEN_ANKLE_BOUND_MM, errors[a]
+
+
+HIDDEN_KNEE_BOUND_MM = 42.0  # measured 30.9 x 1.2 + 5
+HIDDEN_ANKLE_BOUND_MM = 10.0  # measured 4.3 x 1.2 + 5
 
 
 def test_facing_from_face_skin(world):

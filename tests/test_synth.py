@@ -251,9 +251,23 @@ def test_render_colours_and_studio(walk):
     face = r.image[r.skin].astype(int)
     assert face.size and np.median(face[:, 0]) > np.median(face[:, 2])  # skin is red-dominant
     assert r.parts[r.silhouette].min() > 0 and not r.parts[~r.silhouette].any()
-    # the floor shadow darkens the plate under the person
-    feet = cam.project(walk[10, JOINT_INDEX["left_ankle"]] * [1, 1, 0] + [0.0, -0.25, 0])
-    assert np.isfinite(feet).all()
+    # the floor shadow darkens the plate round the person's feet, and not a metre and a half away
+    def floor_pixels(radius):
+        c = walk[10, JOINT_INDEX["pelvis"], :2]
+        ang = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+        pts = np.c_[c + radius * np.c_[np.cos(ang), np.sin(ang)], np.zeros(len(ang))]
+        uv = np.round(cam.project(pts)).astype(int)
+        ok = cam.in_image(uv)
+        uv = uv[ok]
+        return uv[~r.silhouette[uv[:, 1], uv[:, 0]]]
+
+    def brightness(img, uv):
+        return float(img[uv[:, 1], uv[:, 0]].astype(float).mean())
+
+    near, far = floor_pixels(0.25), floor_pixels(1.5)
+    assert len(near) >= 6 and len(far) >= 6
+    assert brightness(r.image, near) < 0.8 * brightness(plate, near)
+    assert abs(brightness(r.image, far) - brightness(plate, far)) < 3.0
 
 
 def test_long_sleeves_and_skin_tone(walk):

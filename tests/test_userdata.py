@@ -236,13 +236,21 @@ def test_no_skin_visible_is_a_warning_not_a_failure(tmp_path):
 
 
 def test_recording_holds_the_failed_frame(seq_dir, tmp_path):
-    from mvpose.inspect import inspect as inspect_rrd
+    """The failed frame is in the recording: an ERROR line naming it and its file on the run log
+    at that frame, no estimate there, the frames around it fitted."""
+    from mvpose.record import entity_rows, read_recording
 
     d = _broken_copy(seq_dir, tmp_path)
     (d / "images" / "cam7" / "000032.png").write_bytes(b"junk")
     _run_disk(d, tmp_path)
-    info = inspect_rrd(tmp_path / "r.rrd")
-    assert info["frames"] in (3, [30, 31, 32]) or len(info["frames"]) == 3
+    _, chunks = read_recording(tmp_path / "r.rrd")
+    log = entity_rows(chunks, "log", "TextLog:text")
+    failed = [(f, t) for f, t in log if "FAILED" in str(t)]
+    assert len(failed) == 1 and failed[0][0] == 32 and "000032.png" in str(failed[0][1]), log
+    levels = {f: v for f, v in entity_rows(chunks, "log", "TextLog:level") if "ERROR" in str(v)}
+    assert list(levels) == [32], levels
+    fitted = sorted(f for f, _ in entity_rows(chunks, "world/skeleton/estimate", "Points3D:positions"))
+    assert fitted == [30, 31]
 
 
 # -- readers never raise anything but InputError on garbage ------------------------------------

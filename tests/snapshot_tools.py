@@ -10,7 +10,7 @@ returns the differences; :func:`check_snapshot` compares against ``tests/snapsho
 
 Regenerate every snapshot with ONE command (from the project root)::
 
-    MVPOSE_UPDATE_SNAPSHOTS=1 /work/venv/bin/python -m pytest tests/test_record.py -q
+    MVPOSE_UPDATE_SNAPSHOTS=1 .venv/bin/python -m pytest tests/test_record.py -q
 
 (or ``python tests/snapshot_tools.py update``, which runs the same). Review the JSON diff with
 ``git diff tests/snapshots`` before committing it.
@@ -168,8 +168,8 @@ def snapshot_path(name: str) -> Path:
 
 
 def check_snapshot(name: str, actual: dict) -> None:
-    """Assert ``actual`` matches ``tests/snapshots/<name>.json``; with MVPOSE_UPDATE_SNAPSHOTS=1
-    (re)write the snapshot instead."""
+    """Assert ``actual`` matches ``tests/snapshots/<name>.json`` (a missing or unreadable snapshot
+    fails); only with the explicit MVPOSE_UPDATE_SNAPSHOTS=1 (re)write the snapshot instead."""
     p = snapshot_path(name)
     if updating():
         p.parent.mkdir(parents=True, exist_ok=True)
@@ -177,7 +177,10 @@ def check_snapshot(name: str, actual: dict) -> None:
         return
     if not p.is_file():
         raise AssertionError(f"no snapshot {p}; create it with: {UPDATE_ENV}=1 python -m pytest tests/test_record.py")
-    expected = json.loads(p.read_text(encoding="utf-8"))
+    try:
+        expected = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise AssertionError(f"unreadable snapshot {p} ({e}); regenerate it with {UPDATE_ENV}=1") from None
     diffs = compare(json.loads(json.dumps(actual)), expected)
     if diffs:
         more = f"\n... and {len(diffs) - 30} more" if len(diffs) > 30 else ""

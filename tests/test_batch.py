@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -15,6 +14,7 @@ from mvpose.batch import OUTPUTS, is_complete, load_manifest, run_batch
 from mvpose.errors import InputError
 from mvpose.pipeline import RunOptions, run
 from mvpose.synth.sequence import SynthOptions, SyntheticSequence, write_sequence
+from waiting import wait_until
 
 SIZE = (400, 225)
 
@@ -81,21 +81,22 @@ def test_killed_batch_completes_only_missing_sessions(sessions, tmp_path):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "mvpose", "batch", str(sessions / "manifest.toml"), "--out", str(out), "--workers", "1", "-q"]
     p = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 240
-    while not is_complete(out / "walk1") and time.monotonic() < deadline and p.poll() is None:
-        time.sleep(0.2)
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait()
-    assert is_complete(out / "walk1")
+    try:
+        wait_until(lambda: is_complete(out / "walk1"), "walk1 complete", give_up=lambda: p.poll() is not None)
+    finally:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
     done_before = {n: (out / n / "recording.rrd").stat().st_mtime_ns for n in ("walk1", "walk2", "walk3") if is_complete(out / n)}
-    assert len(done_before) < 3, "the batch finished before it could be killed"
-    for n in ("walk2", "walk3"):  # a killed session leaves no half-written outputs
-        if not is_complete(out / n):
-            assert not (out / n / "recording.rrd").exists() or (out / n / "summary.json").exists() is False
+    killed = [n for n in ("walk2", "walk3") if not is_complete(out / n)]
+    assert killed, "the batch finished before it could be killed"
+    for n in killed:  # a killed session leaves none of its outputs behind, whole or half-written
+        left = [f for f in OUTPUTS if (out / n / f).exists()]
+        assert left == [], (n, left)
     rep = run_batch(sessions / "manifest.toml", out, workers=1)
     st = {r["name"]: r["status"] for r in rep["sessions"]}
     for n, t in done_before.items():
         assert st[n].startswith("skipped") and (out / n / "recording.rrd").stat().st_mtime_ns == t
+    assert all(st[n] == "ok" for n in killed), st
     assert all(is_complete(out / n) for n in ("walk1", "walk2", "walk3"))
 
 

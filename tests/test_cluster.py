@@ -17,7 +17,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -25,11 +24,12 @@ import pytest
 import mvpose
 from mvpose.batch import OUTPUTS, is_complete, run_batch, settle
 from mvpose.synth.sequence import SynthOptions, SyntheticSequence, write_sequence
+from waiting import wait_until
 
 distributed = pytest.importorskip("distributed")
 
 SIZE = (320, 180)
-TIMEOUT_S = 240  # any one batch command; the whole module takes well under a minute on 2 idle cores
+TIMEOUT_S = 240  # any one batch command: a hang guard (the whole module takes well under a minute)
 
 
 def _free_port() -> int:
@@ -122,16 +122,15 @@ def cluster(tmp_path_factory):
                                           start_new_session=True, stdout=subprocess.DEVNULL,
                                           stderr=subprocess.DEVNULL))
             workers.append(root / w)
-        deadline = time.monotonic() + 60
-        while True:
+        def two_workers() -> bool:
             try:
                 with distributed.Client(address, timeout="5s") as c:
-                    c.wait_for_workers(2, timeout=max(1.0, deadline - time.monotonic()))
-                break
-            except (OSError, TimeoutError):
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.5)
+                    c.wait_for_workers(2, timeout=30)
+                return True
+            except (OSError, TimeoutError):  # the scheduler is not listening yet
+                return False
+
+        wait_until(two_workers, "a scheduler with two workers", every_s=0.5)
         yield Cluster(root, address, workers, hidden, worker_tmp)
     finally:
         _stop(procs)
@@ -164,13 +163,10 @@ def test_a_worker_dying_mid_session_fails_that_session_only_and_a_rerun_redoes_i
                              text=True, start_new_session=True)
     try:
         with distributed.Client(cluster.address, timeout="10s") as mon:
-            deadline = time.monotonic() + 60
-            victim = None
-            while victim is None and time.monotonic() < deadline and batch.poll() is None:
-                victim = next((w for w, keys in mon.processing().items() if any("mvpose-long-" in str(k) for k in keys)),
-                              None)
-                time.sleep(0.05)
-            assert victim is not None, "the long session never started"
+            victim = wait_until(
+                lambda: next((w for w, keys in mon.processing().items() if any("mvpose-long-" in str(k) for k in keys)),
+                             None),
+                "the long session started on a worker", give_up=lambda: batch.poll() is not None)
             pid = mon.run(os.getpid, workers=[victim])[victim]
             os.kill(pid, signal.SIGKILL)  # the worker process dies; its nanny starts a new one
         text, _ = batch.communicate(timeout=TIMEOUT_S)

@@ -1,7 +1,7 @@
 """The recorder: entity layout, blueprint, determinism, atomic files, inspect, size/speed, snapshots.
 
 Built on synthetic inputs (tests/fake_run.py) so it does not depend on the other stages; the
-real pipeline's snapshot runs when ``mvpose.pipeline`` is importable.
+real pipeline's snapshot reads the small run of tests/conftest.py.
 
 Regenerate the snapshots: ``MVPOSE_UPDATE_SNAPSHOTS=1 python -m pytest tests/test_record.py -q``.
 """
@@ -288,33 +288,79 @@ def test_snapshot_catches_a_perturbed_array(small_rrd, tmp_path):
                                                         + snapshot_tools.compare(actual, expected)[0].split(": ", 1)[1]]
 
 
-def _pipeline():
-    try:
-        from mvpose import pipeline  # noqa: F401
-        return pipeline
-    except Exception as e:  # not landed yet, or its stages are missing
-        pytest.skip(f"mvpose.pipeline not available yet ({type(e).__name__}: {e})")
+def test_snapshot_pipeline_small_sequence(small_run):
+    """The whole pipeline on the small run (tests/conftest.py: 6 frames, 3 views at 640x360),
+    recorded and compared with its snapshot; a missing or unreadable snapshot fails."""
+    snapshot_tools.check_snapshot("pipeline_small", snapshot_tools.extract(small_run.recording))
 
 
-def test_snapshot_pipeline_small_sequence(tmp_path):
-    """The real pipeline on a short synthetic sequence, recorded and compared with its snapshot."""
-    pipeline = _pipeline()
-    if not hasattr(pipeline, "RunOptions") or not hasattr(pipeline, "run"):
-        pytest.skip("mvpose.pipeline has no RunOptions / run yet")
-    if not snapshot_tools.updating() and not snapshot_tools.snapshot_path("pipeline_small").is_file():
-        pytest.skip("no pipeline snapshot yet: create it with MVPOSE_UPDATE_SNAPSHOTS=1 python -m pytest tests/test_record.py")
-    opts = _small_options(pipeline, tmp_path / "pipe.rrd")
-    try:
-        pipeline.run(opts)
-    except ImportError as e:
-        pytest.skip(f"a pipeline stage is not there yet: {e}")
-    snapshot_tools.check_snapshot("pipeline_small", snapshot_tools.extract(tmp_path / "pipe.rrd"))
+def test_pipeline_snapshot_holds_every_kind_of_figure_and_catches_a_perturbed_one(small_run):
+    """The pipeline snapshot holds per view and frame the silhouette, skin, ellipses and contour
+    labels, per stage and frame the search figures, per frame the joints and errors; changing any
+    one of them (an exact figure, or a float beyond the tolerance) is caught at its path, while
+    float32 noise is not."""
+    import copy
+    import json
+
+    path = snapshot_tools.snapshot_path("pipeline_small")
+    assert path.is_file(), f"no pipeline snapshot {path}"
+    expected = json.loads(path.read_text(encoding="utf-8"))
+    actual = snapshot_tools.extract(small_run.recording)
+    frames = [str(f) for f in range(6)]
+    assert actual["frames"] == list(range(6)) and actual["cameras"] == ["cam3", "cam5", "cam7"]
+    for cam in actual["cameras"]:
+        assert list(actual["views"][cam]) == frames
+        for f in frames:
+            v = actual["views"][cam][f]
+            assert v["silhouette_area"] > 1000 and "skin_sha1" in v and v["contour_labels"], (cam, f)
+            if cam != "cam7":  # the person is farthest from cam7: no skin region big enough at 640x360
+                assert v["skin_area"] > 0 and v["ellipses"], (cam, f)
+    assert set(actual["stages"]) == {"torso", "head", "left_arm", "right_arm", "left_leg", "right_leg"}
+    assert all(list(st["frames"]) == frames for st in actual["stages"].values())
+    assert list(actual["joints"]["estimate"]) == frames and len(actual["joints"]["estimate"]["0"]) == 15
+    assert list(actual["errors_mm"]) == frames
+    cases = [
+        (("views", "cam5", "3", "silhouette_sha1"), lambda v: "0" * 16),
+        (("views", "cam7", "1", "skin_area"), lambda v: v + 1),
+        (("views", "cam3", "2", "ellipses", 0, "center_x"), lambda v: v + 0.5),
+        (("views", "cam3", "4", "contour_labels", "torso"), lambda v: v - 1),
+        (("stages", "left_leg", "frames", "5", "iterations"), lambda v: v + 1),
+        (("stages", "torso", "frames", "0", "final_cost"), lambda v: v * 1.01),
+        (("joints", "estimate", "2", "left_ankle", 2), lambda v: v + 0.002),  # 2 mm
+        (("errors_mm", "4", "mean"), lambda v: v + 0.1),
+    ]
+    for keys, change in cases:
+        bad = copy.deepcopy(actual)
+        node = bad
+        for k in keys[:-1]:
+            node = node[k]
+        node[keys[-1]] = change(node[keys[-1]])
+        diffs = snapshot_tools.compare(json.loads(json.dumps(bad)), expected)
+        want = _snapshot_path(keys)
+        assert len(diffs) == 1 and diffs[0].startswith(want + ":"), (want, diffs)
+    noisy = copy.deepcopy(actual)
+    noisy["joints"]["estimate"]["2"]["left_ankle"][2] += 1e-7
+    noisy["stages"]["torso"]["frames"]["0"]["final_cost"] *= 1 + 1e-6
+    assert snapshot_tools.compare(json.loads(json.dumps(noisy)), expected) == []
 
 
-def _small_options(pipeline, save):
-    fields = {f.name for f in dataclasses.fields(pipeline.RunOptions)}
-    kw = {"save": save}
-    for k, v in (("frames", (0, 3, 1)), ("threads", 1)):
-        if k in fields:
-            kw[k] = v
-    return pipeline.RunOptions(**kw)
+def _snapshot_path(keys) -> str:
+    """compare()'s name of a place in an extracted dict: ``a.b[0].c``."""
+    out = ""
+    for k in keys:
+        out += f"[{k}]" if isinstance(k, int) else (f".{k}" if out else str(k))
+    return out
+
+
+def test_a_missing_or_unreadable_snapshot_fails_and_is_never_written_by_default(tmp_path, monkeypatch):
+    monkeypatch.delenv(snapshot_tools.UPDATE_ENV, raising=False)
+    monkeypatch.setattr(snapshot_tools, "SNAPSHOT_DIR", tmp_path)
+    with pytest.raises(AssertionError, match="no snapshot"):
+        snapshot_tools.check_snapshot("absent", {"frames": [0]})
+    assert not (tmp_path / "absent.json").exists()
+    (tmp_path / "broken.json").write_text('{"frames": [0')
+    with pytest.raises(AssertionError, match="unreadable snapshot"):
+        snapshot_tools.check_snapshot("broken", {"frames": [0]})
+    monkeypatch.setenv(snapshot_tools.UPDATE_ENV, "1")  # the explicit flag writes it
+    snapshot_tools.check_snapshot("absent", {"frames": [0]})
+    assert (tmp_path / "absent.json").is_file()

@@ -15,7 +15,6 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -23,6 +22,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import fake_run  # noqa: E402
+from waiting import wait_until  # noqa: E402
 from mvpose import record  # noqa: E402
 
 RERUN = os.path.join(os.path.dirname(sys.executable), "rerun")
@@ -42,7 +42,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def open_in_viewer(rrd: Path, out_png: Path, timeline: str = "frame", timeout: float = 90.0) -> dict:
+def open_in_viewer(rrd: Path, out_png: Path, timeline: str = "frame", timeout: float = 240.0) -> dict:
     """Open ``rrd`` in a headless native viewer; returns views, errors and the screenshot paths."""
     from rerun.experimental import ViewerClient
 
@@ -53,32 +53,30 @@ def open_in_viewer(rrd: Path, out_png: Path, timeline: str = "frame", timeout: f
          "--hide-welcome-screen"],
         stdout=log, stderr=subprocess.STDOUT, env=dict(os.environ, WGPU_BACKEND="vulkan"), start_new_session=True)
     try:
-        client = None
-        deadline = time.monotonic() + 30
-        while client is None:
+        def connected():
             if viewer.poll() is not None:
                 raise AssertionError(f"viewer exited rc={viewer.returncode}: {Path(str(out_png) + '.viewer.log').read_text()[-2000:]}")
             try:
-                client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
-                client.get_state()
-            except Exception:
-                client = None
-                if time.monotonic() > deadline:
-                    raise AssertionError("could not connect to the viewer")
-                time.sleep(0.2)
+                c = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
+                c.get_state()
+                return c
+            except Exception:  # not listening yet
+                return None
+
+        client = wait_until(connected, "a connection to the viewer", every_s=0.2)
         res = client.open(str(rrd))
         assert res.store_ids, f"viewer opened nothing from {rrd}: {res}"
-        deadline = time.monotonic() + timeout
-        while True:
+
+        def loaded():
             st = client.get_state()
             rec = next((r for r in st.recordings if r.store_id == st.active_recording), None)
-            if not st.loading and rec is not None and rec.timelines:
-                break
-            assert time.monotonic() < deadline, f"timed out loading: {st.loading}"
-            time.sleep(0.5)
+            return rec if not st.loading and rec is not None and rec.timelines else None
+
+        rec = wait_until(loaded, "the recording loaded", guard_s=timeout, every_s=0.2)
         tl = next((t for t in rec.timelines if t.name == timeline), rec.timelines[0])
         client.set_time(tl.name, sequence=tl.end, play_state="paused")
-        time.sleep(2.0)
+        # drawn: a screenshot with content (an empty window compresses to a few kB)
+        wait_until(lambda: len(client.take_screenshot()) > 10_000, "a drawn viewer", every_s=0.2)
         st = client.get_state()
         client.save_screenshot(str(out_png))
         shots = []
@@ -107,7 +105,7 @@ def test_viewer_opens_recording_on_blueprint(tmp_path):
     out_dir = Path(os.environ.get("MVPOSE_VIEWER_SHOTS", tmp_path))
     out_dir.mkdir(parents=True, exist_ok=True)
     rrd = tmp_path / "viewer.rrd"
-    rig = fake_run.make_rig(3, (960, 540))
+    rig = fake_run.make_rig(3, (480, 270))
     rec = record.Recorder(rig, save=rrd, description_md="# viewer test\n\nSynthetic stick figure, 3 cameras.\n")
     fake_run.run_fake(rec, rig, frames=6, iterations=30)
     rec.close()

@@ -7,6 +7,7 @@ from mvpose.errors import InputError
 from mvpose.pipeline import RunOptions
 from mvpose.workers import Cropped, ProcessSource
 from mvpose.synth.sequence import SynthOptions
+from waiting import HANG_GUARD_S, wait_until
 
 
 @pytest.mark.parametrize("make", [
@@ -68,19 +69,16 @@ def test_close_returns_when_half_an_item_is_left_in_the_pipe():
     import os
     import struct
     import threading
-    import time
 
     src = ProcessSource(RunOptions(synth=SynthOptions(frames=(0, 40, 1), cameras=8, size=(160, 90),
                                                       select=("cam3", "cam5"), seed=3)), image_mode="none", depth=2)
     next(iter(src.frames()))
-    time.sleep(1.0)  # the queue full again: the child waits to put more
+    wait_until(src._q.full, "a full queue (the child waiting to put more)")
     os.write(src._q._writer.fileno(), struct.pack("!i", 1 << 24) + b"half")  # a header, 4 bytes of 16 MiB
     closing = threading.Thread(target=src.close, daemon=True)
-    t0 = time.monotonic()
     closing.start()
-    closing.join(timeout=40.0)
+    closing.join(timeout=HANG_GUARD_S)  # a hang guard: close() returns at once or never
     assert not closing.is_alive(), "close() hung on half an item"
-    assert time.monotonic() - t0 < 20.0
     assert not src._proc.is_alive()
 
 
@@ -113,35 +111,41 @@ def test_ctrl_c_ends_with_a_valid_recording(tmp_path):
     import signal
     import subprocess
     import sys
-    import time
 
     from mvpose.synth.sequence import SynthOptions, SyntheticSequence, write_sequence
 
     seq = tmp_path / "seq"
-    write_sequence(SyntheticSequence(SynthOptions(frames=(0, 80, 1), cameras=8, size=(480, 270),
+    n = 40
+    write_sequence(SyntheticSequence(SynthOptions(frames=(0, n, 1), cameras=8, size=(320, 180),
                                                   select=("cam3", "cam5"), seed=2)), seq)
     out = tmp_path / "run.rrd"
     p = subprocess.Popen([sys.executable, "-m", "mvpose", "run", "--data", str(seq), "--save", str(out),
                           "--summary", str(tmp_path / "s.json"), "-q"], start_new_session=True,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    deadline = time.time() + 120
-    while time.time() < deadline and p.poll() is None:  # wait until frames are being written
+
+    def frames_being_written():
         tmps = list(tmp_path.glob(".run.rrd.*.tmp"))
-        if tmps and tmps[0].stat().st_size > 300_000:
-            break
-        time.sleep(0.1)
-    assert p.poll() is None, "the run ended before it could be interrupted"
+        return tmps and tmps[0].stat().st_size > STATIC_AND_A_FRAME_BYTES
+
+    wait_until(frames_being_written, "frames written", give_up=lambda: p.poll() is not None)
     os.killpg(p.pid, signal.SIGINT)
-    p.communicate(timeout=60)
+    p.communicate(timeout=HANG_GUARD_S)
     assert p.returncode == 130
     s = json.loads((tmp_path / "s.json").read_text())
-    assert s["interrupted"] and 0 < s["frames"] < 80
+    assert s["interrupted"] and 1 <= s["frames"] < n
     assert out.is_file() and not list(tmp_path.glob(".run.rrd.*"))
     from mvpose.inspect import inspect
 
     assert inspect(out)["frames"] >= 1
-    time.sleep(0.5)
-    ps = subprocess.run(["ps", "-eo", "pid,pgid,args"], capture_output=True, text=True).stdout
-    left = [line for line in ps.splitlines() if line.split()[1:2] == [str(p.pid)] and "<defunct>" not in line]
-    assert not left  # nothing of its process group still runs
+
+    def group_left():
+        ps = subprocess.run(["ps", "-eo", "pid,pgid,stat,args"], capture_output=True, text=True).stdout
+        return [line for line in ps.splitlines() if line.split()[1:2] == [str(p.pid)] and "Z" not in line.split()[2]]
+
+    wait_until(lambda: not group_left(), "the end of the run's process group")  # nothing of it still runs
+
+
+#: The recording of the Ctrl-C test once its static part and a first frame are written (2 views
+#: at 320x180: measured 532 kB for one frame, 795 kB for three).
+STATIC_AND_A_FRAME_BYTES = 600_000

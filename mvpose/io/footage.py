@@ -32,6 +32,7 @@ from __future__ import annotations
 import csv
 import json
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -545,7 +546,10 @@ def read_reference(path: Path) -> tuple[list[int], np.ndarray]:
     top = [JOINT_INDEX[n] for n in ("head", "neck") if JOINT_INDEX[n] in cols]
     low = [JOINT_INDEX[n] for n in ("left_ankle", "right_ankle") if JOINT_INDEX[n] in cols]
     if top and low:
-        d = np.nanmean(np.abs(np.nanmean(J[:, top], 1) - np.nanmean(J[:, low], 1)), 0)
-        if int(np.nanargmax(d)) == 1:  # Y up: (X, Y, Z) = world (y, z, x)
+        with warnings.catch_warnings():  # frames without the head or the ankles are NaN and left out
+            warnings.simplefilter("ignore", RuntimeWarning)
+            d = np.nanmean(np.abs(np.nanmean(J[:, top], 1) - np.nanmean(J[:, low], 1)), 0)
+        # (no frame with both: the file's axes are kept)
+        if np.isfinite(d).any() and int(np.nanargmax(d)) == 1:  # Y up: (X, Y, Z) = world (y, z, x)
             J = J[..., [2, 0, 1]]
     return [int(f) for f in frames], J

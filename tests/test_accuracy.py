@@ -52,7 +52,8 @@ def hard_rig() -> dict:
 def _fitted_every_frame(summary: dict, n: int) -> dict:
     assert summary["frames"] == n and not summary["failed_frames"], summary["failed_frames"]
     e = summary["error_mm"]
-    print(f"\nmean {e['mean']} mm, limb mean {e['limb_mean']}, per frame {e['per_frame']}\nper joint {e['per_joint']}")
+    print(f"\nmean {e['mean']} mm (initialisation {e['init_mean']}), limb mean {e['limb_mean']}, "
+          f"per frame {e['per_frame']}\nper joint {e['per_joint']}")
     assert len(e["per_frame"]) == n
     return e
 
@@ -76,8 +77,8 @@ def test_default_run_per_joint_errors(small_run):
 
 
 def test_default_run_beats_its_initialisation(small_run):
-    """The fit improves on the initialisation it starts from (measured: init mean well above the
-    fit's), so the bounds above are the fit's doing."""
+    """The fit improves on the initialisation it starts from, so the bounds above are the fit's
+    doing."""
     error_mm = _fitted_every_frame(small_run.summary, 6)
     assert error_mm["init_mean"] is not None and error_mm["mean"] < error_mm["init_mean"], error_mm["init_mean"]
 

@@ -16,15 +16,16 @@ from mvpose.pipeline import RunOptions, run
 from mvpose.synth.sequence import SynthOptions, SyntheticSequence, write_sequence
 from waiting import wait_until
 
-SIZE = (400, 225)
+SIZE = (640, 360)  # the fit is cheaper and surer here than at smaller sizes
 
 
 @pytest.fixture(scope="module")
 def sessions(tmp_path_factory) -> Path:
+    """Three one-frame sessions (walk3 a frame of two, chosen by the manifest)."""
     root = tmp_path_factory.mktemp("batch")
     for k, name in enumerate(("walk1", "walk2", "walk3")):
-        opts = SynthOptions(frames=(30 + 5 * k, 32 + 5 * k, 1), cameras=8, size=SIZE, select=("cam3", "cam5", "cam7"),
-                            seed=10 + k)
+        opts = SynthOptions(frames=(30 + 5 * k, 31 + 5 * k + (k == 2), 1), cameras=8, size=SIZE,
+                            select=("cam3", "cam5", "cam7"), seed=10 + k)
         write_sequence(SyntheticSequence(opts), root / name)
     (root / "manifest.toml").write_text(
         '[[session]]\nname = "walk1"\ndata = "walk1"\n\n'

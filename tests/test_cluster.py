@@ -28,7 +28,7 @@ from waiting import wait_until
 
 distributed = pytest.importorskip("distributed")
 
-SIZE = (320, 180)
+SIZE = (640, 360)  # the fit is cheaper and surer here than at smaller sizes
 TIMEOUT_S = 240  # any one batch command: a hang guard (the whole module takes well under a minute)
 
 

@@ -166,9 +166,9 @@ def test_unwritable_path_is_a_one_line_error(tmp_path):
 # ------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def seq50(tmp_path_factory) -> Path:
-    """4 frames at 50 fps, 3 cameras, 320x180, written by the CLI (so capture.json is too)."""
+    """4 frames at 50 fps, 3 cameras, 640x360, written by the CLI (so capture.json is too)."""
     d = tmp_path_factory.mktemp("exports") / "seq"
-    p = _cli("synth", d, "--frames", "0:4", "--fps", "50", "--cameras", "3", "--size", "320x180", "--seed", "2", "-q")
+    p = _cli("synth", d, "--frames", "0:4", "--fps", "50", "--cameras", "3", "--size", "640x360", "--seed", "2", "-q")
     assert p.returncode == 0, p.stderr
     return d
 
@@ -208,7 +208,7 @@ def test_videos_carry_their_rate(seq50, tmp_path):
     shutil.copy(seq50 / "calibration.toml", d)
     for cam in ("cam1", "cam2", "cam3"):
         files = sorted((seq50 / "images" / cam).glob("*.png"))
-        w = cv2.VideoWriter(str(d / f"{cam}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (320, 180))
+        w = cv2.VideoWriter(str(d / f"{cam}.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 30.0, (640, 360))
         for fp in files:
             w.write(cv2.imread(str(fp)))
         w.release()

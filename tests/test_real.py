@@ -161,12 +161,13 @@ def test_demo_with_masks_limb_error(demo_small, tmp_path):
     s = run(RunOptions(data=demo_small, summary=tmp_path / "s.json", feature_process=False, log_search=False))
     assert s["frames"] == FRAMES and not s["failed_frames"]
     assert "masks from" in s["source"]
-    # measured 76.6 mm on this input (half size, frames 0-4, 4 cameras); a first frame facing the
-    # wrong way or a lost arm gives 300 mm and more
+    # a first frame facing the wrong way or a lost arm gives 300 mm and more
+    print(f"\ndemo limb mean {s['error_mm']['limb_mean']} mm, mean {s['error_mm']['mean']}, per joint {s['error_mm']['per_joint']}")
     assert s["error_mm"]["limb_mean"] < LIMB_BOUND_MM, s["error_mm"]
 
 
-LIMB_BOUND_MM = 110.0
+#: measured 67.23 mm on this input (half size, frames 0-4, 4 cameras): x 1.2 + 5
+LIMB_BOUND_MM = 1.2 * 67.23 + 5.0
 
 
 @needs_demo

@@ -1,4 +1,4 @@
-"""The recorder: entity layout, blueprint, determinism, atomic files, inspect, size/speed, snapshots.
+"""The recorder: entity layout, blueprint, determinism, atomic files, inspect, size, snapshots.
 
 Built on synthetic inputs (tests/fake_run.py) so it does not depend on the other stages; the
 real pipeline's snapshot reads the small run of tests/conftest.py.
@@ -233,20 +233,16 @@ def test_summary_readable_by_inspect(small_rrd, capsys):
     assert "mean joint error" in out and "embedded default blueprint: yes" in out
 
 
-def test_size_and_speed_at_1080p(tmp_path):
-    """3 cameras at 1920x1080 with 150 NM iterations per stage: the size of 50 frames is
-    extrapolated from 8 (plus the static part) and must stay under 100 MB; logging a frame must
-    cost well under 0.1 s (measured: ~0.03-0.05 s on an idle 2-core machine)."""
+def test_size_at_1080p(tmp_path):
+    """3 cameras at 1920x1080 with 150 NM iterations per stage: the size of 50 frames,
+    extrapolated from 8 (the static part counted in each), stays under 100 MB. (How fast a frame
+    is logged is the benchmark's to measure: ``mvpose bench``.)"""
     p = tmp_path / "hd.rrd"
     n = 8
-    times = _record(p, frames=n, iterations=150, size=(1920, 1080))
-    size = p.stat().st_size
-    per_frame = size / n
-    est_50 = per_frame * 50
-    print(f"\n1080p x3: {size / 1e6:.1f} MB for {n} frames -> {est_50 / 1e6:.0f} MB for 50; "
-          f"log_frame median {np.median(times) * 1000:.0f} ms, max {np.max(times) * 1000:.0f} ms")
+    _record(p, frames=n, iterations=150, size=(1920, 1080))
+    est_50 = p.stat().st_size / n * 50
+    print(f"\n1080p x3: {p.stat().st_size / 1e6:.1f} MB for {n} frames -> {est_50 / 1e6:.0f} MB for 50")
     assert est_50 < 100e6
-    assert np.median(times) < 0.1 * max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
 
 
 # -- snapshots ---------------------------------------------------------------------------------

@@ -16,7 +16,7 @@ from mvpose.errors import MvposeError
 from mvpose.pipeline import RunOptions, run
 from mvpose.synth.sequence import SynthOptions, SyntheticSequence, write_sequence
 
-SIZE = (480, 270)
+SIZE = (640, 360)  # the fit is cheaper and surer here than at 480x270, where limbs are 3 px thin
 FRAMES = (30, 33, 1)
 CAMS = ("cam3", "cam5", "cam7")
 
@@ -57,24 +57,39 @@ def _one_line_error(p: subprocess.CompletedProcess) -> str:
     return err[-1]
 
 
+@pytest.fixture(scope="module")
+def disk_run(seq_dir, tmp_path_factory) -> Path:
+    """The sequence run from its image folders (TOML calibration): the folder of r.rrd, r.csv."""
+    out = tmp_path_factory.mktemp("disk_run")
+    return out, _run_disk(seq_dir, out)
+
+
+@pytest.fixture(scope="module")
+def memory_run(tmp_path_factory):
+    """The same sequence rendered in memory: (folder of m.csv, summary)."""
+    out = tmp_path_factory.mktemp("memory_run")
+    return out, run(RunOptions(synth=_synth_options(), csv=out / "m.csv"))
+
+
 # -- the same answer from memory, from image folders (TOML or EasyMocap), from videos --------------
-def test_disk_input_reads_ground_truth(seq_dir, tmp_path):
-    s = _run_disk(seq_dir, tmp_path)
+#: The disk run's mean joint error, measured 28.04 mm (3 frames, 3 views at 640x360).
+DISK_MEAN_MM = 28.04
+
+
+def test_disk_input_reads_ground_truth(disk_run):
+    out, s = disk_run
     assert s["frames"] == 3 and not s["failed_frames"]
-    assert s["error_mm"]["mean"] is not None and s["quality"]["silhouette_iou"] > 0.9  # small images: thin limbs cost IoU
-    assert _joints(tmp_path / "r.csv").shape == (3, 15, 3)
+    assert s["quality"]["silhouette_iou"] > 0.95
+    assert s["error_mm"]["mean"] < 1.2 * DISK_MEAN_MM + 5.0, s["error_mm"]
+    assert _joints(out / "r.csv").shape == (3, 15, 3)
 
 
-def test_disk_joints_match_memory_within_1mm(seq_dir, tmp_path_factory):
-    a = tmp_path_factory.mktemp("a")
-    b = tmp_path_factory.mktemp("b")
-    run(RunOptions(synth=_synth_options(), save=a / "m.rrd", csv=a / "m.csv"))
-    _run_disk(seq_dir, b)
-    ja, jb = _joints(a / "m.csv"), _joints(b / "r.csv")
+def test_disk_joints_match_memory_within_1mm(disk_run, memory_run):
+    ja, jb = _joints(memory_run[0] / "m.csv"), _joints(disk_run[0] / "r.csv")
     assert np.abs(ja - jb).max() * 1000 < 1.0
 
 
-def test_easymocap_calibration_gives_the_same_joints(seq_dir, tmp_path):
+def test_easymocap_calibration_gives_the_same_joints(seq_dir, disk_run, tmp_path):
     from mvpose.io.calibration import load_toml
     from mvpose.io.easymocap import save_easymocap
 
@@ -82,11 +97,8 @@ def test_easymocap_calibration_gives_the_same_joints(seq_dir, tmp_path):
     shutil.copytree(seq_dir, em)
     (em / "calibration.toml").unlink()
     save_easymocap(load_toml(seq_dir / "calibration.toml"), em)
-    out1, out2 = tmp_path / "o1", tmp_path / "o2"
-    out1.mkdir(), out2.mkdir()
-    _run_disk(seq_dir, out1)
-    _run_disk(em, out2)
-    assert np.abs(_joints(out1 / "r.csv") - _joints(out2 / "r.csv")).max() * 1000 < 1.0
+    _run_disk(em, tmp_path)
+    assert np.abs(_joints(disk_run[0] / "r.csv") - _joints(tmp_path / "r.csv")).max() * 1000 < 1.0
 
 
 def test_calib_convert_round_trip(seq_dir, tmp_path):
@@ -141,17 +153,18 @@ def test_videos_within_5mm_of_images(tmp_path):
 
 
 def test_camera_and_frame_selection(seq_dir, tmp_path):
-    s = _run_disk(seq_dir, tmp_path, cameras=["cam3", "cam7"], frames=(31, 33, 1))
+    """What is read is what was selected (features only: the selection is the reader's)."""
+    s = _run_disk(seq_dir, tmp_path, cameras=["cam3", "cam7"], frames=(31, 33, 1), fit=False)
     assert s["cameras"] == ["cam3", "cam7"] and s["frames"] == 2
-    s = _run_disk(seq_dir, tmp_path, frames=(30, 33, 2))
-    assert s["frames"] == 2
+    s = _run_disk(seq_dir, tmp_path, frames=(30, 33, 2), fit=False)
+    assert s["frames"] == 2 and s["cameras"] == list(CAMS)
 
 
-def test_distorted_rig_fits_as_well_as_undistorted(tmp_path):
-    plain = run(RunOptions(synth=_synth_options(), save=tmp_path / "a.rrd"))
-    dist = run(RunOptions(synth=_synth_options(distortion=(-0.12, 0.03, 0.0, 0.0, 0.0)), save=tmp_path / "b.rrd"))
-    assert plain["error_mm"]["mean"] is not None and dist["error_mm"]["mean"] is not None
-    assert dist["error_mm"]["mean"] <= plain["error_mm"]["mean"] * 1.25 + 10.0
+def test_distorted_rig_fits_as_well_as_undistorted(memory_run):
+    plain = memory_run[1]
+    dist = run(RunOptions(synth=_synth_options(distortion=(-0.12, 0.03, 0.0, 0.0, 0.0))))
+    assert dist["frames"] == 3 and not dist["failed_frames"]
+    assert dist["error_mm"]["mean"] <= plain["error_mm"]["mean"] * 1.25 + 10.0, (dist["error_mm"]["mean"], plain["error_mm"]["mean"])
 
 
 # -- robustness: bad input gives one line and a non-zero exit, or a per-frame warning ------------
@@ -209,10 +222,17 @@ def test_frame_missing_from_one_camera_fails_only_that_frame(seq_dir, tmp_path):
     assert _joints(tmp_path / "r.csv").shape[0] == 2
 
 
-def test_corrupt_image_fails_only_that_frame(seq_dir, tmp_path):
-    d = _broken_copy(seq_dir, tmp_path)
+@pytest.fixture(scope="module")
+def corrupt_run(seq_dir, tmp_path_factory):
+    """The sequence with cam7's frame 32 no image (a PNG header, then garbage): (folder, summary)."""
+    out = tmp_path_factory.mktemp("corrupt")
+    d = _broken_copy(seq_dir, out)
     (d / "images" / "cam7" / "000032.png").write_bytes(b"\x89PNG\r\n\x1a\n garbage")
-    s = _run_disk(d, tmp_path)
+    return out, _run_disk(d, out)
+
+
+def test_corrupt_image_fails_only_that_frame(corrupt_run):
+    _, s = corrupt_run
     assert [f["frame"] for f in s["failed_frames"]] == [32]
     assert "000032.png" in s["failed_frames"][0]["error"]
 
@@ -235,15 +255,12 @@ def test_no_skin_visible_is_a_warning_not_a_failure(tmp_path):
     assert any("skin" in w for w in s["warnings"])
 
 
-def test_recording_holds_the_failed_frame(seq_dir, tmp_path):
+def test_recording_holds_the_failed_frame(corrupt_run):
     """The failed frame is in the recording: an ERROR line naming it and its file on the run log
     at that frame, no estimate there, the frames around it fitted."""
     from mvpose.record import entity_rows, read_recording
 
-    d = _broken_copy(seq_dir, tmp_path)
-    (d / "images" / "cam7" / "000032.png").write_bytes(b"junk")
-    _run_disk(d, tmp_path)
-    _, chunks = read_recording(tmp_path / "r.rrd")
+    _, chunks = read_recording(corrupt_run[0] / "r.rrd")
     log = entity_rows(chunks, "log", "TextLog:text")
     failed = [(f, t) for f, t in log if "FAILED" in str(t)]
     assert len(failed) == 1 and failed[0][0] == 32 and "000032.png" in str(failed[0][1]), log

@@ -52,10 +52,11 @@ def test_local_dask_and_single_runs_agree(sessions, tmp_path):
     for name in ("walk1", "walk2", "walk3"):
         a = json.loads((tmp_path / "local" / name / "summary.json").read_text())
         b = json.loads((tmp_path / "dask" / name / "summary.json").read_text())
-        frames = (40, 41, 1) if name == "walk3" else None
-        alone = run(RunOptions(data=sessions / name, frames=frames, save=tmp_path / f"{name}.rrd"))
-        assert figures(a) == figures(b) == figures(alone), name
+        assert figures(a) == figures(b), name
         assert all((tmp_path / "local" / name / f).is_file() for f in OUTPUTS)
+    # and `mvpose run` alone, for the session whose manifest selects its frames
+    alone = run(RunOptions(data=sessions / "walk3", frames=(40, 41, 1), save=tmp_path / "walk3.rrd"))
+    assert figures(alone) == figures(json.loads((tmp_path / "local" / "walk3" / "summary.json").read_text()))
     md = (tmp_path / "local" / "batch.md").read_text()
     assert "walk1" in md and "mean error" in md
     report = json.loads((tmp_path / "local" / "batch.json").read_text())

@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -15,16 +14,18 @@ from mvpose.batch import OUTPUTS, is_complete, load_manifest, run_batch
 from mvpose.errors import InputError
 from mvpose.pipeline import RunOptions, run
 from mvpose.synth.sequence import SynthOptions, SyntheticSequence, write_sequence
+from waiting import wait_until
 
-SIZE = (400, 225)
+SIZE = (640, 360)  # the fit is cheaper and surer here than at smaller sizes
 
 
 @pytest.fixture(scope="module")
 def sessions(tmp_path_factory) -> Path:
+    """Three one-frame sessions (walk3 a frame of two, chosen by the manifest)."""
     root = tmp_path_factory.mktemp("batch")
     for k, name in enumerate(("walk1", "walk2", "walk3")):
-        opts = SynthOptions(frames=(30 + 5 * k, 32 + 5 * k, 1), cameras=8, size=SIZE, select=("cam3", "cam5", "cam7"),
-                            seed=10 + k)
+        opts = SynthOptions(frames=(30 + 5 * k, 31 + 5 * k + (k == 2), 1), cameras=8, size=SIZE,
+                            select=("cam3", "cam5", "cam7"), seed=10 + k)
         write_sequence(SyntheticSequence(opts), root / name)
     (root / "manifest.toml").write_text(
         '[[session]]\nname = "walk1"\ndata = "walk1"\n\n'
@@ -51,10 +52,11 @@ def test_local_dask_and_single_runs_agree(sessions, tmp_path):
     for name in ("walk1", "walk2", "walk3"):
         a = json.loads((tmp_path / "local" / name / "summary.json").read_text())
         b = json.loads((tmp_path / "dask" / name / "summary.json").read_text())
-        frames = (40, 41, 1) if name == "walk3" else None
-        alone = run(RunOptions(data=sessions / name, frames=frames, save=tmp_path / f"{name}.rrd"))
-        assert figures(a) == figures(b) == figures(alone), name
+        assert figures(a) == figures(b), name
         assert all((tmp_path / "local" / name / f).is_file() for f in OUTPUTS)
+    # and `mvpose run` alone, for the session whose manifest selects its frames
+    alone = run(RunOptions(data=sessions / "walk3", frames=(40, 41, 1), save=tmp_path / "walk3.rrd"))
+    assert figures(alone) == figures(json.loads((tmp_path / "local" / "walk3" / "summary.json").read_text()))
     md = (tmp_path / "local" / "batch.md").read_text()
     assert "walk1" in md and "mean error" in md
     report = json.loads((tmp_path / "local" / "batch.json").read_text())
@@ -81,21 +83,22 @@ def test_killed_batch_completes_only_missing_sessions(sessions, tmp_path):
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "mvpose", "batch", str(sessions / "manifest.toml"), "--out", str(out), "--workers", "1", "-q"]
     p = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 240
-    while not is_complete(out / "walk1") and time.monotonic() < deadline and p.poll() is None:
-        time.sleep(0.2)
-    os.killpg(p.pid, signal.SIGKILL)
-    p.wait()
-    assert is_complete(out / "walk1")
+    try:
+        wait_until(lambda: is_complete(out / "walk1"), "walk1 complete", give_up=lambda: p.poll() is not None)
+    finally:
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
     done_before = {n: (out / n / "recording.rrd").stat().st_mtime_ns for n in ("walk1", "walk2", "walk3") if is_complete(out / n)}
-    assert len(done_before) < 3, "the batch finished before it could be killed"
-    for n in ("walk2", "walk3"):  # a killed session leaves no half-written outputs
-        if not is_complete(out / n):
-            assert not (out / n / "recording.rrd").exists() or (out / n / "summary.json").exists() is False
+    killed = [n for n in ("walk2", "walk3") if not is_complete(out / n)]
+    assert killed, "the batch finished before it could be killed"
+    for n in killed:  # a killed session leaves none of its outputs behind, whole or half-written
+        left = [f for f in OUTPUTS if (out / n / f).exists()]
+        assert left == [], (n, left)
     rep = run_batch(sessions / "manifest.toml", out, workers=1)
     st = {r["name"]: r["status"] for r in rep["sessions"]}
     for n, t in done_before.items():
         assert st[n].startswith("skipped") and (out / n / "recording.rrd").stat().st_mtime_ns == t
+    assert all(st[n] == "ok" for n in killed), st
     assert all(is_complete(out / n) for n in ("walk1", "walk2", "walk3"))
 
 

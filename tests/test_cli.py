@@ -46,7 +46,7 @@ def test_help_lists_every_command():
     r = runner.invoke(app, ["--help"])
     assert r.exit_code == 0
     listed = _listed_commands(r.output)
-    assert listed == ["run", "export", "synth", "inspect", "batch", "bench", "skin", "calib"]
+    assert listed == ["run", "export", "synth", "inspect", "masks", "batch", "bench", "skin", "calib"]
     assert sorted(listed) == sorted(root.commands)
     for group, subcommands in (("skin", ["train"]), ("calib", ["convert", "check"])):
         sub = runner.invoke(app, [group, "--help"])

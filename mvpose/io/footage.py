@@ -218,32 +218,43 @@ class CameraStream:
             self._cap = None
 
 
-def _open_stream(root: Path, name: str) -> CameraStream | None:
-    """The stream of camera ``name`` in ``root`` (layout in the module docstring), or None."""
+def _footage_path(root: Path, name: str) -> Path | None:
+    """Where camera ``name``'s footage is in ``root`` (layout in the module docstring): its image
+    folder or its video file, found without reading it; None when there is neither."""
     for folder in (root / "images" / name, root / name):
         if folder.is_dir():
-            files: dict[int, Path] = {}
-            for f in sorted(folder.iterdir()):
-                if f.suffix.lower() in IMAGE_EXTS:
-                    fid = frame_id_of(f)
-                    files[len(files) if fid is None else fid] = f
-            if not files:
-                raise InputError(f"{folder}: no images in the folder of camera {name}")
-            return CameraStream(name, folder, files)
+            return folder
     for base in (root / "videos", root):
         for ext in VIDEO_EXTS:
             for cand in (base / f"{name}{ext}", base / f"{name}{ext.upper()}"):
                 if cand.is_file():
-                    cap = cv2.VideoCapture(str(cand))
-                    n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0
-                    fps = float(cap.get(cv2.CAP_PROP_FPS)) if cap.isOpened() else 0.0
-                    fourcc = int(cap.get(cv2.CAP_PROP_FOURCC)) if cap.isOpened() else 0
-                    cap.release()
-                    if n <= 0:
-                        raise InputError(f"{cand}: not a readable video")
-                    codec = "".join(chr((fourcc >> (8 * k)) & 0xFF) for k in range(4)).strip("\0 ")
-                    return CameraStream(name, cand, None, n, fps if 0.5 < fps < 10000 else None, codec)
+                    return cand
     return None
+
+
+def _open_stream(root: Path, name: str) -> CameraStream | None:
+    """The stream of camera ``name`` in ``root`` (layout in the module docstring), or None."""
+    path = _footage_path(root, name)
+    if path is None:
+        return None
+    if path.is_dir():
+        files: dict[int, Path] = {}
+        for f in sorted(path.iterdir()):
+            if f.suffix.lower() in IMAGE_EXTS:
+                fid = frame_id_of(f)
+                files[len(files) if fid is None else fid] = f
+        if not files:
+            raise InputError(f"{path}: no images in the folder of camera {name}")
+        return CameraStream(name, path, files)
+    cap = cv2.VideoCapture(str(path))
+    n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) if cap.isOpened() else 0
+    fps = float(cap.get(cv2.CAP_PROP_FPS)) if cap.isOpened() else 0.0
+    fourcc = int(cap.get(cv2.CAP_PROP_FOURCC)) if cap.isOpened() else 0
+    cap.release()
+    if n <= 0:
+        raise InputError(f"{path}: not a readable video")
+    codec = "".join(chr((fourcc >> (8 * k)) & 0xFF) for k in range(4)).strip("\0 ")
+    return CameraStream(name, path, None, n, fps if 0.5 < fps < 10000 else None, codec)
 
 
 #: folders of a data folder that are never a camera's image folder
@@ -296,7 +307,7 @@ def pair_cameras(rig: Rig, root: Path, warnings: list[str]) -> Rig:
     the streams names the camera without footage."""
     from dataclasses import replace
 
-    if all(_open_stream(root, n) is not None for n in rig.names):
+    if all(_footage_path(root, n) is not None for n in rig.names):
         return rig
     footage = camera_names(root)
     calib = sorted(rig.names, key=natural_key)

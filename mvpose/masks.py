@@ -30,7 +30,7 @@ import numpy as np
 from .errors import MvposeError
 from .features.silhouette import clean
 from .io.atomic import write_bytes
-from .io.footage import camera_names, open_streams
+from .io.footage import camera_names, mask_file_name, open_streams
 
 #: MediaPipe's decision boundary on its soft mask: a pixel is the person when MediaPipe gives it a
 #: probability above one half (its own examples' threshold; not tuned on any footage)
@@ -169,11 +169,6 @@ class MasksReport:
     segmenter: str
 
 
-def mask_name(stream, frame: int) -> str:
-    """The file name mvpose run looks for: an image's own name as .png, a video frame as 6 digits."""
-    return f"{stream.files[frame].stem}.png" if stream.files is not None else f"{frame:06d}.png"
-
-
 def write_masks(root: str | Path, frames: tuple[int, int, int] | None = None, cameras: Sequence[str] | None = None,
                 progress: Callable[[int, int], None] | None = None, out: str | Path | None = None) -> MasksReport:
     """Write ``out/<cam>/<frame>.png`` (default ``root/masks``; 0 / 255, 1 bit) for the cameras of
@@ -227,7 +222,7 @@ def _segment_camera(s, ids, folder: Path, done: int, total: int, seconds: float,
             ok, png = cv2.imencode(".png", mask.astype(np.uint8) * 255, [cv2.IMWRITE_PNG_BILEVEL, 1])
             if not ok:  # pragma: no cover - cv2 failure
                 raise MvposeError(f"{folder}: PNG encoding failed")
-            write_bytes(folder / mask_name(s, f), png.tobytes())
+            write_bytes(folder / mask_file_name(s, f), png.tobytes())
             done += 1
             if progress is not None:
                 progress(done, total)

@@ -319,6 +319,14 @@ def pair_cameras(rig: Rig, root: Path, warnings: list[str]) -> Rig:
     return Rig(tuple(replace(c, name=pairs[c.name]) for c in rig), dict(rig.metadata))
 
 
+def mask_file_name(stream: CameraStream, frame: int) -> str:
+    """The name of a frame's person mask: an image's own name as .png, a video frame's index as
+    6 digits (what ``mvpose masks`` writes and the run reads)."""
+    if stream.files is not None and frame in stream.files:
+        return f"{stream.files[frame].stem}.png"
+    return f"{frame:06d}.png"
+
+
 def read_joints_csv(path: Path) -> tuple[list[int], np.ndarray]:
     """Long-form joints CSV (frame,joint,x,y,z; metres) as frame ids and (T, 15, 3)."""
     try:
@@ -604,12 +612,9 @@ class MaskFolders:
 
     def path(self, cam: str, frame: int) -> Path:
         folder, s = self.folders[cam], self.streams[cam]
-        if s.files is not None and frame in s.files:
-            name = s.files[frame].name
-            if (folder / name).is_file():
-                return folder / name
-            return folder / (s.files[frame].stem + ".png")
-        return folder / f"{frame:06d}.png"
+        if s.files is not None and frame in s.files and (folder / s.files[frame].name).is_file():
+            return folder / s.files[frame].name
+        return folder / mask_file_name(s, frame)
 
     def read(self, frame: int, images: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         out = {}

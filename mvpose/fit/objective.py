@@ -103,6 +103,7 @@ from ..parts import BONE_LIMB
 from ..skeleton import (BONE_INDEX, BONES, CHAINS, JOINT_INDEX, JOINT_LIMITS, STAGES, TORSO_ROTATION, TRANSLATION,
                         TRANSLATION_PARAMS, KinematicPlan, Skeleton, by_name, chain_hinges, forward_kinematics_with_frames,
                         planted_params, rotation_xyz, two_bone_ik)
+from . import kernel
 from .types import BoneSamples
 
 
@@ -635,9 +636,12 @@ class StageObjective:
                                       skeleton.lengths[c.upper], skeleton.lengths[c.lower]))
         # the lookup backend, chosen once: the distance maps (``lookup="dt"``) or the KD-trees
         # for eq. 4's sides; the other image terms always go through the maps
+        self.compiled = None
         self._fast = config.lookup == "dt" and prepared.maps is not None
         if prepared.maps is not None:
             self._setup_maps()
+        # the same evaluation compiled (mvpose.fit.kernel), where it applies
+        self.compiled = kernel.StageKernel(self) if (kernel.AVAILABLE and self._fast) else None
 
     def _setup_maps(self):
         """Each term's setup over the distance maps: index tables of the batched evaluation."""
@@ -820,15 +824,17 @@ class StageObjective:
         """(15, 3) joints for stage parameters ``x`` (only the stage's subtree is recomputed);
         the last few are remembered (the search's convergence test asks for the joints of points
         just evaluated). Read-only."""
-        key = np.asarray(x, float).tobytes()
-        cache = self._joints_cache
-        J = cache.get(key)
+        J = self._joints_cache.get(np.asarray(x, float).tobytes())
         if J is None:
-            J = self._joints(x)
-            if len(cache) >= 4:
-                del cache[next(iter(cache))]
-            cache[key] = J
+            J = self._joints(x) if self.compiled is None else self.compiled.joints(x)
+            self._remember(x, J)
         return J
+
+    def _remember(self, x, J: np.ndarray) -> None:
+        cache = self._joints_cache
+        if len(cache) >= 4:
+            del cache[next(iter(cache))]
+        cache[np.asarray(x, float).tobytes()] = J
 
     def _joints(self, x) -> np.ndarray:
         if self.stage == "torso":
@@ -898,6 +904,11 @@ class StageObjective:
         KD-tree distances and the other terms the same as over the maps."""
         self.n_evals += 1
         if self._fast and not want_samples:
+            if self.compiled is not None:
+                cost, J = self.compiled.evaluate(x)
+                if cost == cost:  # NaN: a point behind a camera, which the numpy path handles
+                    self._remember(x, J)
+                    return cost, None
             return self._evaluate_maps(x), None
         total, samples = self._sides_by_trees(self.joints(x), want_samples)
         if self.prepared.maps is not None:

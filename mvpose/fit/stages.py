@@ -46,13 +46,20 @@ def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, s
     t0 = time.perf_counter()
     idx = stage_params(stage)
     obj = StageObjective(prepared, skeleton, params, stage, idx, config.objective, reference=reference)
-    embed = None
+    embed, moved = None, ()
     search = config.search
     if search.joint_tol and stage in JOINT_TOL_STAGES:
         moved = obj.moved_joints()
         embed = lambda x: obj.joints(x)[moved]  # noqa: E731
-    res = minimize(obj, np.asarray(params, float)[list(idx)], step=_steps(idx), xtol=search.xtol,
-                   max_iter=search.max_iter, max_evals=search.max_evals, embed=embed, etol=search.joint_tol or 0.0)
+    x0, steps, etol = np.asarray(params, float)[list(idx)], _steps(idx), search.joint_tol or 0.0
+    res = None
+    if obj.compiled is not None:  # the same search, compiled (mvpose.fit.kernel)
+        res = obj.compiled.minimize(x0, steps, search.xtol, search.max_iter, search.max_evals, moved, etol)
+        if res is not None:
+            obj.n_evals += res.n_evals
+    if res is None:
+        res = minimize(obj, x0, step=steps, xtol=search.xtol, max_iter=search.max_iter,
+                       max_evals=search.max_evals, embed=embed, etol=etol)
     out = obj.full_params(res.x)
     samples = obj.samples(res.x) if want_samples else ()
     sf = StageFit(stage, stage_bones(stage), tuple(idx), res, samples, obj.views_used,

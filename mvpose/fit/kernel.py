@@ -300,19 +300,24 @@ def _cost(x, J, n, t, cams, maps_t, samples_t, anchors_t, outline_t, params_t):
     if no:
         acc = 0.0
         Q = ol_pts.shape[1]
+        seg = np.empty((no, 6))  # per moving capsule of a view: a, b - a, 1 / |b - a|^2, radius
         for v in range(V):
+            for k in range(no):
+                ax, ay = uv[v, o + k, 0], uv[v, o + k, 1]
+                abx, aby = uv[v, o + no + k, 0] - ax, uv[v, o + no + k, 1] - ay
+                seg[k, 0], seg[k, 1], seg[k, 2], seg[k, 3] = ax, ay, abx, aby
+                seg[k, 4] = 1.0 / max(abx * abx + aby * aby, 1e-9)
+                seg[k, 5] = ol_fr[v, k] / max(z[v, o + 2 * no + k], 0.1)
             for q in range(Q):
                 qx, qy = ol_pts[v, q, 0], ol_pts[v, q, 1]
                 dmin = math.inf
                 for k in range(no):
-                    ax, ay = uv[v, o + k, 0], uv[v, o + k, 1]
-                    abx, aby = uv[v, o + no + k, 0] - ax, uv[v, o + no + k, 1] - ay
-                    inv = 1.0 / max(abx * abx + aby * aby, 1e-9)
-                    aqx, aqy = qx - ax, qy - ay
-                    tt = (aqx * abx + aqy * aby) * inv
+                    abx, aby = seg[k, 2], seg[k, 3]
+                    aqx, aqy = qx - seg[k, 0], qy - seg[k, 1]
+                    tt = (aqx * abx + aqy * aby) * seg[k, 4]
                     tt = min(max(tt, 0.0), 1.0)
                     dx, dy = aqx - tt * abx, aqy - tt * aby
-                    d = math.sqrt(dx * dx + dy * dy) - ol_fr[v, k] / max(z[v, o + 2 * no + k], 0.1)
+                    d = math.sqrt(dx * dx + dy * dy) - seg[k, 5]
                     if d < dmin:
                         dmin = d
                 if has_fixed:

@@ -322,6 +322,32 @@ class DistanceMaps:
         return out
 
 
+class _MapCache:
+    """The distance transforms of the last few frames' views, by what they are computed from: a
+    frame is prepared once per start the tracker tries (a relabelling changes some limbs' sides,
+    never the silhouette), and most of its maps are the same each time. An entry keeps the
+    silhouette it belongs to alive, so that the ``id`` in its key cannot be reused meanwhile;
+    bounded (the oldest entries go first). The maps are read-only once stored."""
+
+    def __init__(self, size: int = 96):
+        self.size = size
+        self._entries: dict = {}
+
+    def get(self, key, owner):
+        e = self._entries.get(key)
+        return None if e is None or e[0] is not owner else e[1]
+
+    def put(self, key, owner, value: np.ndarray) -> np.ndarray:
+        value.setflags(write=False)
+        self._entries[key] = (owner, value)
+        while len(self._entries) > self.size:
+            del self._entries[next(iter(self._entries))]
+        return value
+
+
+_MAP_CACHE = _MapCache()
+
+
 def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: ObjectiveConfig) -> DistanceMaps:
     """The :class:`DistanceMaps` of one frame (``lookup="dt"``)."""
     s = float(config.dt_scale)
@@ -358,24 +384,35 @@ def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: 
             beyond[(gy >= H) if cut["bottom"] else slice(0), :] = True
         else:
             beyond = None
-        if xb > xa and yb > ya:
-            sub = cv2.resize(m[ya:yb, xa:xb].astype(np.uint8) * 255, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
-            oy, ox = int(round((ya - y0) * s)), int(round((xa - x0) * s))
-            hh, ww = min(sub.shape[0], h - oy), min(sub.shape[1], w - ox)
-            out[oy:oy + hh, ox:ox + ww] = np.where(sub[:hh, :ww] >= 128, 0, 255).astype(np.uint8)
-        if beyond is not None:
-            out[beyond] = 0
-        maps[k, 0, :h, :w] = cv2.distanceTransform(out, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / s
+        where = (float(x0), float(y0), int(w), int(h), s)  # the crop: what every map of this view depends on
+        key = ("silhouette", id(vf.silhouette), where)
+        dt = _MAP_CACHE.get(key, vf.silhouette)
+        if dt is None:
+            if xb > xa and yb > ya:
+                sub = cv2.resize(m[ya:yb, xa:xb].astype(np.uint8) * 255, None, fx=s, fy=s,
+                                 interpolation=cv2.INTER_AREA)
+                oy, ox = int(round((ya - y0) * s)), int(round((xa - x0) * s))
+                hh, ww = min(sub.shape[0], h - oy), min(sub.shape[1], w - ox)
+                out[oy:oy + hh, ox:ox + ww] = np.where(sub[:hh, :ww] >= 128, 0, 255).astype(np.uint8)
+            if beyond is not None:
+                out[beyond] = 0
+            dt = _MAP_CACHE.put(key, vf.silhouette, cv2.distanceTransform(out, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / s)
+        maps[k, 0, :h, :w] = dt
         for limb, (_, _, s1, s2) in v.trees.items():
             for c, side in zip(_CHANNEL[limb], (s1, s2)):
-                img = np.full((h, w), 255, np.uint8)
                 g = np.rint((side - (x0, y0)) * s).astype(int)
                 g[:, 0] = np.clip(g[:, 0], 0, w - 1)
                 g[:, 1] = np.clip(g[:, 1], 0, h - 1)
-                img[g[:, 1], g[:, 0]] = 0
-                maps[k, c, :h, :w] = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / s
-                if beyond is not None:  # a limb that leaves the image: its samples beyond it are free
-                    maps[k, c, :h, :w][beyond] = 0.0
+                key = ("side", g.tobytes(), where, id(vf.silhouette))
+                dt = _MAP_CACHE.get(key, vf.silhouette)
+                if dt is None:
+                    img = np.full((h, w), 255, np.uint8)
+                    img[g[:, 1], g[:, 0]] = 0
+                    dt = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / s
+                    if beyond is not None:  # a limb that leaves the image: its samples beyond it are free
+                        dt[beyond] = 0.0
+                    dt = _MAP_CACHE.put(key, vf.silhouette, dt)
+                maps[k, c, :h, :w] = dt
     cams = [v.camera for v in views]
     A = b = None
     if not any(c.has_distortion for c in cams):

@@ -122,3 +122,19 @@ def test_compiled_search_is_the_python_search(world, stage, embedded):
     np.testing.assert_array_equal(fast.simplices, slow.simplices)
     np.testing.assert_array_equal(fast.costs, slow.costs)
     assert fast.n_iterations > 10
+
+
+def test_warm_up_compiles_what_a_real_stage_runs(world):
+    """The warm-up passes the types a real stage does: a real stage's search afterwards adds no
+    second compiled version (which would be compiled in the first frame's fit instead)."""
+    kernel.warm_up()
+    before = {f: len(f.signatures) for f in (kernel._joints, kernel._cost, kernel._nelder_mead)}
+    assert all(n == 1 for n in before.values())
+    rig, sk, p, feats = world
+    prep = prepare_frame(feats, rig, ROBUST, pose_2d={c.name: predicted_joints_2d(p, sk, c) for c in rig})
+    for stage in ("torso", "left_arm"):
+        idx = stage_params(stage)
+        obj = StageObjective(prep, sk, p, stage, idx, ROBUST, reference=p)
+        obj.compiled.minimize(p[list(idx)], 0.1, 5e-3, 20, 50, obj.moved_joints(), 0.005)
+        obj.compiled.evaluate(p[list(idx)])
+    assert {f: len(f.signatures) for f in before} == before

@@ -664,3 +664,29 @@ def _empty_plan():
 def _empty_rigid():
     return (0, 0, np.zeros(0, np.int64), np.zeros((0, 3)), np.eye(3), np.zeros(3), np.zeros((0, 3), np.int64),
             np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2)))
+
+
+def warm_up() -> None:
+    """Compile the kernels (or load them from numba's on-disk cache) on a tiny problem of the
+    types a real stage passes, so that the first frame's fit does not wait for it; the pipeline
+    calls this while the first frame's features are being extracted."""
+    if not AVAILABLE:
+        return
+    V, nb = 1, 1
+    i0 = np.zeros(0, np.int64)
+    plan = (np.zeros(1, np.int64), np.full(1, -1, np.int64), np.zeros(1, np.int64), np.ones(1, np.int64),
+            np.zeros((1, 3)), np.zeros((1, 3), np.int64), np.zeros((1, 3), np.int64))
+    args = (np.zeros(29), np.zeros(1, np.int64), np.zeros((15, 3)), np.zeros((14, 3, 3)), False, plan, _empty_rigid(),
+            2, np.linspace(0.0, 1.0, 2),
+            (np.eye(3)[None].copy(), np.array([[0.0, 0.0, 5.0]]), np.array([[500.0, 0.0, 32.0, 500.0, 32.0]]),
+             np.zeros((V, 8)), np.zeros(V, bool)),
+            (np.zeros((V, 3, 8, 8), np.float32), 0.5, np.zeros((V, 2)), np.full((V, 2), 8.0)),
+            (np.zeros(nb, np.int64), np.ones(nb, np.int64), 1.0, True, np.zeros(2, np.int64), np.arange(2),
+             np.ones(2, np.int64), np.full(2, 2, np.int64), True, 50.0),
+            (i0, np.zeros((V, 0, 1, 2)), np.zeros(0), 0.0, 60.0),
+            (i0, i0, np.zeros((V, 0)), np.zeros((V, 1)), False, np.zeros((V, 0, 2)), np.zeros((V, 0)), 0.0, 30.0, 14.0),
+            (i0, np.zeros(0), np.zeros(0), 0.0, 0.0, np.zeros(1), np.ones(1), False, i0, np.zeros(0), 0.0))
+    x = np.zeros(1)
+    J = _joints(x, *args[:7])
+    _cost(x, J, *args[7:])
+    _nelder_mead(x, np.full(1, 0.1), 1e-3, 2, 10, i0, 0.0, *args)

@@ -318,8 +318,22 @@ def forward_kinematics_with_frames(params: np.ndarray, skeleton: Skeleton) -> tu
     joints = np.zeros((N_JOINTS, 3))
     joints[JOINT_INDEX["pelvis"]] = p[TRANSLATION]
     frames: dict[str, np.ndarray] = {}
-    KinematicPlan(BONE_NAMES, skeleton).apply(p, joints, frames)
+    _full_plan(skeleton).apply(p, joints, frames)
     return joints, frames
+
+
+_PLANS: dict[int, tuple["Skeleton", KinematicPlan]] = {}
+
+
+def _full_plan(skeleton: Skeleton) -> KinematicPlan:
+    """The plan over all bones of ``skeleton``, set up once per skeleton (the fit asks for it
+    at every stage of every start); an entry keeps its skeleton, so its ``id`` is not reused."""
+    e = _PLANS.get(id(skeleton))
+    if e is None or e[0] is not skeleton:
+        if len(_PLANS) > 16:
+            _PLANS.clear()
+        e = _PLANS[id(skeleton)] = (skeleton, KinematicPlan(BONE_NAMES, skeleton))
+    return e[1]
 
 
 def bones_with_ancestors(bones) -> set[str]:

@@ -129,7 +129,7 @@ def test_warm_up_compiles_what_a_real_stage_runs(world):
     second compiled version (which would be compiled in the first frame's fit instead)."""
     kernel.warm_up()
     before = {f: len(f.signatures) for f in (kernel._joints, kernel._cost, kernel._nelder_mead)}
-    assert all(n == 1 for n in before.values())
+    assert all(n == 1 for n in before.values()), [[(i, a, b) for i, (a, b) in enumerate(zip(*f.signatures)) if a != b] for f in before if len(f.signatures) > 1]
     rig, sk, p, feats = world
     prep = prepare_frame(feats, rig, ROBUST, pose_2d={c.name: predicted_joints_2d(p, sk, c) for c in rig})
     for stage in ("torso", "left_arm"):

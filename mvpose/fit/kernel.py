@@ -539,12 +539,19 @@ def _nelder_mead(x0, steps, xtol, max_iter, max_evals, emb_idx, etol, base, inde
 
 
 def _i(a, shape=None) -> np.ndarray:
-    a = np.ascontiguousarray(np.asarray(a, dtype=np.int64))
-    return a.reshape(shape) if shape is not None else a
+    return _typed(a, np.int64, shape)
 
 
 def _f(a, shape=None) -> np.ndarray:
-    a = np.ascontiguousarray(np.asarray(a, dtype=np.float64))
+    return _typed(a, np.float64, shape)
+
+
+def _typed(a, dtype, shape) -> np.ndarray:
+    """``a`` as a C-contiguous, writable array of ``dtype``: numba compiles one version per
+    array type, and a read-only array is another type."""
+    a = np.ascontiguousarray(np.asarray(a, dtype=dtype))
+    if not a.flags.writeable:
+        a = a.copy()
     return a.reshape(shape) if shape is not None else a
 
 
@@ -596,14 +603,19 @@ class StageKernel:
         self.n = int(obj.n)
         self.t = _f(obj.t)
         cams = [v.camera for v in obj.prepared.views]
-        dist = np.zeros((len(cams), 8))
-        for k, c in enumerate(cams):
-            d = np.asarray(c.dist, float).ravel()[:8]
-            dist[k, :d.size] = d
-        self.cams = (_f([c.R for c in cams]), _f([c.t for c in cams]),
-                     _f([(c.K[0, 0], c.K[0, 1], c.K[0, 2], c.K[1, 1], c.K[1, 2]) for c in cams]), dist,
-                     np.array([bool(c.has_distortion) for c in cams]))
-        self.maps = (np.ascontiguousarray(M.maps), float(M.scale), _f(M.origin), _f(M.size))
+        frame = M.__dict__.get("_kernel_tables")  # the frame's cameras and maps, once per frame
+        if frame is None:
+            dist = np.zeros((len(cams), 8))
+            for k, c in enumerate(cams):
+                d = np.asarray(c.dist, float).ravel()[:8]
+                dist[k, :d.size] = d
+            frame = M.__dict__["_kernel_tables"] = (
+                (_f([c.R for c in cams]), _f([c.t for c in cams]),
+                 _f([(c.K[0, 0], c.K[0, 1], c.K[0, 2], c.K[1, 1], c.K[1, 2]) for c in cams]), dist,
+                 np.array([bool(c.has_distortion) for c in cams])),
+                (np.ascontiguousarray(M.maps), float(M.scale), _f(M.origin), _f(M.size)),
+                _f(M.outline), _f(M.outline_w))
+        self.cams, self.maps, outline_pts, outline_w = frame
         use_sides = bool(len(obj._sv))
         self.samples = (_i(obj._fa), _i(obj._fb), float(cfg.inside), use_sides, _i(obj._sv), _i(obj._si),
                         _i(obj._c1), _i(obj._c2), bool(cfg.pointwise), float(cfg.pointwise_cap))
@@ -617,7 +629,7 @@ class StageKernel:
             fixed = obj._ol_fixed_v
             self.outline = (_i(obj._ol_a), _i(obj._ol_b), _f(obj._ol_fr),
                             _f(fixed) if fixed is not None else np.zeros((len(cams), 1)), fixed is not None,
-                            _f(M.outline), _f(M.outline_w), float(cfg.outline), OUTLINE_CAP, float(nbones))
+                            outline_pts, outline_w, float(cfg.outline), OUTLINE_CAP, float(nbones))
         else:
             self.outline = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((len(cams), 0)),
                             np.zeros((len(cams), 1)), False, np.zeros((len(cams), 0, 2)), np.zeros((len(cams), 0)),

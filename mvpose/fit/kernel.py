@@ -358,7 +358,7 @@ def _cost(x, J, n, t, cams, maps_t, samples_t, anchors_t, outline_t, params_t):
 STEP_KINDS = ("init", "reflect", "expand", "contract_outside", "contract_inside", "shrink")
 
 
-@_inline
+@_jit
 def _f_at(x, base, index, J0, F0, torso, plan, rigid, n, t, cams, maps_t, samples_t, anchors_t, outline_t,
           params_t, J_out):
     J = _joints(x, base, index, J0, F0, torso, plan, rigid)
@@ -368,7 +368,7 @@ def _f_at(x, base, index, J0, F0, torso, plan, rigid, n, t, cams, maps_t, sample
     return _cost(x, J, n, t, cams, maps_t, samples_t, anchors_t, outline_t, params_t)
 
 
-@_inline
+@_jit
 def _stable_order(fs):
     """``np.argsort(fs, kind="stable")`` (insertion sort: a handful of vertices)."""
     m = fs.shape[0]
@@ -403,6 +403,7 @@ def _nelder_mead(x0, steps, xtol, max_iter, max_evals, emb_idx, etol, base, inde
             sim[i, i - 1] += steps[i - 1]
     fs = np.empty(m)
     Jv = np.empty((J0.shape[0], 3))
+    Je = np.empty((J0.shape[0], 3))
     emb = np.empty((m, ne, 3))
     n_evals = 0
     sims = np.empty((max_iter + 1, m, d))
@@ -418,10 +419,23 @@ def _nelder_mead(x0, steps, xtol, max_iter, max_evals, emb_idx, etol, base, inde
         for q in range(ne):
             for c in range(3):
                 emb[i, q, c] = Jv[emb_idx[q], c]
+    sim2 = np.empty((m, d))
+    fs2 = np.empty(m)
+    emb2 = np.empty((m, ne, 3))
     order = _stable_order(fs)
-    sim, fs, emb = sim[order].copy(), fs[order].copy(), emb[order].copy()
-    sims[0] = sim
-    costs[0] = fs
+    for i in range(m):  # plain loops, not fancy indexing: numba compiles those slowly
+        k = order[i]
+        fs2[i] = fs[k]
+        costs[0, i] = fs[k]
+        for j in range(d):
+            sim2[i, j] = sim[k, j]
+            sims[0, i, j] = sim[k, j]
+        for q in range(ne):
+            for c in range(3):
+                emb2[i, q, c] = emb[k, q, c]
+    sim, sim2 = sim2, sim
+    fs, fs2 = fs2, fs
+    emb, emb2 = emb2, emb
     it = 0
     xbar = np.empty(d)
     xr = np.empty(d)
@@ -470,7 +484,9 @@ def _nelder_mead(x0, steps, xtol, max_iter, max_evals, emb_idx, etol, base, inde
         if fr < fs[0]:
             for j in range(d):
                 xe[j] = xbar[j] + CHI * (xr[j] - xbar[j])
-            Je = Jv.copy()
+            for i in range(Jv.shape[0]):
+                for c in range(3):
+                    Je[i, c] = Jv[i, c]
             fe = _f_at(xe, base, index, J0, F0, torso, plan, rigid, n, t, cams, maps_t, samples_t, anchors_t,
                        outline_t, params_t, Jv)
             n_evals += 1
@@ -482,7 +498,9 @@ def _nelder_mead(x0, steps, xtol, max_iter, max_evals, emb_idx, etol, base, inde
                 kind, new, fnew = 2, xe, fe
             else:
                 kind, new, fnew = 1, xr, fr
-                Jv[:, :] = Je
+                for i in range(Jv.shape[0]):
+                    for c in range(3):
+                        Jv[i, c] = Je[i, c]
         elif fr < fs[d - 1]:
             kind = 1
         elif fr < fs[d]:
@@ -531,9 +549,19 @@ def _nelder_mead(x0, steps, xtol, max_iter, max_evals, emb_idx, etol, base, inde
                 for c in range(3):
                     emb[d, q, c] = Jv[emb_idx[q], c]
         order = _stable_order(fs)
-        sim, fs, emb = sim[order].copy(), fs[order].copy(), emb[order].copy()
-        sims[it] = sim
-        costs[it] = fs
+        for i in range(m):
+            k = order[i]
+            fs2[i] = fs[k]
+            costs[it, i] = fs[k]
+            for j in range(d):
+                sim2[i, j] = sim[k, j]
+                sims[it, i, j] = sim[k, j]
+            for q in range(ne):
+                for c in range(3):
+                    emb2[i, q, c] = emb[k, q, c]
+        sim, sim2 = sim2, sim
+        fs, fs2 = fs2, fs
+        emb, emb2 = emb2, emb
         kinds[it] = kind
     return sims, costs, kinds, it, n_evals, converged, True
 

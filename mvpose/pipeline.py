@@ -149,10 +149,6 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
         raise InputError(f"unknown preset {options.preset!r}; choose one of {', '.join(FitConfig.NAMED)}")
     t_start = time.perf_counter()
     source, recording = workers.start(options, lambda src: description_markdown(src, options))
-    if options.fit:  # the fit's compiled kernels loaded (or compiled) while the first frame's features are made
-        from .fit.kernel import warm_up
-
-        warm_up()
     quality = recording.scores(FeatureQuality(source.rig))  # on the recorder's thread, off the fit's path
     timings, log, evaluation, fit_quality = Timings(), RunLog(source.warnings), Evaluation(source.rig), FitQualityLog()
     exports = JointsExport(options, source.fps)  # --csv, --trc, --c3d, --bvh

@@ -1,6 +1,7 @@
 """The compiled objective (mvpose.fit.kernel) against the plain-numpy path that defines it."""
 from __future__ import annotations
 
+import os
 from dataclasses import replace
 
 import numpy as np
@@ -15,7 +16,7 @@ from mvpose.skeleton import STAGES, Skeleton, forward_kinematics, stage_params
 
 from capsule_world import oracle_views, ring_rig, walking_pose
 
-pytestmark = pytest.mark.skipif(not kernel.AVAILABLE, reason="numba is not installed or MVPOSE_KERNEL=numpy")
+pytestmark = pytest.mark.skipif(os.environ.get("MVPOSE_KERNEL", "").lower() == "numpy", reason="MVPOSE_KERNEL=numpy")
 
 ROBUST = FitConfig.named("robust").objective
 
@@ -124,17 +125,8 @@ def test_compiled_search_is_the_python_search(world, stage, embedded):
     assert fast.n_iterations > 10
 
 
-def test_warm_up_compiles_what_a_real_stage_runs(world):
-    """The warm-up passes the types a real stage does: a real stage's search afterwards adds no
-    second compiled version (which would be compiled in the first frame's fit instead)."""
-    kernel.warm_up()
-    before = {f: len(f.signatures) for f in (kernel._joints, kernel._cost, kernel._nelder_mead)}
-    assert all(n == 1 for n in before.values()), [[(i, a, b) for i, (a, b) in enumerate(zip(*f.signatures)) if a != b] for f in before if len(f.signatures) > 1]
-    rig, sk, p, feats = world
-    prep = prepare_frame(feats, rig, ROBUST, pose_2d={c.name: predicted_joints_2d(p, sk, c) for c in rig})
-    for stage in ("torso", "left_arm"):
-        idx = stage_params(stage)
-        obj = StageObjective(prep, sk, p, stage, idx, ROBUST, reference=p)
-        obj.compiled.minimize(p[list(idx)], 0.1, 5e-3, 20, 50, obj.moved_joints(), 0.005)
-        obj.compiled.evaluate(p[list(idx)])
-    assert {f: len(f.signatures) for f in before} == before
+def test_the_compiled_kernel_is_built_and_used():
+    """An install with a C compiler builds the extension (setup.py); without it every test here
+    would be skipped and the fit would silently run the numpy path, some ten times slower."""
+    assert kernel._kernel is not None, "mvpose.fit._kernel was not built: see setup.py (Cython, a C compiler)"
+    assert kernel.AVAILABLE

@@ -136,10 +136,10 @@ def run(
     from .export import check_writable
 
     check_writable([summary, csv, trc, c3d, bvh])  # before minutes of frames, not after
-    from .fit.config import FitConfig
+    from .options import PRESETS
 
-    if preset not in FitConfig.NAMED:
-        raise typer.BadParameter(f"{preset!r}: choose one of {', '.join(FitConfig.NAMED)}", param_hint="--preset / --objective")
+    if preset not in PRESETS:
+        raise typer.BadParameter(f"{preset!r}: choose one of {', '.join(PRESETS)}", param_hint="--preset / --objective")
     opts = RunOptions(data=data, calibration=calibration, cameras=cameras, frames=frames,
                       background_frames=background_frames, save=save, connect=url if connect else None, spawn=spawn, summary=summary,
                       csv=csv, trc=trc, c3d=c3d, bvh=bvh, fps=fps, raw_images=raw_images, fit=not no_fit, preset=preset, threads=threads,

@@ -27,6 +27,11 @@ class OptionError(MvposeError, ValueError):
         self.message = message
 
 
+#: The fitting presets' names (:data:`mvpose.fit.config.FitConfig.NAMED`, which a test keeps
+#: equal to this): here, so that checking a command line does not import the fit.
+PRESETS = ("paper", "robust")
+
+
 @dataclass
 class RunOptions:
     """Everything ``mvpose run`` takes. ``data=None`` runs the embedded default sequence."""
@@ -49,7 +54,7 @@ class RunOptions:
     fps: float | None = None  # the capture's frame rate; None: the data's (capture.json, the videos, else 25)
     raw_images: bool = False
     fit: bool = True
-    preset: str = "robust"  # the fitting preset, a name of mvpose.fit.config.FitConfig.NAMED
+    preset: str = "robust"  # the fitting preset, one of PRESETS
     fit_config: object = None  # a FitConfig instead of the named ``preset`` (the suite's ablation)
     threads: int = 2
     seed: int = 0

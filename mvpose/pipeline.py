@@ -125,6 +125,15 @@ def _fit_one(views, tracker, fit: bool, result: FrameResult, warnings: list, sta
     result.fit = ff
 
 
+def _import_the_fit() -> None:
+    """Import what :func:`frames` and the run's consumers need (numpy, scipy, OpenCV and the
+    fit: most of this process's start-up)."""
+    import importlib
+
+    for name in ("evaluate", "export", "features", "features.quality", "fit.quality", "fit.track", "summary"):
+        importlib.import_module(f"{__package__}.{name}")
+
+
 def _add(seconds: dict, name: str, dt: float) -> None:
     seconds[name] = seconds.get(name, 0.0) + dt
 
@@ -138,17 +147,20 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     :func:`mvpose.workers.start` arranges.
     """
     from . import workers
-    from .evaluate import Evaluation
-    from .features.quality import FeatureQuality
-    from .export import JointsExport
-    from .fit.quality import FitQualityLog
-    from .fit.config import FitConfig
-    from .summary import RunLog, Timings, build_summary, description_markdown
+    from .options import PRESETS
+    from .summary import description_markdown
 
-    if options.preset not in FitConfig.NAMED:
-        raise InputError(f"unknown preset {options.preset!r}; choose one of {', '.join(FitConfig.NAMED)}")
+    if options.preset not in PRESETS:
+        raise InputError(f"unknown preset {options.preset!r}; choose one of {', '.join(PRESETS)}")
     t_start = time.perf_counter()
-    source, recording = workers.start(options, lambda src: description_markdown(src, options))
+    # the fit's modules imported while the feature process starts and opens the footage
+    source, recording = workers.start(options, lambda src: description_markdown(src, options), meanwhile=_import_the_fit)
+    from .evaluate import Evaluation
+    from .export import JointsExport
+    from .features.quality import FeatureQuality
+    from .fit.quality import FitQualityLog
+    from .summary import RunLog, Timings, build_summary
+
     quality = recording.scores(FeatureQuality(source.rig))  # on the recorder's thread, off the fit's path
     timings, log, evaluation, fit_quality = Timings(), RunLog(source.warnings), Evaluation(source.rig), FitQualityLog()
     exports = JointsExport(options, source.fps)  # --csv, --trc, --c3d, --bvh

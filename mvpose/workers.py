@@ -304,7 +304,8 @@ class ProcessSource:
     ``"raw"`` or ``"none"`` (no images: nothing is recorded).
     """
 
-    def __init__(self, options, *, image_mode: str = "jpeg", threads: int = 2, depth: int = DEPTH):
+    def __init__(self, options, *, image_mode: str = "jpeg", threads: int = 2, depth: int = DEPTH,
+                 meanwhile: Callable[[], None] | None = None):
         ctx = mp.get_context("spawn")
         self._q = ctx.Queue(maxsize=max(1, depth))
         self._stop = ctx.Event()
@@ -312,6 +313,8 @@ class ProcessSource:
                                  name="mvpose-features", daemon=True)
         self._proc.start()
         try:
+            if meanwhile is not None:  # this process's own start-up, while the child opens the source
+                meanwhile()
             head = self._get()
             if isinstance(head, _End):
                 raise head.exc if head.exc is not None else MvposeError("the feature process ended before the first frame")
@@ -666,7 +669,7 @@ class Recording:
         self._pool.shutdown()
 
 
-def start(options, description: Callable) -> tuple:
+def start(options, description: Callable, meanwhile: Callable[[], None] | None = None) -> tuple:
     """Open a run's frame source and its recording, as ``options`` ask: returns
     ``(source, recording)``, the recording set up (static data logged).
 
@@ -674,15 +677,18 @@ def start(options, description: Callable) -> tuple:
     and the prior-free features run in a child process (:class:`ProcessSource`) and so does the
     recorder (:class:`RemoteRecorder`, started first: it imports rerun while the source opens);
     with ``parallel`` alone on a prefetch thread; otherwise on this thread.
-    ``description(source)`` gives the recording's description document.
+    ``description(source)`` gives the recording's description document; ``meanwhile()`` is
+    called once, while a child process opens the source (or first, without one).
     """
     in_child = options.parallel and options.feature_process and available()
     remote = RemoteRecorder() if in_child and options.recorded else None
     try:
         if in_child:
             image_mode = ("raw" if options.raw_images else "jpeg") if options.recorded else "none"
-            source = ProcessSource(options, threads=options.threads, image_mode=image_mode)
+            source = ProcessSource(options, threads=options.threads, image_mode=image_mode, meanwhile=meanwhile)
         else:
+            if meanwhile is not None:
+                meanwhile()
             source = LocalSource(options, prefetch=options.parallel)
     except BaseException:
         if remote is not None:

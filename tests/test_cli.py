@@ -140,3 +140,12 @@ def test_calib_check_names_the_camera(tmp_path):
     p = cli("calib", "check", tmp_path / "s")
     assert p.returncode == 0, p.stdout + p.stderr
     assert "cam1" in p.stdout and "calibration check: ok" in p.stdout
+
+
+def test_the_command_line_knows_the_fit_presets():
+    """The command line checks --preset against options.PRESETS (without importing the fit):
+    the list must be the presets that exist."""
+    from mvpose.fit.config import FitConfig
+    from mvpose.options import PRESETS
+
+    assert sorted(PRESETS) == sorted(FitConfig.NAMED)

@@ -364,9 +364,18 @@ def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: 
     Wm = max(b[1][0] for b in boxes)
     Hm = max(b[1][1] for b in boxes)
     C = 1 + 2 * len(_LIMBS)
-    maps = np.full((V, C, Hm, Wm), _BIG, np.float32)
+    # Every cell is written once: a view's maps over its crop, _BIG around it and in the
+    # channels of the limbs it does not see (np.full first would write the whole array twice;
+    # on the real demo's portrait views it is some 80 MB a frame).
+    maps = np.empty((V, C, Hm, Wm), np.float32)
     for k, (vf, v) in enumerate(zip(features, views)):
         (x0, y0), (w, h) = boxes[k]
+        maps[k, :, h:, :] = _BIG
+        maps[k, :, :h, w:] = _BIG
+        seen = {0} | {c for limb in v.trees for c in _CHANNEL[limb]}
+        for c in range(C):
+            if c not in seen:
+                maps[k, c, :h, :w] = _BIG
         # channel 0: distance to the silhouette
         m = np.asarray(vf.silhouette.mask, bool)
         H, W = m.shape
@@ -396,7 +405,8 @@ def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: 
                 out[oy:oy + hh, ox:ox + ww] = np.where(sub[:hh, :ww] >= 128, 0, 255).astype(np.uint8)
             if beyond is not None:
                 out[beyond] = 0
-            dt = _MAP_CACHE.put(key, vf.silhouette, cv2.distanceTransform(out, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / s)
+            dt = cv2.distanceTransform(out, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            dt = _MAP_CACHE.put(key, vf.silhouette, np.divide(dt, s, out=dt))
         maps[k, 0, :h, :w] = dt
         for limb, (_, _, s1, s2) in v.trees.items():
             for c, side in zip(_CHANNEL[limb], (s1, s2)):
@@ -408,7 +418,8 @@ def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: 
                 if dt is None:
                     img = np.full((h, w), 255, np.uint8)
                     img[g[:, 1], g[:, 0]] = 0
-                    dt = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / s
+                    dt = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+                    np.divide(dt, s, out=dt)
                     if beyond is not None:  # a limb that leaves the image: its samples beyond it are free
                         dt[beyond] = 0.0
                     dt = _MAP_CACHE.put(key, vf.silhouette, dt)

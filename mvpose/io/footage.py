@@ -537,25 +537,37 @@ PLATE_MIN_FRAMES = 12
 PLATE_SAMPLES = 19
 
 
-def plates_from_footage(cameras, streams: dict[str, CameraStream], warnings: list[str]):
+def plates_from_footage(cameras, streams: dict[str, CameraStream], warnings: list[str], threads: int = 2):
     """Per camera, the temporal median of :data:`PLATE_SAMPLES` frames spread over its whole
     footage (:func:`mvpose.features.silhouette.temporal_median_plate`), with a warning naming
     the image region where something stayed too long for the plate to hold. Cameras with fewer
-    than :data:`PLATE_MIN_FRAMES` frames get none. Returns (plates or None, frames sampled)."""
+    than :data:`PLATE_MIN_FRAMES` frames get none. Returns (plates or None, frames sampled).
+
+    The cameras are done side by side on ``threads`` threads (decoding, the median and the
+    agreement test run in OpenCV and numpy, which release the interpreter lock): this is all of
+    a run's start-up on footage without masks or plates, before its first frame can be read."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from ..features.silhouette import region_words, temporal_median_plate
 
-    plates, used = {}, 0
-    for c in cameras:
+    def plate(c):
         s = streams[c.name]
         ids = s.frame_ids()
         if len(ids) < PLATE_MIN_FRAMES:
-            continue
+            return None
         pick = sorted(set(ids[int(round(i))] for i in np.linspace(0, len(ids) - 1, min(PLATE_SAMPLES, len(ids)))))
         frames = [s.read(f, c.size) for f in pick]
         s.close()  # rewind for the run
-        plate, lingering = temporal_median_plate(frames)
-        plates[c.name] = plate
-        used = max(used, len(pick))
+        return (*temporal_median_plate(frames), len(pick))
+
+    with ThreadPoolExecutor(max(1, min(threads, len(cameras)))) as pool:
+        results = list(pool.map(plate, cameras))
+    plates, used = {}, 0
+    for c, r in zip(cameras, results):  # in camera order, as the warnings were
+        if r is None:
+            continue
+        plates[c.name], lingering, n = r
+        used = max(used, n)
         where = region_words(lingering)
         if where is not None:
             warnings.append(f"{c.name}: the plate made from the footage may hold the person where they stay long: {where}; "

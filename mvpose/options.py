@@ -14,8 +14,42 @@ from .errors import MvposeError
 
 
 #: How much of the pipeline's intermediates a recording holds (``mvpose run --detail``); what
-#: each level logs is :data:`mvpose.record.DETAIL_LEVELS`'s business.
+#: each level logs: :data:`DETAIL_LEVELS` (here, not in mvpose.record, because the fit's
+#: process decides by it which frames' bone samples to compute, without importing rerun).
 DETAIL_NAMES = ("full", "default", "light")
+
+
+@dataclass(frozen=True)
+class Detail:
+    """What a recording holds, per level of ``mvpose run --detail`` (:data:`DETAIL_LEVELS`).
+
+    Every level logs the images (the video itself, for video input), the silhouettes' outlines,
+    the skeletons (projected per view, the 3D estimate, the ground truth), the errors, the
+    fit's self-check and the log. ``search_every``: the searches (the simplex and best bone of
+    every Nelder-Mead iteration per view, the cost per iteration, the final samples with their
+    lines to the boundary) of every n-th frame of the run, the first included, and of every
+    frame whose fit carries a warning (the self-check flagged it, the tracker refitted it);
+    1: every frame; 0: none. ``features``: the skin outlines, skin ellipses, contour labels and
+    keypoints. ``optimizer``: each stage's statistics and final cost per frame.
+    """
+
+    name: str
+    search_every: int
+    features: bool
+    optimizer: bool
+
+    def searches(self, index: int, flagged: bool) -> bool:
+        """Whether the ``index``-th frame of the run (0-based) gets its searches logged."""
+        return self.search_every > 0 and (index % self.search_every == 0 or flagged)
+
+
+#: The levels of detail, by name (:data:`DETAIL_NAMES`). ``default`` holds
+#: about a tenth of ``full``'s searches; ``light`` what a user of the joints looks at.
+DETAIL_LEVELS: dict[str, Detail] = {
+    "full": Detail("full", search_every=1, features=True, optimizer=True),
+    "default": Detail("default", search_every=10, features=True, optimizer=True),
+    "light": Detail("light", search_every=0, features=False, optimizer=False),
+}
 
 
 class OptionError(MvposeError, ValueError):

@@ -92,7 +92,7 @@ def _fit_one(views, tracker, fit: bool, result: FrameResult, warnings: list, sta
     """One frame's labelling and fit, into ``result`` (``state``: the skeleton and the first
     frame's facing direction, kept across frames)."""
     from .features import relabel
-    from .fit.stages import predicted_joints_2d
+    from .fit.stages import predicted_joints_2d, samples_later
 
     rig = tracker.rig
     for v in views:
@@ -109,7 +109,8 @@ def _fit_one(views, tracker, fit: bool, result: FrameResult, warnings: list, sta
         return
     first = not tracker.history
     t0, c0 = time.perf_counter(), time.thread_time()
-    ff = tracker.step(views, frame=result.frame)
+    with samples_later():  # the recording computes the kept fit's samples if it shows them
+        ff = tracker.step(views, frame=result.frame)
     dt, cpu = time.perf_counter() - t0, time.thread_time() - c0
     stages_share = min(1.0, sum(st.seconds for st in ff.stages) / max(dt, 1e-9))
     state["skeleton"] = tracker.skeleton

@@ -91,6 +91,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from .errors import InputError
+from .options import DETAIL_LEVELS, Detail  # noqa: F401 - what a recording holds, per --detail
 from .io.images import JPEG_QUALITY, JpegImage, encode_jpeg
 from .parts import LIMB_COLORS, LIMBS, PARTS, part_color
 from .skeleton import BONE_JOINT_PAIRS, BONES, JOINT_INDEX, JOINTS, STAGES, Skeleton, forward_kinematics_batch
@@ -142,38 +143,6 @@ ELLIPSE_POINTS = 48
 #: a 1080x1920 silhouette's 1700 boundary vertices become about 300.
 OUTLINE_TOLERANCE_PX = 1.0
 
-
-@dataclass(frozen=True)
-class Detail:
-    """What a recording holds, per level of ``mvpose run --detail`` (:data:`DETAIL_LEVELS`).
-
-    Every level logs the images (the video itself, for video input), the silhouettes' outlines,
-    the skeletons (projected per view, the 3D estimate, the ground truth), the errors, the
-    fit's self-check and the log. ``search_every``: the searches (the simplex and best bone of
-    every Nelder-Mead iteration per view, the cost per iteration, the final samples with their
-    lines to the boundary) of every n-th frame of the run, the first included, and of every
-    frame whose fit carries a warning (the self-check flagged it, the tracker refitted it);
-    1: every frame; 0: none. ``features``: the skin outlines, skin ellipses, contour labels and
-    keypoints. ``optimizer``: each stage's statistics and final cost per frame.
-    """
-
-    name: str
-    search_every: int
-    features: bool
-    optimizer: bool
-
-    def searches(self, index: int, flagged: bool) -> bool:
-        """Whether the ``index``-th frame of the run (0-based) gets its searches logged."""
-        return self.search_every > 0 and (index % self.search_every == 0 or flagged)
-
-
-#: The levels of detail, by name (:data:`mvpose.options.DETAIL_NAMES`). ``default`` holds
-#: about a tenth of ``full``'s searches; ``light`` what a user of the joints looks at.
-DETAIL_LEVELS: dict[str, Detail] = {
-    "full": Detail("full", search_every=1, features=True, optimizer=True),
-    "default": Detail("default", search_every=10, features=True, optimizer=True),
-    "light": Detail("light", search_every=0, features=False, optimizer=False),
-}
 
 _ENTITY_TABLE: tuple[tuple[str, str, str], ...] = (
     ("world", "ViewCoordinates, AnnotationContext", "static: world frame (right-handed, Z up, metres); class ids of limbs, parts, joints"),

@@ -606,8 +606,10 @@ class Recording:
     The CPU seconds spent logging are :meth:`wait`'s answer.
     """
 
-    def __init__(self, recorder):
+    def __init__(self, recorder, detail=None):
         self.recorder = recorder
+        self.detail = detail  # what the recording shows (mvpose.options.Detail); None: nothing
+        self._added = 0
         self.before: list = []
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="mvpose-record")
         self._futures: collections.deque = collections.deque()
@@ -622,17 +624,32 @@ class Recording:
     def setup(self, rig, backgrounds) -> None:
         self._pool.submit(self.recorder.log_setup, rig, backgrounds).result()
 
-    def _log(self, result) -> None:
+    def _log(self, result, samples: bool) -> None:
         for c in self.before:
             c.add(result)
         c0 = time.thread_time()
+        if samples:  # the kept fit's bone samples, which the recording shows for this frame
+            from .fit.stages import with_samples
+
+            result.fit = with_samples(result.fit)
         self.recorder.log_frame(result.frame, result.images, features=result.features, fit=result.fit,
                                 skeleton=result.skeleton, gt_joints=result.gt_joints, errors_mm=result.errors_mm,
                                 failed=result.error, warnings=result.warnings)
         self._cpu += time.thread_time() - c0  # CPU seconds on the recorder's thread
 
     def add(self, result) -> None:
-        self._futures.append(self._pool.submit(self._log, result))
+        # The recorder shows a frame's bone samples with its searches (Detail.searches, the
+        # same rule and count as mvpose.record.Recorder.log_frame's); a frame whose samples it
+        # does not show lets go of what would compute them (the frame's maps) at once.
+        index, self._added = self._added, self._added + 1
+        samples = False
+        if result.fit is not None:
+            samples = self.detail is not None and self.detail.searches(index, flagged=bool(result.fit.warnings))
+            if not samples:
+                from .fit.stages import without_samples
+
+                without_samples(result.fit)
+        self._futures.append(self._pool.submit(self._log, result, samples))
         while len(self._futures) > 2:  # bounded: memory stays flat
             self._futures.popleft().result()
 
@@ -707,6 +724,8 @@ def start(options, description: Callable, meanwhile: Callable[[], None] | None =
     except BaseException:
         source.close()
         raise
-    recording = Recording(recorder)
+    from .options import DETAIL_LEVELS
+
+    recording = Recording(recorder, DETAIL_LEVELS[options.detail] if options.recorded else None)
     recording.setup(source.rig, source.backgrounds)
     return source, recording

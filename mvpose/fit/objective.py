@@ -1008,8 +1008,10 @@ class StageObjective:
         return total, samples
 
     def samples(self, x) -> tuple[BoneSamples, ...]:
-        """The BoneSamples of an evaluation at ``x`` (for the recording)."""
-        return tuple(self.evaluate(x, want_samples=True)[1])
+        """The BoneSamples of ``x`` (for the recording): the sample points with their exact
+        nearest boundary points, as :meth:`evaluate` gives them (without the cost, which the
+        recording takes from the search), at the numpy path's joints (the reference, exactly)."""
+        return tuple(self._sides_by_trees(self._joints(x), True)[1])
 
     @property
     def views_used(self) -> tuple[str, ...]:

@@ -7,8 +7,13 @@ starts from the previous frame's result (:func:`fit_sequence`).
 """
 from __future__ import annotations
 
+import contextlib
+import functools
+import threading
 import time
-from typing import Callable, Iterable, Sequence
+import weakref
+from dataclasses import replace
+from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
@@ -21,7 +26,8 @@ from .objective import PreparedFrame, StageObjective, prepare_frame
 from .poses import LEGS, legs_apart, swap_leg_params
 from .types import FrameFit, StageFit
 
-__all__ = ["fit_stage", "fit_frame", "fit_sequence", "legs_close", "predicted_joints_2d", "STEP_TRANSLATION",
+__all__ = ["fit_stage", "fit_frame", "fit_sequence", "legs_close", "predicted_joints_2d", "samples_later",
+           "with_samples", "without_samples", "STEP_TRANSLATION",
            "STEP_ANGLE", "JOINT_TOL_STAGES",
            # the configuration (mvpose.fit.config) and the leg swap (mvpose.fit.poses), under their old home
            "FitConfig", "SearchConfig", "InitConfig", "TrackConfig", "swap_leg_params"]
@@ -33,6 +39,44 @@ STEP_ANGLE = 0.10
 #: The stages whose search also stops by ``SearchConfig.joint_tol`` (the head's and the arms'
 #: twists are the flat directions; the legs and the torso converge by ``xtol``).
 JOINT_TOL_STAGES = ("head", "left_arm", "right_arm")
+
+
+# -- bone samples on demand ---------------------------------------------------------------
+# A stage's final bone samples (the sample points with their nearest boundary points, Fig. 9)
+# are for the recording only, which shows them for a tenth of the frames (--detail default); a
+# frame's fit and its recovery searches run some fifteen stages, most of them discarded. Within
+# samples_later() a stage keeps what computes them (its objective and result) instead, and
+# with_samples(fit) computes them for the fit that is kept, if it is recorded.
+_LATER = threading.local()
+_SAMPLERS: "weakref.WeakKeyDictionary[StageFit, Callable[[], tuple]]" = weakref.WeakKeyDictionary()
+
+
+@contextlib.contextmanager
+def samples_later() -> Iterator[None]:
+    """Within this block, on this thread, :func:`fit_stage` leaves each stage's ``samples``
+    empty and keeps what computes them, for :func:`with_samples` (or :func:`without_samples`)."""
+    before = getattr(_LATER, "on", False)
+    _LATER.on = True
+    try:
+        yield
+    finally:
+        _LATER.on = before
+
+
+def with_samples(fit: FrameFit) -> FrameFit:
+    """``fit`` with the bone samples of the stages fitted within :func:`samples_later` (the same
+    samples :func:`fit_stage` would have computed then)."""
+    stages = tuple(replace(st, samples=f()) if (f := _SAMPLERS.pop(st, None)) is not None else st
+                   for st in fit.stages)
+    return fit if all(a is b for a, b in zip(stages, fit.stages)) else replace(fit, stages=stages)
+
+
+def without_samples(fit: FrameFit) -> FrameFit:
+    """Let go of what would compute ``fit``'s deferred samples (its frame's distance maps among
+    it): the samples are not wanted."""
+    for st in fit.stages:
+        _SAMPLERS.pop(st, None)
+    return fit
 
 
 def _steps(idx: Sequence[int]) -> np.ndarray:
@@ -61,9 +105,12 @@ def fit_stage(prepared: PreparedFrame, skeleton: Skeleton, params: np.ndarray, s
         res = minimize(obj, x0, step=steps, xtol=search.xtol, max_iter=search.max_iter,
                        max_evals=search.max_evals, embed=embed, etol=etol)
     out = obj.full_params(res.x)
-    samples = obj.samples(res.x) if want_samples else ()
+    later = want_samples and getattr(_LATER, "on", False)
+    samples = obj.samples(res.x) if want_samples and not later else ()
     sf = StageFit(stage, stage_bones(stage), tuple(idx), res, samples, obj.views_used,
                   time.perf_counter() - t0, base=np.asarray(params, float).copy())
+    if later:
+        _SAMPLERS[sf] = functools.partial(obj.samples, res.x.copy())
     return out, sf
 
 

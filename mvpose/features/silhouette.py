@@ -285,8 +285,15 @@ def from_given_mask(mask: np.ndarray, *, working_scale: float = 0.5, open_px: in
         up = cv2.resize(m * 255, (Wf, Hf), interpolation=cv2.INTER_LINEAR) > 127
         r = int(np.ceil(3 * Wf / wh[0]))
         ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-        u8 = up.astype(np.uint8)
-        full = (full_raw & cv2.dilate(u8, ker).astype(bool)) | cv2.erode(u8, ker).astype(bool)
+        # the band within the box of the coarse mask plus 2 r (beyond it both the dilation and
+        # the erosion are empty, so this is the whole image's result, at a fraction of the cost)
+        hs, ws = m.shape
+        ys, xs = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+        y0, y1 = max(0, int(ys.min() * Hf / hs) - 2 * r), min(Hf, int((ys.max() + 1) * Hf / hs) + 2 * r)
+        x0, x1 = max(0, int(xs.min() * Wf / ws) - 2 * r), min(Wf, int((xs.max() + 1) * Wf / ws) + 2 * r)
+        u8 = np.ascontiguousarray(up[y0:y1, x0:x1], dtype=np.uint8)
+        full = np.zeros((Hf, Wf), bool)
+        full[y0:y1, x0:x1] = (full_raw[y0:y1, x0:x1] & cv2.dilate(u8, ker).astype(bool)) | cv2.erode(u8, ker).astype(bool)
     return from_mask_small(m, (Hf, Wf), min_area_fraction=min_area_fraction, foot_band=foot_band,
                            knee_height=knee_height, knee_band=knee_band, full=full)
 

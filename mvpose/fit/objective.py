@@ -689,7 +689,7 @@ class StageObjective:
         if prepared.maps is not None:
             self._setup_maps()
         # the same evaluation compiled (mvpose.fit.kernel), where it applies
-        self.compiled = kernel.StageKernel(self) if (kernel.AVAILABLE and self._fast) else None
+        self.compiled = kernel.StageKernel(self, ANCHOR_CAP, OUTLINE_CAP) if (kernel.AVAILABLE and self._fast) else None
 
     def _setup_maps(self):
         """Each term's setup over the distance maps: index tables of the batched evaluation."""

@@ -128,5 +128,5 @@ def test_compiled_search_is_the_python_search(world, stage, embedded):
 def test_the_compiled_kernel_is_built_and_used():
     """An install with a C compiler builds the extension (setup.py); without it every test here
     would be skipped and the fit would silently run the numpy path, some ten times slower."""
-    assert kernel._kernel is not None, "mvpose.fit._kernel was not built: see setup.py (Cython, a C compiler)"
+    assert kernel.ckernel is not None, "mvpose.fit.ckernel was not built: see setup.py (Cython, a C compiler)"
     assert kernel.AVAILABLE

@@ -1,6 +1,6 @@
 """The objective's inner loop compiled: one stage's forward kinematics and cost over the
 distance maps, and the Nelder-Mead search over them, in one call each (a Cython extension,
-:mod:`mvpose.fit._kernel`, built when the package is installed), beside the plain-numpy path of
+:mod:`mvpose.fit.ckernel`, built when the package is installed), beside the plain-numpy path of
 :class:`mvpose.fit.objective.StageObjective` that defines it.
 
 A search evaluates the objective about 1,500 times a frame, each over a few hundred sample
@@ -30,12 +30,12 @@ import os
 import numpy as np
 
 try:  # built by setup.py at install time; the numpy path is the fallback and the reference
-    from . import _kernel
+    from . import ckernel
 except ImportError:  # pragma: no cover - an install without a C compiler
-    _kernel = None
+    ckernel = None
 
 #: Whether the compiled kernel is used (the extension built and not switched off).
-AVAILABLE = (_kernel is not None and np.dtype(np.int64).itemsize == np.dtype("l").itemsize
+AVAILABLE = (ckernel is not None and np.dtype(np.int64).itemsize == np.dtype("l").itemsize
              and os.environ.get("MVPOSE_KERNEL", "compiled").lower() != "numpy")
 
 #: the kinds of step of a compiled search's trace, by code (those of mvpose.fit.neldermead)
@@ -140,7 +140,7 @@ class StageKernel:
         self.params = (_i(obj._lim_k), _f(obj._lim_lo), _f(obj._lim_hi), float(cfg.limits), float(cfg.temporal),
                        _f(obj.reference if has_ref else np.zeros(len(obj.index))), _f(obj.ref_scale), has_ref,
                        _i(obj._rest_k), _f(obj._rest_s), float(cfg.rest_weight))
-        self._problem = _kernel.Problem(self.base, self.index, self.J0, self.F0, self.torso, self.plan, self.rigid,
+        self._problem = ckernel.Problem(self.base, self.index, self.J0, self.F0, self.torso, self.plan, self.rigid,
                                         self.n, self.t, self.cams, self.maps, self.samples, self.anchors,
                                         self.outline, self.params)
 

@@ -172,8 +172,16 @@ def _dist_to_segments(X: np.ndarray, segs: list[tuple[np.ndarray, np.ndarray]]) 
     for a, b in segs:
         ab = b - a
         t = np.clip(((X - a) @ ab) / max(float(ab @ ab), 1e-9), 0, 1)
-        d = np.minimum(d, np.linalg.norm(X - (a + t[:, None] * ab), axis=1))
+        np.minimum(d, _norm_to(X, a, ab, t), out=d)
     return d
+
+
+def _norm_to(X: np.ndarray, a: np.ndarray, ab: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(X - (a + t[:, None] * ab), axis=1)``, the same numbers, by coordinate
+    (a norm along an axis of length 2 costs several times the arithmetic)."""
+    dx = X[:, 0] - (a[0] + t * ab[0])
+    dy = X[:, 1] - (a[1] + t * ab[1])
+    return np.sqrt(dx * dx + dy * dy)
 
 
 _PRIOR_LIMBS = {
@@ -296,7 +304,7 @@ def _prior_labels(c: np.ndarray, prior: dict | None, smooth: bool = True) -> np.
     for a, b, ra, rb, lid in _body_model(P, H):
         ab = b - a
         t = np.clip(((X - a) @ ab) / max(float(ab @ ab), 1e-9), 0, 1)
-        d = np.linalg.norm(X - (a + t[:, None] * ab), axis=1) - (ra + t * (rb - ra))
+        d = _norm_to(X, a, ab, t) - (ra + t * (rb - ra))
         sel = d < best
         best[sel] = d[sel]
         lab[sel] = lid

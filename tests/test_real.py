@@ -181,3 +181,16 @@ def test_demo_mask_missing_fails_that_frame_and_wrong_size_is_one_line(demo_smal
     cv2.imwrite(str(d / "masks" / "cam03" / "000002.png"), m[:-4])
     with pytest.raises(InputError, match=r"cam03.000002\.png: mask is"):
         run(RunOptions(data=d, frames=(0, 3, 1), fit=False, feature_process=False))
+
+
+@pytest.mark.parametrize("count", [1, 2, 7, 12, 19, 20])
+def test_median_u8_is_numpys_median(count):
+    """The plate's median by selection gives numpy's values exactly, for odd and even counts
+    (an even count: the two middle values' mean, truncated as astype(np.uint8) truncates)."""
+    from mvpose.features.silhouette import median_u8
+
+    rng = np.random.default_rng(count)
+    stack = rng.integers(0, 256, (count, 17, 23, 3), dtype=np.uint8)
+    stack[:, 0, 0] = 255  # ties and the extremes
+    stack[:, 1, 1] = 0
+    np.testing.assert_array_equal(median_u8(stack), np.median(stack, axis=0).astype(np.uint8))

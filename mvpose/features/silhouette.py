@@ -222,6 +222,32 @@ def extract(image: np.ndarray, background: np.ndarray | None = None, *, working_
                            knee_height=knee_height, knee_band=knee_band, full=full)
 
 
+def median_u8(stack: np.ndarray) -> np.ndarray:
+    """``np.median(stack, axis=0).astype(np.uint8)`` of a (K, ...) uint8 stack, the same values,
+    by selection: each pixel's smallest ``K // 2 + 1`` values are kept in order while the frames
+    are inserted one by one (two whole-array minimum / maximum operations per comparison),
+    about ten times faster than numpy's partition along the first axis for a plate's 19 frames."""
+    stack = np.asarray(stack)
+    if stack.dtype != np.uint8 or len(stack) == 0:
+        raise ValueError(f"expected a non-empty uint8 stack, got {stack.dtype} of {len(stack)}")
+    n = len(stack)
+    k = n // 2 + 1
+    kept: list[np.ndarray] = []  # ascending, per pixel
+    tmp = np.empty_like(stack[0])
+    for f in stack:
+        x = f.copy()
+        for i in range(len(kept)):  # x goes in at its place; the largest drops out as x
+            np.minimum(kept[i], x, out=tmp)
+            np.maximum(kept[i], x, out=x)
+            kept[i], tmp = tmp, kept[i]
+        if len(kept) < k:
+            kept.append(x)
+    if n % 2:
+        return kept[k - 1]
+    # an even count: numpy's mean of the two middle values, truncated by astype(np.uint8)
+    return ((kept[k - 2].astype(np.uint16) + kept[k - 1]) // 2).astype(np.uint8)
+
+
 def temporal_median_plate(frames, *, tolerance: float = 0.12, min_support: float = 0.7):
     """A background plate from the footage itself: the per-pixel temporal median of ``frames``
     (a sequence of same-sized RGB uint8 images sampled over the sequence).
@@ -232,7 +258,7 @@ def temporal_median_plate(frames, *, tolerance: float = 0.12, min_support: float
     plate may hold it (a person who stays put is part of such a plate).
     """
     stack = np.stack([np.asarray(f) for f in frames])
-    plate = np.median(stack, axis=0).astype(np.uint8)
+    plate = median_u8(stack)
     H, W = plate.shape[:2]
     wh = (max(1, W // 2), max(1, H // 2))  # the agreement at half size (it only names regions)
     small = _resize(plate, wh)

@@ -241,7 +241,6 @@ def _let_go(q, parent: int) -> None:
 
 def _child(options, q, stop, image_mode: str, threads: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides when to stop
-    _yield_to_the_fit()
     parent = os.getppid()
 
     def put(item) -> bool:
@@ -272,6 +271,9 @@ def _child(options, q, stop, image_mode: str, threads: int) -> None:
         if not put(_Header(source.kind, rig, list(source.frame_ids), backgrounds, list(source.warnings),
                            source.description(), source.fps, source.fps_source, videos)):
             return
+        # Opening the source (a plate from the footage, checks) is the run's critical path, at
+        # the main process's priority; the frames after it run ahead of the fit, behind it.
+        _yield_to_the_fit()
         extract = make_extractor(source.backgrounds, load_default())
         produce(source.frames(), prepare, put, stop, portable=True)
     except BaseException as e:  # noqa: BLE001 - opening the source failed: handed to the main process

@@ -92,7 +92,7 @@ def _fit_one(views, tracker, fit: bool, result: FrameResult, warnings: list, sta
     """One frame's labelling and fit, into ``result`` (``state``: the skeleton and the first
     frame's facing direction, kept across frames)."""
     from .features import relabel
-    from .fit.stages import predicted_joints_2d
+    from .fit.stages import predicted_joints_2d, samples_later
 
     rig = tracker.rig
     for v in views:
@@ -109,7 +109,8 @@ def _fit_one(views, tracker, fit: bool, result: FrameResult, warnings: list, sta
         return
     first = not tracker.history
     t0, c0 = time.perf_counter(), time.thread_time()
-    ff = tracker.step(views, frame=result.frame)
+    with samples_later():  # the recording computes the kept fit's samples if it shows them
+        ff = tracker.step(views, frame=result.frame)
     dt, cpu = time.perf_counter() - t0, time.thread_time() - c0
     stages_share = min(1.0, sum(st.seconds for st in ff.stages) / max(dt, 1e-9))
     state["skeleton"] = tracker.skeleton
@@ -125,6 +126,15 @@ def _fit_one(views, tracker, fit: bool, result: FrameResult, warnings: list, sta
     result.fit = ff
 
 
+def _import_the_fit() -> None:
+    """Import what :func:`frames` and the run's consumers need (numpy, scipy, OpenCV and the
+    fit: most of this process's start-up)."""
+    import importlib
+
+    for name in ("evaluate", "export", "features", "features.quality", "fit.quality", "fit.track", "summary"):
+        importlib.import_module(f"{__package__}.{name}")
+
+
 def _add(seconds: dict, name: str, dt: float) -> None:
     seconds[name] = seconds.get(name, 0.0) + dt
 
@@ -138,17 +148,20 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     :func:`mvpose.workers.start` arranges.
     """
     from . import workers
-    from .evaluate import Evaluation
-    from .features.quality import FeatureQuality
-    from .export import JointsExport
-    from .fit.quality import FitQualityLog
-    from .fit.config import FitConfig
-    from .summary import RunLog, Timings, build_summary, description_markdown
+    from .options import PRESETS
+    from .summary import description_markdown
 
-    if options.preset not in FitConfig.NAMED:
-        raise InputError(f"unknown preset {options.preset!r}; choose one of {', '.join(FitConfig.NAMED)}")
+    if options.preset not in PRESETS:
+        raise InputError(f"unknown preset {options.preset!r}; choose one of {', '.join(PRESETS)}")
     t_start = time.perf_counter()
-    source, recording = workers.start(options, lambda src: description_markdown(src, options))
+    # the fit's modules imported while the feature process starts and opens the footage
+    source, recording = workers.start(options, lambda src: description_markdown(src, options), meanwhile=_import_the_fit)
+    from .evaluate import Evaluation
+    from .export import JointsExport
+    from .features.quality import FeatureQuality
+    from .fit.quality import FitQualityLog
+    from .summary import RunLog, Timings, build_summary
+
     quality = recording.scores(FeatureQuality(source.rig))  # on the recorder's thread, off the fit's path
     timings, log, evaluation, fit_quality = Timings(), RunLog(source.warnings), Evaluation(source.rig), FitQualityLog()
     exports = JointsExport(options, source.fps)  # --csv, --trc, --c3d, --bvh

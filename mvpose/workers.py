@@ -241,7 +241,6 @@ def _let_go(q, parent: int) -> None:
 
 def _child(options, q, stop, image_mode: str, threads: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process decides when to stop
-    _yield_to_the_fit()
     parent = os.getppid()
 
     def put(item) -> bool:
@@ -272,6 +271,9 @@ def _child(options, q, stop, image_mode: str, threads: int) -> None:
         if not put(_Header(source.kind, rig, list(source.frame_ids), backgrounds, list(source.warnings),
                            source.description(), source.fps, source.fps_source, videos)):
             return
+        # Opening the source (a plate from the footage, checks) is the run's critical path, at
+        # the main process's priority; the frames after it run ahead of the fit, behind it.
+        _yield_to_the_fit()
         extract = make_extractor(source.backgrounds, load_default())
         produce(source.frames(), prepare, put, stop, portable=True)
     except BaseException as e:  # noqa: BLE001 - opening the source failed: handed to the main process
@@ -304,7 +306,8 @@ class ProcessSource:
     ``"raw"`` or ``"none"`` (no images: nothing is recorded).
     """
 
-    def __init__(self, options, *, image_mode: str = "jpeg", threads: int = 2, depth: int = DEPTH):
+    def __init__(self, options, *, image_mode: str = "jpeg", threads: int = 2, depth: int = DEPTH,
+                 meanwhile: Callable[[], None] | None = None):
         ctx = mp.get_context("spawn")
         self._q = ctx.Queue(maxsize=max(1, depth))
         self._stop = ctx.Event()
@@ -312,6 +315,8 @@ class ProcessSource:
                                  name="mvpose-features", daemon=True)
         self._proc.start()
         try:
+            if meanwhile is not None:  # this process's own start-up, while the child opens the source
+                meanwhile()
             head = self._get()
             if isinstance(head, _End):
                 raise head.exc if head.exc is not None else MvposeError("the feature process ended before the first frame")
@@ -603,8 +608,10 @@ class Recording:
     The CPU seconds spent logging are :meth:`wait`'s answer.
     """
 
-    def __init__(self, recorder):
+    def __init__(self, recorder, detail=None):
         self.recorder = recorder
+        self.detail = detail  # what the recording shows (mvpose.options.Detail); None: nothing
+        self._added = 0
         self.before: list = []
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="mvpose-record")
         self._futures: collections.deque = collections.deque()
@@ -619,17 +626,32 @@ class Recording:
     def setup(self, rig, backgrounds) -> None:
         self._pool.submit(self.recorder.log_setup, rig, backgrounds).result()
 
-    def _log(self, result) -> None:
+    def _log(self, result, samples: bool) -> None:
         for c in self.before:
             c.add(result)
         c0 = time.thread_time()
+        if samples:  # the kept fit's bone samples, which the recording shows for this frame
+            from .fit.stages import with_samples
+
+            result.fit = with_samples(result.fit)
         self.recorder.log_frame(result.frame, result.images, features=result.features, fit=result.fit,
                                 skeleton=result.skeleton, gt_joints=result.gt_joints, errors_mm=result.errors_mm,
                                 failed=result.error, warnings=result.warnings)
         self._cpu += time.thread_time() - c0  # CPU seconds on the recorder's thread
 
     def add(self, result) -> None:
-        self._futures.append(self._pool.submit(self._log, result))
+        # The recorder shows a frame's bone samples with its searches (Detail.searches, the
+        # same rule and count as mvpose.record.Recorder.log_frame's); a frame whose samples it
+        # does not show lets go of what would compute them (the frame's maps) at once.
+        index, self._added = self._added, self._added + 1
+        samples = False
+        if result.fit is not None:
+            samples = self.detail is not None and self.detail.searches(index, flagged=bool(result.fit.warnings))
+            if not samples:
+                from .fit.stages import without_samples
+
+                without_samples(result.fit)
+        self._futures.append(self._pool.submit(self._log, result, samples))
         while len(self._futures) > 2:  # bounded: memory stays flat
             self._futures.popleft().result()
 
@@ -666,7 +688,7 @@ class Recording:
         self._pool.shutdown()
 
 
-def start(options, description: Callable) -> tuple:
+def start(options, description: Callable, meanwhile: Callable[[], None] | None = None) -> tuple:
     """Open a run's frame source and its recording, as ``options`` ask: returns
     ``(source, recording)``, the recording set up (static data logged).
 
@@ -674,15 +696,18 @@ def start(options, description: Callable) -> tuple:
     and the prior-free features run in a child process (:class:`ProcessSource`) and so does the
     recorder (:class:`RemoteRecorder`, started first: it imports rerun while the source opens);
     with ``parallel`` alone on a prefetch thread; otherwise on this thread.
-    ``description(source)`` gives the recording's description document.
+    ``description(source)`` gives the recording's description document; ``meanwhile()`` is
+    called once, while a child process opens the source (or first, without one).
     """
     in_child = options.parallel and options.feature_process and available()
     remote = RemoteRecorder() if in_child and options.recorded else None
     try:
         if in_child:
             image_mode = ("raw" if options.raw_images else "jpeg") if options.recorded else "none"
-            source = ProcessSource(options, threads=options.threads, image_mode=image_mode)
+            source = ProcessSource(options, threads=options.threads, image_mode=image_mode, meanwhile=meanwhile)
         else:
+            if meanwhile is not None:
+                meanwhile()
             source = LocalSource(options, prefetch=options.parallel)
     except BaseException:
         if remote is not None:
@@ -701,6 +726,8 @@ def start(options, description: Callable) -> tuple:
     except BaseException:
         source.close()
         raise
-    recording = Recording(recorder)
+    from .options import DETAIL_LEVELS
+
+    recording = Recording(recorder, DETAIL_LEVELS[options.detail] if options.recorded else None)
     recording.setup(source.rig, source.backgrounds)
     return source, recording

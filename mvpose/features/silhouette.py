@@ -222,6 +222,32 @@ def extract(image: np.ndarray, background: np.ndarray | None = None, *, working_
                            knee_height=knee_height, knee_band=knee_band, full=full)
 
 
+def median_u8(stack: np.ndarray) -> np.ndarray:
+    """``np.median(stack, axis=0).astype(np.uint8)`` of a (K, ...) uint8 stack, the same values,
+    by selection: each pixel's smallest ``K // 2 + 1`` values are kept in order while the frames
+    are inserted one by one (two whole-array minimum / maximum operations per comparison),
+    about ten times faster than numpy's partition along the first axis for a plate's 19 frames."""
+    stack = np.asarray(stack)
+    if stack.dtype != np.uint8 or len(stack) == 0:
+        raise ValueError(f"expected a non-empty uint8 stack, got {stack.dtype} of {len(stack)}")
+    n = len(stack)
+    k = n // 2 + 1
+    kept: list[np.ndarray] = []  # ascending, per pixel
+    tmp = np.empty_like(stack[0])
+    for f in stack:
+        x = f.copy()
+        for i in range(len(kept)):  # x goes in at its place; the largest drops out as x
+            np.minimum(kept[i], x, out=tmp)
+            np.maximum(kept[i], x, out=x)
+            kept[i], tmp = tmp, kept[i]
+        if len(kept) < k:
+            kept.append(x)
+    if n % 2:
+        return kept[k - 1]
+    # an even count: numpy's mean of the two middle values, truncated by astype(np.uint8)
+    return ((kept[k - 2].astype(np.uint16) + kept[k - 1]) // 2).astype(np.uint8)
+
+
 def temporal_median_plate(frames, *, tolerance: float = 0.12, min_support: float = 0.7):
     """A background plate from the footage itself: the per-pixel temporal median of ``frames``
     (a sequence of same-sized RGB uint8 images sampled over the sequence).
@@ -232,7 +258,7 @@ def temporal_median_plate(frames, *, tolerance: float = 0.12, min_support: float
     plate may hold it (a person who stays put is part of such a plate).
     """
     stack = np.stack([np.asarray(f) for f in frames])
-    plate = np.median(stack, axis=0).astype(np.uint8)
+    plate = median_u8(stack)
     H, W = plate.shape[:2]
     wh = (max(1, W // 2), max(1, H // 2))  # the agreement at half size (it only names regions)
     small = _resize(plate, wh)
@@ -285,8 +311,15 @@ def from_given_mask(mask: np.ndarray, *, working_scale: float = 0.5, open_px: in
         up = cv2.resize(m * 255, (Wf, Hf), interpolation=cv2.INTER_LINEAR) > 127
         r = int(np.ceil(3 * Wf / wh[0]))
         ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-        u8 = up.astype(np.uint8)
-        full = (full_raw & cv2.dilate(u8, ker).astype(bool)) | cv2.erode(u8, ker).astype(bool)
+        # the band within the box of the coarse mask plus 2 r (beyond it both the dilation and
+        # the erosion are empty, so this is the whole image's result, at a fraction of the cost)
+        hs, ws = m.shape
+        ys, xs = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
+        y0, y1 = max(0, int(ys.min() * Hf / hs) - 2 * r), min(Hf, int((ys.max() + 1) * Hf / hs) + 2 * r)
+        x0, x1 = max(0, int(xs.min() * Wf / ws) - 2 * r), min(Wf, int((xs.max() + 1) * Wf / ws) + 2 * r)
+        u8 = np.ascontiguousarray(up[y0:y1, x0:x1], dtype=np.uint8)
+        full = np.zeros((Hf, Wf), bool)
+        full[y0:y1, x0:x1] = (full_raw[y0:y1, x0:x1] & cv2.dilate(u8, ker).astype(bool)) | cv2.erode(u8, ker).astype(bool)
     return from_mask_small(m, (Hf, Wf), min_area_fraction=min_area_fraction, foot_band=foot_band,
                            knee_height=knee_height, knee_band=knee_band, full=full)
 

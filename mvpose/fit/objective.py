@@ -103,6 +103,7 @@ from ..parts import BONE_LIMB
 from ..skeleton import (BONE_INDEX, BONES, CHAINS, JOINT_INDEX, JOINT_LIMITS, STAGES, TORSO_ROTATION, TRANSLATION,
                         TRANSLATION_PARAMS, KinematicPlan, Skeleton, by_name, chain_hinges, forward_kinematics_with_frames,
                         planted_params, rotation_xyz, two_bone_ik)
+from . import kernel
 from .types import BoneSamples
 
 
@@ -321,6 +322,32 @@ class DistanceMaps:
         return out
 
 
+class _MapCache:
+    """The distance transforms of the last few frames' views, by what they are computed from: a
+    frame is prepared once per start the tracker tries (a relabelling changes some limbs' sides,
+    never the silhouette), and most of its maps are the same each time. An entry keeps the
+    silhouette it belongs to alive, so that the ``id`` in its key cannot be reused meanwhile;
+    bounded (the oldest entries go first). The maps are read-only once stored."""
+
+    def __init__(self, size: int = 96):
+        self.size = size
+        self._entries: dict = {}
+
+    def get(self, key, owner):
+        e = self._entries.get(key)
+        return None if e is None or e[0] is not owner else e[1]
+
+    def put(self, key, owner, value: np.ndarray) -> np.ndarray:
+        value.setflags(write=False)
+        self._entries[key] = (owner, value)
+        while len(self._entries) > self.size:
+            del self._entries[next(iter(self._entries))]
+        return value
+
+
+_MAP_CACHE = _MapCache()
+
+
 def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: ObjectiveConfig) -> DistanceMaps:
     """The :class:`DistanceMaps` of one frame (``lookup="dt"``)."""
     s = float(config.dt_scale)
@@ -337,9 +364,18 @@ def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: 
     Wm = max(b[1][0] for b in boxes)
     Hm = max(b[1][1] for b in boxes)
     C = 1 + 2 * len(_LIMBS)
-    maps = np.full((V, C, Hm, Wm), _BIG, np.float32)
+    # Every cell is written once: a view's maps over its crop, _BIG around it and in the
+    # channels of the limbs it does not see (np.full first would write the whole array twice;
+    # on the real demo's portrait views it is some 80 MB a frame).
+    maps = np.empty((V, C, Hm, Wm), np.float32)
     for k, (vf, v) in enumerate(zip(features, views)):
         (x0, y0), (w, h) = boxes[k]
+        maps[k, :, h:, :] = _BIG
+        maps[k, :, :h, w:] = _BIG
+        seen = {0} | {c for limb in v.trees for c in _CHANNEL[limb]}
+        for c in range(C):
+            if c not in seen:
+                maps[k, c, :h, :w] = _BIG
         # channel 0: distance to the silhouette
         m = np.asarray(vf.silhouette.mask, bool)
         H, W = m.shape
@@ -357,24 +393,37 @@ def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: 
             beyond[(gy >= H) if cut["bottom"] else slice(0), :] = True
         else:
             beyond = None
-        if xb > xa and yb > ya:
-            sub = cv2.resize(m[ya:yb, xa:xb].astype(np.uint8) * 255, None, fx=s, fy=s, interpolation=cv2.INTER_AREA)
-            oy, ox = int(round((ya - y0) * s)), int(round((xa - x0) * s))
-            hh, ww = min(sub.shape[0], h - oy), min(sub.shape[1], w - ox)
-            out[oy:oy + hh, ox:ox + ww] = np.where(sub[:hh, :ww] >= 128, 0, 255).astype(np.uint8)
-        if beyond is not None:
-            out[beyond] = 0
-        maps[k, 0, :h, :w] = cv2.distanceTransform(out, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / s
+        where = (float(x0), float(y0), int(w), int(h), s)  # the crop: what every map of this view depends on
+        key = ("silhouette", id(vf.silhouette), where)
+        dt = _MAP_CACHE.get(key, vf.silhouette)
+        if dt is None:
+            if xb > xa and yb > ya:
+                sub = cv2.resize(m[ya:yb, xa:xb].astype(np.uint8) * 255, None, fx=s, fy=s,
+                                 interpolation=cv2.INTER_AREA)
+                oy, ox = int(round((ya - y0) * s)), int(round((xa - x0) * s))
+                hh, ww = min(sub.shape[0], h - oy), min(sub.shape[1], w - ox)
+                out[oy:oy + hh, ox:ox + ww] = np.where(sub[:hh, :ww] >= 128, 0, 255).astype(np.uint8)
+            if beyond is not None:
+                out[beyond] = 0
+            dt = cv2.distanceTransform(out, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+            dt = _MAP_CACHE.put(key, vf.silhouette, np.divide(dt, s, out=dt))
+        maps[k, 0, :h, :w] = dt
         for limb, (_, _, s1, s2) in v.trees.items():
             for c, side in zip(_CHANNEL[limb], (s1, s2)):
-                img = np.full((h, w), 255, np.uint8)
                 g = np.rint((side - (x0, y0)) * s).astype(int)
                 g[:, 0] = np.clip(g[:, 0], 0, w - 1)
                 g[:, 1] = np.clip(g[:, 1], 0, h - 1)
-                img[g[:, 1], g[:, 0]] = 0
-                maps[k, c, :h, :w] = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE) / s
-                if beyond is not None:  # a limb that leaves the image: its samples beyond it are free
-                    maps[k, c, :h, :w][beyond] = 0.0
+                key = ("side", g.tobytes(), where, id(vf.silhouette))
+                dt = _MAP_CACHE.get(key, vf.silhouette)
+                if dt is None:
+                    img = np.full((h, w), 255, np.uint8)
+                    img[g[:, 1], g[:, 0]] = 0
+                    dt = cv2.distanceTransform(img, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+                    np.divide(dt, s, out=dt)
+                    if beyond is not None:  # a limb that leaves the image: its samples beyond it are free
+                        dt[beyond] = 0.0
+                    dt = _MAP_CACHE.put(key, vf.silhouette, dt)
+                maps[k, c, :h, :w] = dt
     cams = [v.camera for v in views]
     A = b = None
     if not any(c.has_distortion for c in cams):
@@ -635,9 +684,12 @@ class StageObjective:
                                       skeleton.lengths[c.upper], skeleton.lengths[c.lower]))
         # the lookup backend, chosen once: the distance maps (``lookup="dt"``) or the KD-trees
         # for eq. 4's sides; the other image terms always go through the maps
+        self.compiled = None
         self._fast = config.lookup == "dt" and prepared.maps is not None
         if prepared.maps is not None:
             self._setup_maps()
+        # the same evaluation compiled (mvpose.fit.kernel), where it applies
+        self.compiled = kernel.StageKernel(self, ANCHOR_CAP, OUTLINE_CAP) if (kernel.AVAILABLE and self._fast) else None
 
     def _setup_maps(self):
         """Each term's setup over the distance maps: index tables of the batched evaluation."""
@@ -820,15 +872,17 @@ class StageObjective:
         """(15, 3) joints for stage parameters ``x`` (only the stage's subtree is recomputed);
         the last few are remembered (the search's convergence test asks for the joints of points
         just evaluated). Read-only."""
-        key = np.asarray(x, float).tobytes()
-        cache = self._joints_cache
-        J = cache.get(key)
+        J = self._joints_cache.get(np.asarray(x, float).tobytes())
         if J is None:
-            J = self._joints(x)
-            if len(cache) >= 4:
-                del cache[next(iter(cache))]
-            cache[key] = J
+            J = self._joints(x) if self.compiled is None else self.compiled.joints(x)
+            self._remember(x, J)
         return J
+
+    def _remember(self, x, J: np.ndarray) -> None:
+        cache = self._joints_cache
+        if len(cache) >= 4:
+            del cache[next(iter(cache))]
+        cache[np.asarray(x, float).tobytes()] = J
 
     def _joints(self, x) -> np.ndarray:
         if self.stage == "torso":
@@ -898,6 +952,11 @@ class StageObjective:
         KD-tree distances and the other terms the same as over the maps."""
         self.n_evals += 1
         if self._fast and not want_samples:
+            if self.compiled is not None:
+                cost, J = self.compiled.evaluate(x)
+                if cost == cost:  # NaN: a point behind a camera, which the numpy path handles
+                    self._remember(x, J)
+                    return cost, None
             return self._evaluate_maps(x), None
         total, samples = self._sides_by_trees(self.joints(x), want_samples)
         if self.prepared.maps is not None:
@@ -949,8 +1008,10 @@ class StageObjective:
         return total, samples
 
     def samples(self, x) -> tuple[BoneSamples, ...]:
-        """The BoneSamples of an evaluation at ``x`` (for the recording)."""
-        return tuple(self.evaluate(x, want_samples=True)[1])
+        """The BoneSamples of ``x`` (for the recording): the sample points with their exact
+        nearest boundary points, as :meth:`evaluate` gives them (without the cost, which the
+        recording takes from the search), at the numpy path's joints (the reference, exactly)."""
+        return tuple(self._sides_by_trees(self._joints(x), True)[1])
 
     @property
     def views_used(self) -> tuple[str, ...]:

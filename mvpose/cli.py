@@ -9,7 +9,7 @@ from typing import Optional
 import typer
 
 from .errors import MvposeError
-from .options import OptionError, parse_cameras, parse_detail, parse_frames, parse_size
+from .options import OptionError, parse_cameras, parse_detail, parse_filter, parse_frames, parse_size
 
 app = typer.Typer(
     help="Markerless multi-camera 3D human pose estimation; every intermediate recorded in Rerun.",
@@ -113,6 +113,9 @@ def run(
     feature_process: bool = typer.Option(True, "--feature-process/--no-feature-process",
                                          help="Read frames and extract features in a second process while this one fits (same results)."),
     height: Optional[float] = typer.Option(None, "--height", min=0.9, max=2.5, help="The subject's standing height in metres (default: estimated from the silhouettes)."),
+    filter: str = typer.Option("butterworth", "--filter", callback=_parsed(parse_filter),
+                               help="Filter the take's trajectories once it is fitted: 'butterworth' (zero-phase, over the pose parameters, bone lengths kept; the default) or 'none'. The exports then hold the filtered joints."),
+    filter_hz: float = typer.Option(6.0, "--filter-hz", min=0.1, max=1000.0, help="The Butterworth filter's cut-off frequency (Hz; Pose2Sim's default 6)."),
     masks: Optional[Path] = typer.Option(None, "--masks", help="Folder of person masks <cam>/<frame>.png (any non-zero pixel = person), used instead of background subtraction; default: DIR/masks when present."),
     reference: Optional[Path] = typer.Option(None, "--reference", help="Joints to score against (CSV frame,joint,x,y,z or a TRC), instead of DIR/ground_truth/joints.csv."),
     seed: int = typer.Option(0, "--seed", help="Seed of the synthetic default sequence."),
@@ -144,7 +147,7 @@ def run(
                       background_frames=background_frames, save=save, connect=url if connect else None, spawn=spawn, summary=summary,
                       csv=csv, trc=trc, c3d=c3d, bvh=bvh, fps=fps, raw_images=raw_images, fit=not no_fit, preset=preset, threads=threads,
                       feature_process=feature_process, seed=seed, height=height, masks=masks, reference=reference,
-                      detail=detail)
+                      detail=detail, filter=filter, filter_hz=filter_hz)
     if quiet:
         result = run_pipeline(opts)
     else:
@@ -155,8 +158,11 @@ def run(
     t = result["seconds_per_frame"].get("total")
     typer.echo(f"{result['frames']} frames, {len(result['cameras'])} cameras, {t} s/frame"
                + (f", mean joint error {e} mm" if e is not None else "")
+               + (f" ({ef} mm filtered)" if (ef := ((result.get("filter") or {}).get("error_mm") or {}).get("mean")) is not None else "")
                + (f", {len(result['failed_frames'])} failed frames" if result["failed_frames"] else "")
                + (f"; recording {save}" if save else ""))
+    if any((csv, trc, c3d, bvh)):
+        typer.echo(f"the joint files hold {(result.get('filter') or {}).get('holds', 'the per-frame fit')}", err=True)
     for w in [w for w in result.get("warnings", []) if not w.startswith("frame ")][:10]:  # the input's, not per frame
         typer.echo(f"warning: {w}", err=True)
     if result.get("frame_rate_source") == "default":
@@ -172,20 +178,21 @@ def export(
     c3d: Optional[Path] = typer.Option(None, "--c3d", help="C3D points named as the joints (mm, Z up)."),
     bvh: Optional[Path] = typer.Option(None, "--bvh", help="Animated BVH skeleton (metres, Y up)."),
     fps: Optional[float] = typer.Option(None, "--fps", min=0.1, max=10000.0, help="Override the frame rate (default: the recording's)."),
+    per_frame_fit: bool = typer.Option(False, "--per-frame-fit", help="Write the per-frame fit, not the filtered joints (which a run with --filter recorded, and exported)."),
 ):
     """Write the fitted joints of a saved recording as CSV, TRC, C3D or BVH (no rerun of the pipeline)."""
-    from .export import check_writable, motion_from_recording, write
+    from .export import check_writable, trajectory_from_recording, write
 
     targets = {"csv": csv, "trc": trc, "c3d": c3d, "bvh": bvh}
     if not any(targets.values()):
         _fail("name at least one output: --csv, --trc, --c3d or --bvh")
     check_writable(targets.values())
-    motion, rate_from = motion_from_recording(recording, fps)
+    motion, rate_from, holds = trajectory_from_recording(recording, fps, per_frame_fit)
     notes = write(targets, motion)
     for n in notes:
         typer.echo(f"warning: {n}", err=True)
     written = ", ".join(str(p) for p in targets.values() if p is not None)
-    typer.echo(f"{len(motion)} frames at {motion.fps:g} fps ({rate_from}) -> {written}")
+    typer.echo(f"{len(motion)} frames at {motion.fps:g} fps ({rate_from}) of {holds} -> {written}")
 
 
 @app.command()

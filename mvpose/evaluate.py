@@ -116,11 +116,13 @@ class Evaluation:
         self.truths: list[np.ndarray] = []
         self.init_errors: list[np.ndarray] = []
         self.init_pairs: list[tuple[np.ndarray, np.ndarray]] = []
+        self.frames: list[int] = []
 
     def add(self, result) -> None:
         err = result.errors_mm
         if err is None:
             return
+        self.frames.append(int(result.frame))
         self.errors.append(err)
         self.estimates.append(result.fit.joints)
         self.truths.append(result.gt_joints)
@@ -139,6 +141,30 @@ class Evaluation:
             return None
         return forward_kinematics(standing_params(result.skeleton, xy=kp["root"][:2], yaw=result.init_yaw),
                                   result.skeleton)
+
+    def track_errors(self, frames, joints) -> tuple[np.ndarray, np.ndarray]:
+        """Another trajectory of the same take (the filtered one: ``frames`` (T,) ids, ``joints``
+        (T, 15, 3)) scored against this run's ground truth: (frame ids, errors (n, 15) mm) of
+        the frames that have both."""
+        truth = dict(zip(self.frames, self.truths))
+        keep = [(int(f), j) for f, j in zip(frames, joints) if int(f) in truth]
+        if not keep:
+            return np.zeros(0, np.int64), np.zeros((0, len(JOINTS)))
+        return (np.array([f for f, _ in keep]), np.stack([joint_errors(j, truth[f]) for f, j in keep]))
+
+    def track_figures(self, frames, joints) -> dict | None:
+        """:meth:`track_errors` pooled as the summary's ``error_mm`` is (``mean``, ``limb_mean``,
+        ``per_joint``, ``per_frame``, ``frames``); None without ground truth."""
+        ids, E = self.track_errors(frames, joints)
+        if not len(ids):
+            return None
+        import warnings
+
+        with warnings.catch_warnings():  # joints the reference lacks are NaN and left out
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return {"mean": _mm(np.nanmean(E)), "limb_mean": _mm(limb_mean(E)),
+                    "per_joint": {j: _mm(np.nanmean(E[:, i])) for i, j in enumerate(JOINTS)},
+                    "per_frame": [_mm(x) for x in np.nanmean(E, axis=1)], "frames": [int(f) for f in ids]}
 
     def table2_text(self) -> str:
         """Table 2 as text ("" without ground truth)."""

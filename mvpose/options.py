@@ -16,6 +16,8 @@ from .errors import MvposeError
 #: How much of the pipeline's intermediates a recording holds (``mvpose run --detail``); what
 #: each level logs is :data:`mvpose.record.DETAIL_LEVELS`'s business.
 DETAIL_NAMES = ("full", "default", "light")
+#: The trajectory filters of ``mvpose run --filter`` (:mod:`mvpose.fit.filtering`).
+FILTER_NAMES = ("butterworth", "none")
 
 
 class OptionError(MvposeError, ValueError):
@@ -60,6 +62,8 @@ class RunOptions:
     parallel: bool = True  # False: the unoptimised sequential path (same results, slower)
     feature_process: bool = True  # with parallel: read and extract features in a child process
     height: float | None = None  # the subject's standing height (m); None: estimated from the first frames
+    filter: str = "butterworth"  # the trajectory filter after the take is fitted, one of FILTER_NAMES
+    filter_hz: float = 6.0  # its cut-off frequency (Hz)
 
     #: Fields that say where results go or how the work is spread, not what is computed.
     SINKS = frozenset({"save", "connect", "spawn", "summary", "csv", "trc", "c3d", "bvh", "synth", "threads",
@@ -111,6 +115,16 @@ def parse_detail(text: Optional[str], option: str = "--detail") -> Optional[str]
     name = str(text).strip().lower()
     if name not in DETAIL_NAMES:
         raise OptionError(option, f"{text!r}: choose one of {', '.join(DETAIL_NAMES)}")
+    return name
+
+
+def parse_filter(text: Optional[str], option: str = "--filter") -> Optional[str]:
+    """One of :data:`FILTER_NAMES` (case-insensitive)."""
+    if text is None:
+        return None
+    name = str(text).strip().lower()
+    if name not in FILTER_NAMES:
+        raise OptionError(option, f"{text!r}: choose one of {', '.join(FILTER_NAMES)}")
     return name
 
 

@@ -9,8 +9,10 @@ prediction later -> ``fit.stages.fit_frame`` (six stages of Nelder-Mead) -> a
 recording (:class:`mvpose.workers.Recording`, over :mod:`mvpose.record`), the evaluation against
 ground truth (:class:`mvpose.evaluate.Evaluation`), the feature quality
 (:class:`mvpose.features.quality.FeatureQuality`), the joint files
-(:class:`mvpose.fit.export.JointsExport`), the timings and the log of the summary
-(:mod:`mvpose.summary`). Where the work runs (a feature process and a recorder process, threads,
+(:class:`mvpose.export.JointsExport`), the timings and the log of the summary
+(:mod:`mvpose.summary`), and the trajectory filter (:class:`mvpose.take.TakeFilter`), which
+filters the whole take once it is fitted, logs it beside the per-frame fit and gives it to the
+joint files. Where the work runs (a feature process and a recorder process, threads,
 or one thread) is :mod:`mvpose.workers`'s choice; the three give identical results. Frames are
 streamed: memory stays flat however long the sequence. A frame that fails is a result with an
 ``error``, and the run goes on.
@@ -144,6 +146,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     from .fit.quality import FitQualityLog
     from .fit.config import FitConfig
     from .summary import RunLog, Timings, build_summary, description_markdown
+    from .take import TakeFilter
 
     if options.preset not in FitConfig.NAMED:
         raise InputError(f"unknown preset {options.preset!r}; choose one of {', '.join(FitConfig.NAMED)}")
@@ -151,11 +154,11 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     source, recording = workers.start(options, lambda src: description_markdown(src, options))
     quality = recording.scores(FeatureQuality(source.rig))  # on the recorder's thread, off the fit's path
     timings, log, evaluation, fit_quality = Timings(), RunLog(source.warnings), Evaluation(source.rig), FitQualityLog()
-    exports = JointsExport(options, source.fps)  # --csv, --trc, --c3d, --bvh
+    exports, take = JointsExport(options, source.fps), TakeFilter(options, source.fps)  # --csv ..., --filter
     interrupted = False
     try:
         for k, result in enumerate(frames(source, options)):
-            for consumer in (timings, log, evaluation, exports, fit_quality, recording):
+            for consumer in (timings, log, evaluation, exports, fit_quality, take, recording):
                 consumer.add(result)
             if progress:
                 progress(k + 1, len(source.frame_ids))
@@ -173,6 +176,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     summary = build_summary(source.rig, source.description(), timings, time.perf_counter() - t_start, quality,
                             evaluation, log, interrupted, (source.fps, source.fps_source))
     summary["fit_quality"] = fit_quality.figures()  # the self-check (mvpose.fit.quality)
+    summary["filter"] = take.finish(evaluation, recording, exports)  # the filtered take (mvpose.take)
     summary["recording"] = {"detail": options.detail, "video_cameras": sorted(source.videos)}
     recording.finish(summary, evaluation.table2_text(), interrupted)
     summary["warnings"] += exports.write()

@@ -41,13 +41,17 @@ entity                                    archetype                             
 ``world/cameras/<cam>/search/samples``    Points2D, LineStrips2D                                    final-iteration bone samples and lines to the nearest side-1 (red) / side-2 (green) points (frames with searches)
 ``world/skeleton/estimate``               Points3D                                                  the fitted 15 joints, keypoint ids, connected by the bones
 ``world/skeleton/ground_truth``           Points3D                                                  the ground-truth joints (when known)
+``world/skeleton/filtered``               Points3D                                                  the filtered joints (``--filter``), logged after the take is fitted, connected by the bones
 ``errors/<joint>``                        Scalars, SeriesLines                                      per-joint 3D error, mm
 ``errors/mean``                           Scalars, SeriesLines                                      mean 3D joint error of the frame, mm
+``errors/filtered/mean``                  Scalars, SeriesLines                                      mean 3D joint error of the filtered skeleton per frame, mm (``--filter``, when known)
 ``optimizer/<stage>``                     mvpose.StageStats                                         per frame: iterations, evaluations, converged, final cost (detail full / default)
 ``optimizer/<stage>/cost``                Scalars, SeriesLines                                      the best cost after every iteration (``iteration`` timeline only; frames with searches)
 ``optimizer/<stage>/final_cost``          Scalars, SeriesLines                                      the final cost of the stage per frame (detail full / default)
 ``fit_quality/<cam>/iou``                 Scalars, SeriesLines                                      the fit's self-check: IoU of the projected body model with the view's silhouette
 ``fit_quality/mean``                      Scalars, SeriesLines                                      the frame's mean body-model IoU over the views (no ground truth needed)
+``fit_quality/score``                     Scalars, SeriesLines                                      the self-check's score of the frame, 0-1: silhouettes explained and parts inside them (drops when the fit is wrong)
+``fit_quality/parts/<joint>``             Scalars, SeriesLines                                      per joint: the fraction of the bone ending in it that lies inside the silhouettes
 ``fit_quality/<stage>/cost_per_sample``   Scalars, SeriesLines                                      the stage's final cost per bone sample, px
 ``log``                                   TextLog                                                   one line per frame (error, iterations); warnings (WARN), failed frames (ERROR)
 ``description``                           TextDocument                                              static: Markdown: input, cameras, options, and the summary table
@@ -104,6 +108,7 @@ SILHOUETTE_CLASS = 40
 SKIN_CLASS = 41
 ESTIMATE_CLASS = 50  #: the fitted skeleton (keypoint id = joint index)
 GROUND_TRUTH_CLASS = 51
+FILTERED_CLASS = 52  #: the filtered skeleton (``--filter``)
 
 #: The limb each joint is drawn in (its colour).
 JOINT_LIMB: dict[str, str] = {
@@ -126,6 +131,8 @@ SILHOUETTE_COLOR = (40, 120, 255, 255)
 SKIN_COLOR = (255, 170, 0, 255)
 ESTIMATE_COLOR = (255, 255, 255)
 GROUND_TRUTH_COLOR = (60, 255, 60)
+FILTERED_COLOR = (80, 200, 255)
+FILTERED_MEAN_COLOR = (80, 200, 255)
 SIDE1_COLOR = (255, 40, 40)
 SIDE2_COLOR = (40, 230, 40)
 SIMPLEX_COLOR = (255, 255, 255, 70)
@@ -195,13 +202,18 @@ _ENTITY_TABLE: tuple[tuple[str, str, str], ...] = (
      "final-iteration bone samples and lines to the nearest side-1 (red) / side-2 (green) points (frames with searches)"),
     ("world/skeleton/estimate", "Points3D", "the fitted 15 joints, keypoint ids, connected by the bones"),
     ("world/skeleton/ground_truth", "Points3D", "the ground-truth joints (when known)"),
+    ("world/skeleton/filtered", "Points3D", "the filtered joints (--filter), logged after the take is fitted, connected by the bones"),
     ("errors/<joint>", "Scalars, SeriesLines", "per-joint 3D error, mm"),
     ("errors/mean", "Scalars, SeriesLines", "mean 3D joint error of the frame, mm"),
+    ("errors/filtered/mean", "Scalars, SeriesLines", "mean 3D joint error of the filtered skeleton per frame, mm (--filter, when known)"),
     ("optimizer/<stage>", "mvpose.StageStats", "per frame: iterations, evaluations, converged, final cost (detail full / default)"),
     ("optimizer/<stage>/cost", "Scalars, SeriesLines", "the best cost after every iteration (iteration timeline only; frames with searches)"),
     ("optimizer/<stage>/final_cost", "Scalars, SeriesLines", "the final cost of the stage per frame (detail full / default)"),
     ("fit_quality/<cam>/iou", "Scalars, SeriesLines", "the fit's self-check: IoU of the projected body model with the view's silhouette"),
     ("fit_quality/mean", "Scalars, SeriesLines", "the frame's mean body-model IoU over the views (no ground truth needed)"),
+    ("fit_quality/score", "Scalars, SeriesLines",
+     "the self-check's score of the frame, 0-1: silhouettes explained and parts inside them (drops when the fit is wrong)"),
+    ("fit_quality/parts/<joint>", "Scalars, SeriesLines", "per joint: the fraction of the bone ending in it that lies inside the silhouettes"),
     ("fit_quality/<stage>/cost_per_sample", "Scalars, SeriesLines", "the stage's final cost per bone sample, px"),
     ("log", "TextLog", "one line per frame (error, iterations); warnings (WARN), failed frames (ERROR)"),
     ("description", "TextDocument", "static: Markdown: input, cameras, options, and the summary table"),
@@ -451,8 +463,10 @@ def default_blueprint(rig, detail: Detail | None = None) -> rrb.Blueprint:
                                 eye_controls=_eye(rig))
     plots = [
         rrb.TimeSeriesView(origin="errors", name="Joint errors (mm)", plot_legend=rrb.PlotLegend(visible=False)),
-        rrb.TimeSeriesView(origin="fit_quality", name="Fit self-check: IoU (0-1)",
-                           contents=[f"$origin/{c}/iou" for c in names] + ["$origin/mean"],
+        rrb.TimeSeriesView(origin="fit_quality", name="Fit self-check: IoU and score (0-1)",
+                           contents=[f"$origin/{c}/iou" for c in names] + ["$origin/mean", "$origin/score",
+                                                                             "$origin/parts/**"],
+                           overrides={f"fit_quality/parts/{b.child}": rrb.EntityBehavior(visible=False) for b in BONES},
                            axis_y=rrb.ScalarAxis(range=(0.0, 1.0)), plot_legend=rrb.PlotLegend(visible=False)),
         rrb.TimeSeriesView(origin="fit_quality", name="Cost per sample (px)",
                            contents=[f"$origin/{stage}/cost_per_sample" for stage, _ in STAGES],
@@ -501,7 +515,7 @@ def _eye(rig) -> rrb.EyeControls3D | None:
 
 def annotation_context() -> rr.AnnotationContext:
     """Limbs (ids 0..8), fine parts (20 + part id), the masks (40, 41) and the two skeletons
-    (50 estimate, 51 ground truth, keypoint id = joint index, connected by the bones)."""
+    (50 estimate, 51 ground truth, 52 filtered, keypoint id = joint index, connected by the bones)."""
     classes: list[Any] = []
     for i, name in LIMBS.items():
         classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=i, label=name, color=LIMB_COLORS[name])))
@@ -515,6 +529,8 @@ def annotation_context() -> rr.AnnotationContext:
     classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=ESTIMATE_CLASS, label="estimate", color=ESTIMATE_COLOR),
                                        keypoint_annotations=est_kp, keypoint_connections=pairs))
     classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=GROUND_TRUTH_CLASS, label="ground_truth", color=GROUND_TRUTH_COLOR),
+                                       keypoint_annotations=gt_kp, keypoint_connections=pairs))
+    classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=FILTERED_CLASS, label="filtered", color=FILTERED_COLOR),
                                        keypoint_annotations=gt_kp, keypoint_connections=pairs))
     return rr.AnnotationContext(classes)
 
@@ -563,6 +579,7 @@ class Recorder:
         self._done = False
         self._iteration = 0
         self._frames = 0
+        self._result_ticks: dict[int, int] = {}  # frame -> the iteration tick its results were logged at
         self.enabled = bool(save is not None or connect is not None or spawn)
         # chunk boundaries must not depend on timing, or two identical runs split their rows into
         # different chunks and `rerun rrd compare` finds them different: no periodic flush, only
@@ -680,6 +697,8 @@ class Recorder:
         for name in JOINTS:
             rec.log(f"errors/{name}", rr.SeriesLines(colors=[LIMB_COLORS[JOINT_LIMB[name]]], names=[name], widths=[1.0]), static=True)
         rec.log("errors/mean", rr.SeriesLines(colors=[(255, 255, 255)], names=["mean"], widths=[3.0]), static=True)
+        rec.log("errors/filtered/mean", rr.SeriesLines(colors=[FILTERED_MEAN_COLOR], names=["filtered mean"], widths=[3.0]),
+                static=True)
         for i, (stage, _) in enumerate(STAGES):
             color = LIMB_COLORS.get(stage, LIMB_COLORS["torso"] if stage == "torso" else (200, 200, 200))
             if self.detail.search_every:
@@ -692,6 +711,10 @@ class Recorder:
         for cam in rig:
             rec.log(f"fit_quality/{cam.name}/iou", rr.SeriesLines(names=[f"{cam.name} IoU"]), static=True)
         rec.log("fit_quality/mean", rr.SeriesLines(colors=[(255, 255, 255)], names=["mean IoU"], widths=[3.0]), static=True)
+        rec.log("fit_quality/score", rr.SeriesLines(colors=[(255, 90, 200)], names=["score"], widths=[3.0]), static=True)
+        for name in (b.child for b in BONES):  # every joint a bone ends in (all but the pelvis)
+            rec.log(f"fit_quality/parts/{name}", rr.SeriesLines(colors=[LIMB_COLORS[JOINT_LIMB[name]]], names=[name], widths=[1.0]),
+                    static=True)
         rec.log("description", rr.TextDocument(self._description(), media_type=rr.MediaType.MARKDOWN), static=True)
 
     def _log_video(self, cam: str, path: Path) -> None:
@@ -754,6 +777,7 @@ class Recorder:
         it_end = it0 + n_iter  # results tick: one after the last search iteration
         self._iteration = it_end + 1
         self._frames += 1
+        self._result_ticks[int(frame)] = it_end
 
         searches = fit is not None and self.detail.searches(self._frames - 1, flagged=bool(fit.warnings))
 
@@ -975,6 +999,12 @@ class Recorder:
                     rec.log(f"fit_quality/{cam}/iou", rr.Scalars(float(v)))
             if np.isfinite(q.mean):
                 rec.log("fit_quality/mean", rr.Scalars(float(q.mean)))
+            score = getattr(q, "score", float("nan"))
+            if np.isfinite(score):
+                rec.log("fit_quality/score", rr.Scalars(float(score)))
+            for joint, v in (q.joint_parts().items() if hasattr(q, "joint_parts") else ()):
+                if np.isfinite(v):
+                    rec.log(f"fit_quality/parts/{joint}", rr.Scalars(float(v)))
             for name, v in q.cost_per_sample.items():
                 if np.isfinite(v):
                     rec.log(f"fit_quality/{name}/cost_per_sample", rr.Scalars(float(v)))
@@ -1003,6 +1033,26 @@ class Recorder:
                     rr.LineStrips2D(strips, colors=colors, radii=rr.Radius.ui_points(0.75), draw_order=44.0))
 
     # -- the end -----------------------------------------------------------------------------
+    def log_filtered(self, frames, joints, errors_mean_mm=None) -> None:
+        """The filtered take (:class:`mvpose.fit.filtering.FilteredTrack`'s ``frames`` (T,) and
+        ``joints`` (T, 15, 3)), logged once every frame is fitted, each frame at the time of its
+        fit's results; ``errors_mean_mm``: frame -> mean error (mm) of the filtered joints."""
+        if not self.enabled:
+            return
+        rec = self.rec
+        errors_mean_mm = errors_mean_mm or {}
+        for f, J in zip(frames, joints):
+            f = int(f)
+            self._set_frame_time(f)
+            rec.set_time("iteration", sequence=self._result_ticks.get(f, self._iteration))
+            J = np.asarray(J, float)
+            ok = _finite_rows(J)
+            rec.log("world/skeleton/filtered", rr.Points3D(J[ok], class_ids=FILTERED_CLASS, keypoint_ids=np.flatnonzero(ok),
+                                                           radii=0.02, show_labels=False))
+            e = errors_mean_mm.get(f)
+            if e is not None and np.isfinite(e):
+                rec.log("errors/filtered/mean", rr.Scalars(float(e)))
+
     def log_summary(self, summary: Mapping, markdown_table: str = "") -> None:
         """Store the summary (static ``summary`` JSON and the description's table), with every
         wall-clock figure removed (:func:`deterministic_summary`)."""

@@ -160,6 +160,7 @@ def run_fake(recorder, rig: Rig, frames: int = 3, iterations: int = 40, perturb=
     prev = pose(0, skel) + 0.05
     times = []
     errors_all = []
+    fitted = []
     for f in range(frames):
         p = pose(f, skel)
         truth = forward_kinematics(p, skel)
@@ -184,6 +185,9 @@ def run_fake(recorder, rig: Rig, frames: int = 3, iterations: int = 40, perturb=
         times.append(time.perf_counter() - t0)
         if fit is not None:
             prev = fit.params
+            fitted.append((f, fit.joints, float(np.mean(err))))
+    if fitted:  # the filtered take, logged at the end as the pipeline does (here: the fits themselves)
+        recorder.log_filtered([f for f, _, _ in fitted], [j for _, j, _ in fitted], {f: e for f, _, e in fitted})
     summary = {"frames": frames, "cameras": rig.names, "seconds_per_frame": {"total": 1.234},
                "error_mm": {"mean": float(np.mean(errors_all)) if errors_all else None}, "failed_frames": []}
     recorder.log_summary(summary, "| joint | error |\n|---|---|\n| all | 1 |")

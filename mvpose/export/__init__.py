@@ -13,8 +13,9 @@ C3D      :mod:`mvpose.export.c3d`    points named as the joints; millimetres; Z 
 BVH      :mod:`mvpose.export.bvh`    animated hierarchy; metres; Y up (x, y, z) = (x, z, -y)
 =======  ==========================  =============================================================
 
-:func:`write_requested` writes the files a run asked for; :func:`motion_from_recording` reads the
-fitted joints and the rate back from a saved ``.rrd`` (``mvpose export``).
+:func:`write_requested` writes the files a run asked for; :func:`trajectory_from_recording` reads the
+joints (the filtered take when the run filtered it, as its exports did) and the rate back from a
+saved ``.rrd`` (``mvpose export``).
 """
 from __future__ import annotations
 
@@ -88,12 +89,14 @@ class JointsExport:
     """The joint files a run was asked for (``options.csv``, ``.trc``, ``.c3d``, ``.bvh``): a
     consumer of the frame results that keeps every fitted frame's joints (:meth:`add`) and writes
     the files at the end (:meth:`write`, which returns notes for the summary's warnings).
-    ``fps``: the capture's frame rate."""
+    ``fps``: the capture's frame rate. :meth:`use` puts another trajectory of the take (the
+    filtered one) in the fitted frames' place; ``holds`` says which the files hold."""
 
     def __init__(self, options, fps: float):
         self.targets = {f: getattr(options, f, None) for f in FORMATS}
         self.fps = float(fps)
         self.estimates: list[tuple[int, np.ndarray]] = []
+        self.holds = "the per-frame fit (no filter)"
 
     @property
     def wanted(self) -> bool:
@@ -102,6 +105,12 @@ class JointsExport:
     def add(self, result) -> None:
         if self.wanted and result.fit is not None:
             self.estimates.append((result.frame, result.fit.joints))
+
+    def use(self, frames, joints, holds: str) -> None:
+        """Export ``joints`` (T, 15, 3) of ``frames`` (T,) instead of the fitted frames'."""
+        if self.wanted:
+            self.estimates = [(int(f), np.asarray(j, float)) for f, j in zip(frames, joints)]
+        self.holds = holds
 
     def write(self) -> list[str]:
         return write(self.targets, Motion.of(self.estimates, self.fps)) if self.wanted else []
@@ -117,10 +126,24 @@ def write_requested(options, estimates, fps: float) -> list[str]:
 # ------------------------------------------------------------------------------------------
 # From a saved recording
 # ------------------------------------------------------------------------------------------
+#: the recording's per-frame fit and its filtered take (``mvpose run --filter``)
+ESTIMATE_ENTITY = "world/skeleton/estimate"
+FILTERED_ENTITY = "world/skeleton/filtered"
+
+
 def motion_from_recording(path: str | os.PathLike, fps: float | None = None) -> tuple[Motion, str]:
-    """The fitted joints of a recording (``world/skeleton/estimate``, per ``frame``) and its
-    frame rate: ``fps`` if given, else the summary's ``frame_rate``, else the ``time``
-    timeline, else 25. Returns (motion, where the rate came from)."""
+    """:func:`trajectory_from_recording`'s (motion, where the rate came from)."""
+    motion, rate_from, _ = trajectory_from_recording(path, fps)
+    return motion, rate_from
+
+
+def trajectory_from_recording(path: str | os.PathLike, fps: float | None = None,
+                              per_frame_fit: bool = False) -> tuple[Motion, str, str]:
+    """The joints of a recording, per ``frame`` -- the filtered take (``world/skeleton/filtered``)
+    when the run filtered it, as its own exports did, else (or with ``per_frame_fit``) the
+    per-frame fit (``world/skeleton/estimate``) -- and its frame rate: ``fps`` if given, else the
+    summary's ``frame_rate``, else the ``time`` timeline, else 25. Returns (motion, where the
+    rate came from, which joints it holds)."""
     from ..record import RecordingReadError, entity_arrays, entity_rows, read_recording
 
     p = Path(path)
@@ -130,8 +153,11 @@ def motion_from_recording(path: str | os.PathLike, fps: float | None = None) -> 
         _, chunks = read_recording(p)
     except RecordingReadError as e:
         raise InputError(f"{p}: {e}") from None
-    pos = entity_arrays(chunks, "world/skeleton/estimate", "Points3D:positions")
-    ids = {t: v for t, v in entity_arrays(chunks, "world/skeleton/estimate", "Points3D:keypoint_ids")}
+    entity = ESTIMATE_ENTITY
+    if not per_frame_fit and entity_arrays(chunks, FILTERED_ENTITY, "Points3D:positions"):
+        entity = FILTERED_ENTITY
+    pos = entity_arrays(chunks, entity, "Points3D:positions")
+    ids = {t: v for t, v in entity_arrays(chunks, entity, "Points3D:keypoint_ids")}
     frames, joints = [], []
     for f, v in pos:
         if f is None:
@@ -149,7 +175,8 @@ def motion_from_recording(path: str | os.PathLike, fps: float | None = None) -> 
     source = "--fps"
     if fps is None:
         fps, source = _recorded_rate(chunks, entity_rows)
-    return Motion(np.array(frames), np.stack(joints), float(fps)), source
+    holds = "the filtered joints" if entity == FILTERED_ENTITY else "the per-frame fit"
+    return Motion(np.array(frames), np.stack(joints), float(fps)), source, f"{holds} ({entity})"
 
 
 def _recorded_rate(chunks, entity_rows) -> tuple[float, str]:
@@ -173,5 +200,6 @@ def _recorded_rate(chunks, entity_rows) -> tuple[float, str]:
     return DEFAULT_FPS, f"no rate in the recording: assumed {DEFAULT_FPS:g} fps"
 
 
-__all__ = ["FORMATS", "JointsExport", "Motion", "check_writable", "motion_from_recording", "write", "write_requested",
+__all__ = ["FORMATS", "JointsExport", "Motion", "check_writable", "motion_from_recording", "trajectory_from_recording",
+           "write", "write_requested",
            "JOINTS"]

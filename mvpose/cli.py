@@ -391,6 +391,9 @@ def bench(
     suite: bool = typer.Option(False, "--suite", help="The variant suite instead (rigs, sizes, clips, rates, noise, skin, "
                                                       "sleeves): accuracy per case, the worst first; writes suite.json and suite.md."),
     mocap: Optional[Path] = typer.Option(None, "--mocap", help="With --suite: a folder holding 35_07.bvh (the other CMU subject)."),
+    selfcheck: Optional[list[Path]] = typer.Option(None, "--selfcheck", help="Instead: the self-check's rank correlation with the "
+                                                   "per-frame error in these run summaries (--summary JSON of runs with ground "
+                                                   "truth or a reference), per run and pooled."),
     ablation: bool = typer.Option(False, "--ablation", help="With --suite: every rung from the paper's objective to the default, "
                                                             "one addition at a time, on a subset of the cases (--only to choose); "
                                                             "writes ablation.json and ablation.md."),
@@ -400,6 +403,9 @@ def bench(
 
     if ablation and not suite:
         _fail("--ablation goes with --suite")
+    if selfcheck:
+        _selfcheck(selfcheck)
+        return
     if suite:
         _suite(out, workdir, only, mocap, ablation)
         return
@@ -411,6 +417,23 @@ def bench(
         rows = run_bench(out, cfgs, workdir, progress=update, reference=reference)
     typer.echo(markdown(rows))
     typer.echo(f"wrote {out / 'bench.json'} and {out / 'bench.md'}")
+
+
+def _selfcheck(paths: list[Path]) -> None:
+    import json
+
+    from .suite import pooled_rank_correlation, rank_correlation, score_error_pairs
+
+    rows = []
+    for p in paths:
+        try:
+            pairs = score_error_pairs(json.loads(p.read_text()))
+        except (OSError, ValueError) as e:
+            _fail(f"{p}: not a run summary ({e})")
+        rows.append({"score_error": pairs})
+        typer.echo(f"{p}: {len(pairs)} frames, rank correlation {rank_correlation(pairs)}")
+    rho, n = pooled_rank_correlation(rows)
+    typer.echo(f"pooled: {n} frames, rank correlation of the self-check's score with the per-frame error {rho}")
 
 
 def _suite(out: Path, workdir: Optional[Path], only: Optional[str], mocap: Optional[Path], ablation: bool = False) -> None:

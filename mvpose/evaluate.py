@@ -193,6 +193,7 @@ class Evaluation:
             "per_joint": {j: _mm(np.nanmean(E[:, i])) for i, j in enumerate(JOINTS)},
             "init_mean": _mm(np.nanmean(init)) if init is not None else None,
             "per_frame": [_mm(x) for x in np.nanmean(E, axis=1)],
+            "frames": list(self.frames),
             "table2": _rounded(table2(np.stack(self.estimates), np.stack(self.truths))),
             "init_per_joint": ({j: _mm(np.nanmean(init[:, i])) for i, j in enumerate(JOINTS)}
                                if init is not None else None),

@@ -19,7 +19,11 @@ The 35_07 cases need that BVH file, which the package does not ship: give its fo
 
 Per case: mean joint error (mm), the worst joint (its mean over the frames), the worst frame,
 the first frame's error, the last-10 / first-10 frame ratio (drift), the self-check
-(``fit_quality`` mean IoU) and seconds per frame. The headline is the worst case.
+(``fit_quality`` mean IoU), how well the self-check's score sees the bad frames (the Spearman
+rank correlation of ``fit_quality.score_per_frame`` with the true per-frame error: negative is
+good, the score drops where the error rises) and seconds per frame. The headline is the worst
+case, and the rank correlation pooled over every frame of every case
+(:func:`pooled_rank_correlation`).
 """
 from __future__ import annotations
 
@@ -89,6 +93,39 @@ def synth_options(case: SuiteCase, mocap: Path | None):
     return SynthOptions(**kw)
 
 
+def score_error_pairs(summary: dict) -> list[tuple[float, float]]:
+    """(self-check score, mean joint error mm) of each frame of a run summary that has both
+    (``fit_quality.score_per_frame`` and ``error_mm.per_frame``, matched by frame number)."""
+    fq, e = summary.get("fit_quality") or {}, summary.get("error_mm") or {}
+    scores = dict(zip(fq.get("frames") or [], fq.get("score_per_frame") or []))
+    errors = zip(e.get("frames") or [], e.get("per_frame") or [])
+    return [(scores[f], x) for f, x in errors if scores.get(f) is not None and x is not None]
+
+
+def rank_correlation(pairs) -> float | None:
+    """Spearman's rank correlation (:func:`scipy.stats.spearmanr`) of (score, error) pairs;
+    None for fewer than 3 pairs or a constant column."""
+    import math
+    import warnings
+
+    from scipy.stats import spearmanr
+
+    pairs = list(pairs)
+    if len(pairs) < 3:
+        return None
+    with warnings.catch_warnings():  # a constant column: NaN, said as None
+        warnings.simplefilter("ignore")
+        rho = spearmanr([s for s, _ in pairs], [x for _, x in pairs])[0]
+    return round(float(rho), 3) if math.isfinite(rho) else None
+
+
+def pooled_rank_correlation(rows: list[dict]) -> tuple[float | None, int]:
+    """The self-check's rank correlation with the error over every frame of every case's row
+    (their ``score_error`` pairs), and how many frames that is."""
+    pairs = [tuple(p) for r in rows for p in r.get("score_error") or ()]
+    return rank_correlation(pairs), len(pairs)
+
+
 def case_row(case: SuiteCase, summary: dict, wall: float) -> dict:
     """The figures of one case from its run summary."""
     e = summary["error_mm"]
@@ -107,6 +144,8 @@ def case_row(case: SuiteCase, summary: dict, wall: float) -> dict:
         "worst_frame": ids[k] if len(ids) == len(pf) else k, "worst_frame_mm": pf[k], "first_frame_mm": pf[0],
         "drift": round((sum(pf[-n:]) / n) / max(sum(pf[:n]) / n, 1e-9), 2) if n else None,
         "fit_quality": fq.get("mean"), "s_per_frame": summary["seconds_per_frame"]["total"],
+        "score_error": score_error_pairs(summary), "selfcheck_rho": rank_correlation(score_error_pairs(summary)),
+        "filtered_mean_mm": ((summary.get("filter") or {}).get("error_mm") or {}).get("mean"),
         "failed_frames": len(summary["failed_frames"]), "wall_s": round(wall, 1),
     })
     return row
@@ -142,17 +181,23 @@ def markdown(rows: list[dict]) -> str:
                      f"{w['worst_joint']} {w['worst_joint_mm']:.0f} mm. "
                      f"{sum(r['mean_mm'] <= 50 and r['worst_joint_mm'] <= 100 for r in ok)} of {len(ok)} cases "
                      "within mean <= 50 mm and worst joint <= 100 mm.\n")
-    lines.append("| case | varies | frames | mean mm | worst joint (mm) | worst frame (mm) | first frame mm | "
-                 "last/first 10 | fit_quality IoU | s/frame |")
-    lines.append("|---|---|---|---|---|---|---|---|---|---|")
+        rho, n = pooled_rank_correlation(ok)
+        lines.append(f"**Self-check**: rank correlation of the score with the per-frame error {rho} pooled over "
+                     f"{n} frames (Spearman; negative: the score drops where the error rises).\n")
+    lines.append("| case | varies | frames | mean mm | filtered mm | worst joint (mm) | worst frame (mm) | first frame mm | "
+                 "last/first 10 | fit_quality IoU | self-check rho | s/frame |")
+    lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         if "mean_mm" not in r:
             lines.append(f"| {r['case']} | {r['varies']} | | {r.get('skipped') or 'failed: ' + r.get('error', '?')} |"
-                         " | | | | | |")
+                         " | | | | | | | |")
             continue
-        lines.append(f"| {r['case']} | {r['varies']} | {r['frames']} | {r['mean_mm']:.1f} | {r['worst_joint']} "
+        filtered = r.get("filtered_mean_mm")
+        lines.append(f"| {r['case']} | {r['varies']} | {r['frames']} | {r['mean_mm']:.1f} | "
+                     f"{'' if filtered is None else f'{filtered:.1f}'} | {r['worst_joint']} "
                      f"({r['worst_joint_mm']:.0f}) | {r['worst_frame']} ({r['worst_frame_mm']:.0f}) | "
-                     f"{r['first_frame_mm']:.0f} | {r['drift']} | {r['fit_quality']} | {r['s_per_frame']:.2f} |")
+                     f"{r['first_frame_mm']:.0f} | {r['drift']} | {r['fit_quality']} | {r.get('selfcheck_rho')} | "
+                     f"{r['s_per_frame']:.2f} |")
     return "\n".join(lines) + "\n"
 
 

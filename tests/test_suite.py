@@ -125,3 +125,19 @@ def test_a_fit_config_given_in_the_options_is_the_one_fitted(monkeypatch):
         except (RuntimeError, StopIteration):
             pass
     assert seen == [marked, FitConfig.named("robust")]
+
+
+def test_the_self_check_rank_correlation_pairs_frames_by_number_and_pools_the_cases():
+    from mvpose.suite import pooled_rank_correlation, rank_correlation, score_error_pairs
+
+    def summary(frames, scores, errors):
+        return {"error_mm": {"frames": frames, "per_frame": errors},
+                "fit_quality": {"frames": frames[::-1], "score_per_frame": scores[::-1]}}
+
+    s = summary([3, 4, 5, 6], [0.9, 0.8, None, 0.6], [10.0, 20.0, 99.0, 40.0])
+    assert score_error_pairs(s) == [(0.9, 10.0), (0.8, 20.0), (0.6, 40.0)]  # frame 5 has no score
+    assert rank_correlation(score_error_pairs(s)) == -1.0
+    assert rank_correlation([(0.5, 1.0), (0.5, 2.0), (0.5, 3.0)]) is None  # a constant score says nothing
+    rows = [{"score_error": [(0.9, 10.0), (0.8, 20.0)]}, {"score_error": [(0.7, 15.0), (0.6, 30.0)]}]
+    rho, n = pooled_rank_correlation(rows)
+    assert n == 4 and rho == -0.8  # pooled ranks: the second case's better frame is worse than the first's best

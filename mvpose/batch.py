@@ -2,7 +2,8 @@
 
 A manifest (TOML) lists sessions as ``[[session]]`` tables with ``name`` and ``data`` required
 and any ``run`` option besides (``calibration``, ``frames``, ``cameras``, ``background_frames``,
-``preset`` (or its older name ``objective``), ``seed``, ``raw_images``, ``fit``, ``detail``); relative paths resolve against the manifest's
+``preset`` (or its older name ``objective``), ``seed``, ``raw_images``, ``fit``, ``detail``, ``filter``,
+``filter_hz``); relative paths resolve against the manifest's
 folder. Each session writes ``DIR/<name>/recording.rrd``, ``summary.json``, ``joints.csv`` and
 ``joints.trc``, and when it fits (the default) ``joints.c3d`` and ``joints.bvh``; the batch writes
 ``DIR/batch.json`` and ``DIR/batch.md``.
@@ -43,7 +44,7 @@ OUTPUTS = ("recording.rrd", "summary.json", "joints.csv", "joints.trc")
 #: written besides by sessions that fit (not needed for a session to count as complete)
 FIT_OUTPUTS = ("joints.c3d", "joints.bvh")
 _RUN_KEYS = {"calibration", "frames", "cameras", "background_frames", "preset", "objective", "seed", "raw_images", "fit",
-             "threads", "height", "detail"}
+             "threads", "height", "detail", "filter", "filter_hz"}
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -87,7 +88,7 @@ def load_manifest(path: str | Path) -> list[Session]:
 
 def run_options(session: Session, out_dir: Path):
     """The RunOptions of one session (the same as ``mvpose run`` with those options)."""
-    from .options import RunOptions, parse_detail, parse_frames
+    from .options import RunOptions, parse_detail, parse_filter, parse_frames
 
     o = session.options
     d = out_dir / session.name
@@ -105,6 +106,8 @@ def run_options(session: Session, out_dir: Path):
         preset=str(o.get("preset", o.get("objective", "robust"))), threads=int(o.get("threads", 1)), seed=int(o.get("seed", 0)),
         height=float(o["height"]) if o.get("height") is not None else None,
         detail=parse_detail(str(o.get("detail", "default")), option=f"{session.name}: detail"),
+        filter=parse_filter(str(o.get("filter", "butterworth")), option=f"{session.name}: filter"),
+        filter_hz=float(o.get("filter_hz", 6.0)),
         feature_process=False,  # the sessions already run side by side, one process each
     )
 

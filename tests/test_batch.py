@@ -114,3 +114,19 @@ def test_manifest_errors(tmp_path):
     p.write_text('[[session]]\nname = "a"\ndata = "sub/x"\ncalibration = "c.toml"\n')
     s = load_manifest(p)[0]
     assert s.data == (tmp_path / "sub" / "x").resolve() and s.options["calibration"] == str((tmp_path / "c.toml").resolve())
+
+
+def test_a_session_filters_as_mvpose_run_does_unless_told_otherwise(tmp_path):
+    from mvpose.batch import run_options
+    from mvpose.options import OptionError
+
+    p = tmp_path / "m.toml"
+    p.write_text('[[session]]\nname = "a"\ndata = "x"\n'
+                 '[[session]]\nname = "b"\ndata = "y"\nfilter = "None"\nfilter_hz = 4\n'
+                 '[[session]]\nname = "c"\ndata = "z"\nfilter = "kalman"\n')
+    a, b, c = load_manifest(p)
+    oa, ob = run_options(a, tmp_path / "out"), run_options(b, tmp_path / "out")
+    assert (oa.filter, oa.filter_hz) == (RunOptions().filter, RunOptions().filter_hz) == ("butterworth", 6.0)
+    assert (ob.filter, ob.filter_hz) == ("none", 4.0)
+    with pytest.raises(OptionError, match="c: filter"):
+        run_options(c, tmp_path / "out")

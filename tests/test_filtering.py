@@ -156,3 +156,27 @@ def test_the_run_filters_records_and_exports_the_filtered_take(small_run, tmp_pa
     assert "per-frame" in holds
     moved = 1000 * np.linalg.norm(motion.joints - fit.joints, axis=-1)
     assert 0.0 < moved.mean() < 20.0
+    assert motion.holds == "the filtered joints" and fit.holds == "the per-frame fit"  # for C3D's descriptions
+
+
+def test_the_c3d_file_says_which_joints_it_holds(tmp_path):
+    """The exports say which joints they hold: the C3D's point descriptions (the other formats
+    have no field for it; the command line and the summary's ``filter.holds`` say it)."""
+    pytest.importorskip("ezc3d")
+    from types import SimpleNamespace
+
+    from mvpose.export import JointsExport
+    from mvpose.export.c3d import c3d_descriptions
+
+    frames = np.arange(10)
+    J = joints_of(walking_params(frames))
+    filtered = JointsExport(SimpleNamespace(csv=None, trc=None, c3d=tmp_path / "f.c3d", bvh=None), FPS)
+    filtered.use(frames, J, FilterSpec().describe())
+    assert filtered.write() == []
+    unfiltered = JointsExport(SimpleNamespace(csv=None, trc=None, c3d=tmp_path / "u.c3d", bvh=None), FPS)
+    unfiltered.use(frames, J, FilterSpec("none").describe())
+    unfiltered.write()
+    f, u = c3d_descriptions(tmp_path / "f.c3d"), c3d_descriptions(tmp_path / "u.c3d")
+    assert len(f) == 15 and f[0].startswith("mvpose joint pelvis")
+    assert all("zero-phase Butterworth" in d and "6 Hz" in d for d in f)
+    assert all("per-frame fit" in d and "Butterworth" not in d for d in u)

@@ -113,7 +113,7 @@ class JointsExport:
         self.holds = holds
 
     def write(self) -> list[str]:
-        return write(self.targets, Motion.of(self.estimates, self.fps)) if self.wanted else []
+        return write(self.targets, Motion.of(self.estimates, self.fps, self.holds)) if self.wanted else []
 
 
 def write_requested(options, estimates, fps: float) -> list[str]:
@@ -176,7 +176,7 @@ def trajectory_from_recording(path: str | os.PathLike, fps: float | None = None,
     if fps is None:
         fps, source = _recorded_rate(chunks, entity_rows)
     holds = "the filtered joints" if entity == FILTERED_ENTITY else "the per-frame fit"
-    return Motion(np.array(frames), np.stack(joints), float(fps)), source, f"{holds} ({entity})"
+    return Motion(np.array(frames), np.stack(joints), float(fps), holds), source, f"{holds} ({entity})"
 
 
 def _recorded_rate(chunks, entity_rows) -> tuple[float, str]:

@@ -5,7 +5,9 @@ The 15 joints are C3D points labelled with the joint names (``POINT:LABELS``), i
 (right-handed, **Z up**, the floor at z = 0: the usual laboratory frame of C3D files), at the
 frame rate of the capture (``POINT:RATE``). Rows are evenly spaced
 (:meth:`mvpose.export.motion.Motion.regular`); a frame that was not fitted is written as an
-invalid point (residual -1, coordinates NaN), which the readers show as a gap.
+invalid point (residual -1, coordinates NaN), which the readers show as a gap. Each point's
+description (``POINT:DESCRIPTIONS``) says which joints the file holds (:attr:`Motion.holds`: the
+filtered take or the per-frame fit).
 """
 from __future__ import annotations
 
@@ -40,7 +42,7 @@ def write_c3d(path: str | os.PathLike, motion: Motion) -> None:
     P = c["parameters"]["POINT"]
     P["RATE"]["value"] = [float(m.rate)]
     P["LABELS"]["value"] = tuple(JOINTS)
-    P["DESCRIPTIONS"]["value"] = tuple(f"mvpose joint {j}" for j in JOINTS)
+    P["DESCRIPTIONS"]["value"] = tuple(f"mvpose joint {j}" + (f": {m.holds}" if m.holds else "") for j in JOINTS)
     P["UNITS"]["value"] = [UNITS]
     T, n = len(m), len(JOINTS)
     pts = np.ones((4, n, T))
@@ -55,6 +57,12 @@ def write_c3d(path: str | os.PathLike, motion: Motion) -> None:
     c.add_parameter("TRIAL", "CAMERA_RATE", [float(m.rate)])
     with atomic_path(path, suffix=".c3d") as tmp:
         c.write(str(tmp))
+
+
+def c3d_descriptions(path: str | os.PathLike) -> list[str]:
+    """The points' descriptions (``POINT:DESCRIPTIONS``) of a C3D file."""
+    c = _ezc3d().c3d(str(path))
+    return [str(d).strip() for d in c["parameters"]["POINT"]["DESCRIPTIONS"]["value"]]
 
 
 def read_c3d(path: str | os.PathLike) -> tuple[list[str], np.ndarray, float]:

@@ -24,11 +24,14 @@ DEFAULT_FPS = 25.0
 @dataclass(frozen=True, eq=False)
 class Motion:
     """frames: (T,) increasing frame ids; joints: (T, 15, 3) metres, world frame (Z up), NaN
-    where unknown; fps: the capture's frame rate (frame ``f`` is at ``f / fps`` seconds)."""
+    where unknown; fps: the capture's frame rate (frame ``f`` is at ``f / fps`` seconds);
+    holds: which joints these are, in words ("" unknown: the formats that can say it, C3D's
+    point descriptions, then say nothing)."""
 
     frames: np.ndarray
     joints: np.ndarray
     fps: float
+    holds: str = ""
 
     def __post_init__(self):
         f = np.asarray(self.frames, np.int64).reshape(-1)
@@ -50,12 +53,12 @@ class Motion:
         object.__setattr__(self, "fps", fps)
 
     @staticmethod
-    def of(estimates, fps: float) -> "Motion":
+    def of(estimates, fps: float, holds: str = "") -> "Motion":
         """From ``(frame, (15, 3) joints)`` pairs, as the pipeline collects them."""
         pairs = list(estimates)
         frames = np.array([int(f) for f, _ in pairs], np.int64)
         joints = np.stack([np.asarray(j, float) for _, j in pairs]) if pairs else np.zeros((0, N_JOINTS, 3))
-        return Motion(frames, joints, fps)
+        return Motion(frames, joints, fps, holds)
 
     def __len__(self) -> int:
         return int(self.frames.size)
@@ -86,7 +89,7 @@ class Motion:
             return self
         J = np.full((grid.size, N_JOINTS, 3), np.nan)
         J[(self.frames - self.frames[0]) // s] = self.joints
-        return Motion(grid, J, self.fps)
+        return Motion(grid, J, self.fps, self.holds)
 
     @property
     def times(self) -> np.ndarray:

@@ -17,6 +17,8 @@ from .errors import MvposeError
 #: each level logs: :data:`DETAIL_LEVELS` (here, not in mvpose.record, because the fit's
 #: process decides by it which frames' bone samples to compute, without importing rerun).
 DETAIL_NAMES = ("full", "default", "light")
+#: The trajectory filters of ``mvpose run --filter`` (:mod:`mvpose.fit.filtering`).
+FILTER_NAMES = ("butterworth", "none")
 
 
 @dataclass(frozen=True)
@@ -99,6 +101,8 @@ class RunOptions:
     parallel: bool = True  # False: the unoptimised sequential path (same results, slower)
     feature_process: bool = True  # with parallel: read and extract features in a child process
     height: float | None = None  # the subject's standing height (m); None: estimated from the first frames
+    filter: str = "butterworth"  # the trajectory filter after the take is fitted, one of FILTER_NAMES
+    filter_hz: float = 6.0  # its cut-off frequency (Hz)
 
     #: Fields that say where results go or how the work is spread, not what is computed.
     SINKS = frozenset({"save", "connect", "spawn", "summary", "csv", "trc", "c3d", "bvh", "synth", "threads",
@@ -150,6 +154,16 @@ def parse_detail(text: Optional[str], option: str = "--detail") -> Optional[str]
     name = str(text).strip().lower()
     if name not in DETAIL_NAMES:
         raise OptionError(option, f"{text!r}: choose one of {', '.join(DETAIL_NAMES)}")
+    return name
+
+
+def parse_filter(text: Optional[str], option: str = "--filter") -> Optional[str]:
+    """One of :data:`FILTER_NAMES` (case-insensitive)."""
+    if text is None:
+        return None
+    name = str(text).strip().lower()
+    if name not in FILTER_NAMES:
+        raise OptionError(option, f"{text!r}: choose one of {', '.join(FILTER_NAMES)}")
     return name
 
 

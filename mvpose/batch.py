@@ -106,7 +106,7 @@ def run_options(session: Session, out_dir: Path):
         preset=str(o.get("preset", o.get("objective", "robust"))), threads=int(o.get("threads", 1)), seed=int(o.get("seed", 0)),
         height=float(o["height"]) if o.get("height") is not None else None,
         detail=parse_detail(str(o.get("detail", "default")), option=f"{session.name}: detail"),
-        filter=parse_filter(str(o.get("filter", "butterworth")), option=f"{session.name}: filter"),
+        filter=parse_filter(str(o.get("filter", "none")), option=f"{session.name}: filter"),
         filter_hz=float(o.get("filter_hz", 6.0)),
         feature_process=False,  # the sessions already run side by side, one process each
     )

@@ -165,7 +165,7 @@ def run_case(case: SuiteCase, workdir: Path, mocap: Path | None, fit_config=None
         write_sequence(SyntheticSequence(opts), seq)
     t0 = time.perf_counter()
     try:
-        s = run(RunOptions(data=seq, fit_config=fit_config))
+        s = run(RunOptions(data=seq, fit_config=fit_config, filter="butterworth"))  # both errors: per frame and filtered
     except Exception as e:  # noqa: BLE001 - a case that fails is reported, the suite goes on
         return {"case": case.name, "varies": case.varies, "error": f"{type(e).__name__}: {e}"}
     return case_row(case, s, time.perf_counter() - t0)

@@ -24,7 +24,7 @@ class SmallRun:
 
 @pytest.fixture(scope="session")
 def small_run(tmp_path_factory) -> SmallRun:
-    """The whole pipeline, default options, on :data:`SMALL_RUN`, recorded."""
+    """The whole pipeline, default options and the trajectory filter, on :data:`SMALL_RUN`, recorded."""
     d = tmp_path_factory.mktemp("small_run")
-    summary = run(RunOptions(synth=SMALL_RUN, save=d / "run.rrd"))
+    summary = run(RunOptions(synth=SMALL_RUN, save=d / "run.rrd", filter="butterworth"))
     return SmallRun(summary, d / "run.rrd")

@@ -122,11 +122,11 @@ def test_a_session_filters_as_mvpose_run_does_unless_told_otherwise(tmp_path):
 
     p = tmp_path / "m.toml"
     p.write_text('[[session]]\nname = "a"\ndata = "x"\n'
-                 '[[session]]\nname = "b"\ndata = "y"\nfilter = "None"\nfilter_hz = 4\n'
+                 '[[session]]\nname = "b"\ndata = "y"\nfilter = "Butterworth"\nfilter_hz = 4\n'
                  '[[session]]\nname = "c"\ndata = "z"\nfilter = "kalman"\n')
     a, b, c = load_manifest(p)
     oa, ob = run_options(a, tmp_path / "out"), run_options(b, tmp_path / "out")
-    assert (oa.filter, oa.filter_hz) == (RunOptions().filter, RunOptions().filter_hz) == ("butterworth", 6.0)
-    assert (ob.filter, ob.filter_hz) == ("none", 4.0)
+    assert (oa.filter, oa.filter_hz) == (RunOptions().filter, RunOptions().filter_hz) == ("none", 6.0)
+    assert (ob.filter, ob.filter_hz) == ("butterworth", 4.0)
     with pytest.raises(OptionError, match="c: filter"):
         run_options(c, tmp_path / "out")

@@ -404,6 +404,20 @@ cdef class Problem:
         self._joints(x)
         return self._cost(x)
 
+    cdef bint _vertex(self, double[:, ::1] sim, Py_ssize_t i, double[::1] fs, double[:, :, ::1] emb,
+                      const i64[::1] emb_idx) noexcept nogil:
+        """Evaluate the simplex's vertex i into fs[i] and its embedded joints into emb[i];
+        False when the numpy path must decide (NaN)."""
+        cdef Py_ssize_t q, c
+        cdef double v = self._f(sim[i])
+        if isnan(v):
+            return False
+        fs[i] = v if isfinite(v) else INFINITY
+        for q in range(emb_idx.shape[0]):
+            for c in range(3):
+                emb[i, q, c] = self.J[emb_idx[q], c]
+        return True
+
     # -- the Python side ----------------------------------------------------------------------
     def joints(self, const double[::1] x):
         """The stage's joints (15, 3) for parameters x."""
@@ -437,9 +451,9 @@ cdef class Problem:
         cdef double[:, ::1] Je = np.empty((nj, 3))
         cdef double[::1] xbar = np.empty(d), xr = np.empty(d), xe = np.empty(d), xc = np.empty(d), new
         cdef i64[::1] order = np.empty(m, np.int64)
-        cdef i64 n_evals = 0, kind, kk
+        cdef i64 n_evals = 0, kind
         cdef Py_ssize_t it = 0, i, j, q, c, jj
-        cdef double v, diam, acc, e, worst_e, fr, fe, fc, fcc, fnew
+        cdef double diam, acc, e, worst_e, fr, fe, fc, fcc, fnew
         cdef bint converged = False, ok = True
         with nogil:
             for i in range(m):
@@ -448,27 +462,12 @@ cdef class Problem:
                 if i > 0:
                     sim[i, i - 1] += steps[i - 1]
             for i in range(m):
-                v = self._f(sim[i])
                 n_evals += 1
-                if isnan(v):
+                if not self._vertex(sim, i, fs, emb, emb_idx):
                     ok = False
                     break
-                fs[i] = v if isfinite(v) else INFINITY
-                for q in range(ne):
-                    for c in range(3):
-                        emb[i, q, c] = self.J[emb_idx[q], c]
             if ok:
-                _stable_order(fs, order)
-                for i in range(m):
-                    kk = order[i]
-                    fs2[i] = fs[kk]
-                    costs[0, i] = fs[kk]
-                    for j in range(d):
-                        sim2[i, j] = sim[kk, j]
-                        sims[0, i, j] = sim[kk, j]
-                    for q in range(ne):
-                        for c in range(3):
-                            emb2[i, q, c] = emb[kk, q, c]
+                _reorder(fs, sim, emb, order, fs2, sim2, emb2, costs[0], sims[0])
                 sim, sim2 = sim2, sim
                 fs, fs2 = fs2, fs
                 emb, emb2 = emb2, emb
@@ -563,15 +562,10 @@ cdef class Problem:
                     for i in range(1, m):
                         for j in range(d):
                             sim[i, j] = sim[0, j] + 0.5 * (sim[i, j] - sim[0, j])
-                        v = self._f(sim[i])
                         n_evals += 1
-                        if isnan(v):
+                        if not self._vertex(sim, i, fs, emb, emb_idx):
                             ok = False
                             break
-                        fs[i] = v if isfinite(v) else INFINITY
-                        for q in range(ne):
-                            for c in range(3):
-                                emb[i, q, c] = self.J[emb_idx[q], c]
                     if not ok:
                         break
                 else:
@@ -581,17 +575,7 @@ cdef class Problem:
                     for q in range(ne):
                         for c in range(3):
                             emb[d, q, c] = self.J[emb_idx[q], c]
-                _stable_order(fs, order)
-                for i in range(m):
-                    kk = order[i]
-                    fs2[i] = fs[kk]
-                    costs[it, i] = fs[kk]
-                    for j in range(d):
-                        sim2[i, j] = sim[kk, j]
-                        sims[it, i, j] = sim[kk, j]
-                    for q in range(ne):
-                        for c in range(3):
-                            emb2[i, q, c] = emb[kk, q, c]
+                _reorder(fs, sim, emb, order, fs2, sim2, emb2, costs[it], sims[it])
                 sim, sim2 = sim2, sim
                 fs, fs2 = fs2, fs
                 emb, emb2 = emb2, emb
@@ -612,3 +596,22 @@ cdef void _stable_order(const double[::1] fs, i64[::1] order) noexcept nogil:
             order[j + 1] = order[j]
             j -= 1
         order[j + 1] = k
+
+
+cdef void _reorder(const double[::1] fs, const double[:, ::1] sim, const double[:, :, ::1] emb, i64[::1] order,
+                   double[::1] fs_out, double[:, ::1] sim_out, double[:, :, ::1] emb_out, double[::1] costs_row,
+                   double[:, ::1] sims_row) noexcept nogil:
+    # the simplex sorted by cost (stable) into the *_out buffers and the trace's row
+    cdef Py_ssize_t m = fs.shape[0], d = sim.shape[1], ne = emb.shape[1], i, j, q, c
+    cdef i64 k
+    _stable_order(fs, order)
+    for i in range(m):
+        k = order[i]
+        fs_out[i] = fs[k]
+        costs_row[i] = fs[k]
+        for j in range(d):
+            sim_out[i, j] = sim[k, j]
+            sims_row[i, j] = sim[k, j]
+        for q in range(ne):
+            for c in range(3):
+                emb_out[i, q, c] = emb[k, q, c]

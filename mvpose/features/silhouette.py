@@ -160,7 +160,9 @@ def clean(fg: np.ndarray, *, open_px: int = 3, close_px: int = 3, max_hole_fract
         for i in cand:
             if i in touched:
                 keep[i] = True
-    m = keep.astype(np.uint8)[lab]
+    kept = np.flatnonzero(keep)
+    # one component (the usual case): a comparison, several times cheaper than the table lookup
+    m = (lab == kept[0]).astype(np.uint8) if len(kept) == 1 else keep.astype(np.uint8)[lab]
     # fill small holes (background components not touching the border), looked for in the
     # mask's box plus a 1-pixel ring: the ring belongs to the outside background, so a region
     # touching the box's edge is open to the image border, as in the whole image
@@ -177,7 +179,12 @@ def clean(fg: np.ndarray, *, open_px: int = 3, close_px: int = 3, max_hole_fract
         x, y, w, h, a = st2[:, 0], st2[:, 1], st2[:, 2], st2[:, 3], st2[:, 4]
         inner = (x > 0) & (y > 0) & (x + w < ws) & (y + h < hs) & (a <= max_hole_fraction * area)
         inner[0] = False  # label 0 of the inverted mask is the person
-        sub[inner[lab2]] = 1
+        holes = np.flatnonzero(inner)
+        if 0 < len(holes) <= 4:  # a few holes: filled one by one, without a lookup over the box
+            for i in holes:
+                sub[lab2 == i] = 1
+        elif len(holes):
+            sub[inner[lab2]] = 1
     return m
 
 

@@ -130,3 +130,25 @@ def test_the_compiled_kernel_is_built_and_used():
     would be skipped and the fit would silently run the numpy path, some ten times slower."""
     assert kernel.ckernel is not None, "mvpose.fit.ckernel was not built: see setup.py (Cython, a C compiler)"
     assert kernel.AVAILABLE
+
+
+def test_the_pixel_caps_scale_alike_in_both_paths(world):
+    """A frame above 1080 rows scales the pixel caps (objective.cap_scale): the kernel and the
+    numpy path take the same scaled caps, and a pose far off costs at least as much under the
+    wider caps (fewer distances are cut)."""
+    from mvpose.fit.objective import cap_scale
+
+    rig, sk, p, feats = world
+    assert cap_scale(rig, rig.names) == 1.0  # 480x270: the caps as tuned
+    big = Rig(tuple(replace(c, size=(3840, 2160)) for c in rig))
+    assert cap_scale(big, big.names) == pytest.approx(2.0)
+    prep = prepare_frame(feats, rig, ROBUST, pose_2d={c.name: predicted_joints_2d(p, sk, c) for c in rig})
+    wide = replace(prep, cap_scale=2.0)
+    rng = np.random.default_rng(5)
+    for stage in ("torso", "left_leg"):
+        idx, compiled, plain = _pair(wide, sk, p, stage, ROBUST, None)
+        assert compiled.side_cap == 2 * ROBUST.pointwise_cap
+        x = p[list(idx)] + rng.normal(0, 0.3, len(idx))  # far off: some distances reach the caps
+        assert compiled(x) == pytest.approx(plain(x), rel=1e-9)
+        _, tight, _ = _pair(prep, sk, p, stage, ROBUST, None)
+        assert compiled(x) >= tight(x)

@@ -122,7 +122,7 @@ class StageKernel:
         self.cams, self.maps, outline_pts, outline_w = frame
         use_sides = bool(len(obj._sv))
         self.samples = (_i(obj._fa), _i(obj._fb), float(cfg.inside), use_sides, _i(obj._sv), _i(obj._si),
-                        _i(obj._c1), _i(obj._c2), bool(cfg.pointwise), float(cfg.pointwise_cap))
+                        _i(obj._c1), _i(obj._c2), bool(cfg.pointwise), float(obj.side_cap))
         if cfg.anchors > 0 and obj._an_c is not None:
             self.anchors = (_i(obj._an_idx), _f(obj._an_c), _f(obj._an_w), float(cfg.anchors), float(anchor_cap))
         else:

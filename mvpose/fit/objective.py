@@ -187,6 +187,22 @@ class PreparedFrame:
     views: list[ViewData]
     names: list[str]
     maps: "DistanceMaps | None" = None  # the ``lookup="dt"`` tables
+    cap_scale: float = 1.0  # the pixel caps' factor for this frame's resolution (:func:`cap_scale`)
+
+
+#: The image size (pixels of the shorter side) up to which the pixel caps (``pointwise_cap``,
+#: :data:`ANCHOR_CAP`, :data:`OUTLINE_CAP`) hold as they are: they were chosen on images of up
+#: to 1080 rows. Above it they grow with the image, so that they cut at the same distance on the
+#: body: at 3840x2160 fixed caps cut at half of it, and a leg pulled off by a wrong side could no
+#: longer come back (the variant suite's 4K case: left ankle 103 mm, 29 mm with the caps scaled).
+CAP_REFERENCE_PX = 1080.0
+
+
+def cap_scale(rig: Rig, cameras: Sequence[str]) -> float:
+    """The pixel caps' factor for these cameras: their median shorter image side over
+    :data:`CAP_REFERENCE_PX`, never below 1."""
+    sides = [min(rig[c].size) for c in cameras]
+    return max(1.0, float(np.median(sides)) / CAP_REFERENCE_PX) if sides else 1.0
 
 
 _LIMBS = sorted(set(BONE_LIMB.values()))
@@ -348,10 +364,11 @@ class _MapCache:
 _MAP_CACHE = _MapCache()
 
 
-def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: ObjectiveConfig) -> DistanceMaps:
-    """The :class:`DistanceMaps` of one frame (``lookup="dt"``)."""
+def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: ObjectiveConfig,
+               caps: float = 1.0) -> DistanceMaps:
+    """The :class:`DistanceMaps` of one frame (``lookup="dt"``); ``caps``: the pixel caps' factor."""
     s = float(config.dt_scale)
-    pad = max(24.0, float(config.pointwise_cap))
+    pad = max(24.0, float(config.pointwise_cap) * caps)
     V = len(views)
     boxes = []
     for vf, v in zip(features, views):
@@ -566,8 +583,10 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
                 k = np.linspace(0, len(c), min(len(c), config.outline_points), endpoint=False).astype(int)
                 outline = c[k]
         views.append(ViewData(cam, trees, vis, anchors, outline))
-    maps = build_maps(features, views, config) if uses_maps(config) else None
-    return PreparedFrame(views, [vf.camera for vf in features], maps)
+    names = [vf.camera for vf in features]
+    caps = cap_scale(rig, names)
+    maps = build_maps(features, views, config, caps) if uses_maps(config) else None
+    return PreparedFrame(views, names, maps, caps)
 
 
 # --------------------------------------------------------------------------------------------
@@ -685,11 +704,15 @@ class StageObjective:
         # the lookup backend, chosen once: the distance maps (``lookup="dt"``) or the KD-trees
         # for eq. 4's sides; the other image terms always go through the maps
         self.compiled = None
+        # the pixel caps at this frame's resolution (PreparedFrame.cap_scale)
+        k = float(getattr(prepared, "cap_scale", 1.0))
+        self.side_cap, self.anchor_cap, self.outline_cap = config.pointwise_cap * k, ANCHOR_CAP * k, OUTLINE_CAP * k
         self._fast = config.lookup == "dt" and prepared.maps is not None
         if prepared.maps is not None:
             self._setup_maps()
         # the same evaluation compiled (mvpose.fit.kernel), where it applies
-        self.compiled = kernel.StageKernel(self, ANCHOR_CAP, OUTLINE_CAP) if (kernel.AVAILABLE and self._fast) else None
+        self.compiled = (kernel.StageKernel(self, self.anchor_cap, self.outline_cap)
+                         if (kernel.AVAILABLE and self._fast) else None)
 
     def _setup_maps(self):
         """Each term's setup over the distance maps: index tables of the batched evaluation."""
@@ -818,7 +841,7 @@ class StageObjective:
         if cfg.pointwise:
             dd = np.abs(d1 - d2)
             if cfg.pointwise_cap > 0:
-                dd = np.minimum(dd, cfg.pointwise_cap)
+                dd = np.minimum(dd, self.side_cap)
             return float(_sum(dd))
         return float(np.abs((d1 - d2).reshape(-1, self.n).sum(axis=1)).sum())
 
@@ -829,7 +852,7 @@ class StageObjective:
         e = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
         e = np.fmin.reduce(e, axis=2)  # (V, A): the nearest candidate, NaN where none is (padding, behind)
         ok = np.isfinite(e)
-        return self.config.anchors * self.n * float(_sum(np.minimum(np.where(ok, e, 0.0), ANCHOR_CAP) * self._an_w))
+        return self.config.anchors * self.n * float(_sum(np.minimum(np.where(ok, e, 0.0), self.anchor_cap) * self._an_w))
 
     def _outline_cost(self, a: np.ndarray, b: np.ndarray, zmid: np.ndarray) -> float:
         """``outline``: the moving bones' capsules a -> b (V, S, 2) at depths ``zmid`` (V, S)
@@ -839,8 +862,8 @@ class StageObjective:
         dmin = M.outline_gap(a, b, r)  # (V, Q)
         if self._ol_fixed_v is not None:
             dmin = np.minimum(dmin, self._ol_fixed_v)
-        dmin = np.where(np.isnan(dmin), OUTLINE_CAP, dmin)
-        return self.config.outline * self.n * len(BONES) * float(_sum(np.minimum(np.abs(dmin), OUTLINE_CAP) * M.outline_w))
+        dmin = np.where(np.isnan(dmin), self.outline_cap, dmin)
+        return self.config.outline * self.n * len(BONES) * float(_sum(np.minimum(np.abs(dmin), self.outline_cap) * M.outline_w))
 
     def _limits_cost(self, x: np.ndarray) -> float:
         """``limits``: degrees outside :data:`mvpose.skeleton.JOINT_LIMITS` of the stage's parameters."""
@@ -996,7 +1019,7 @@ class StageObjective:
                 if cfg.pointwise:
                     dd = np.abs(d1b - d2b)
                     if cfg.pointwise_cap > 0:
-                        dd = np.minimum(dd, cfg.pointwise_cap)
+                        dd = np.minimum(dd, self.side_cap)
                     total += float(dd.sum())
                 else:
                     total += float(np.abs(d1b.sum(axis=1) - d2b.sum(axis=1)).sum())

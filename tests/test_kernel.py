@@ -140,8 +140,8 @@ def test_the_pixel_caps_scale_alike_in_both_paths(world):
 
     rig, sk, p, feats = world
     assert cap_scale(rig, rig.names) == 1.0  # 480x270: the caps as tuned
-    big = Rig(tuple(replace(c, size=(3840, 2160)) for c in rig))
-    assert cap_scale(big, big.names) == pytest.approx(2.0)
+    for size, k in (((3840, 2160), 2.0), ((1920, 1088), 1.0), ((1088, 1920), 1.0), ((2560, 1440), 1.5)):
+        assert cap_scale(Rig(tuple(replace(c, size=size) for c in rig)), rig.names) == k, size
     prep = prepare_frame(feats, rig, ROBUST, pose_2d={c.name: predicted_joints_2d(p, sk, c) for c in rig})
     wide = replace(prep, cap_scale=2.0)
     rng = np.random.default_rng(5)

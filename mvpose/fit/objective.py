@@ -200,9 +200,11 @@ CAP_REFERENCE_PX = 1080.0
 
 def cap_scale(rig: Rig, cameras: Sequence[str]) -> float:
     """The pixel caps' factor for these cameras: their median shorter image side over
-    :data:`CAP_REFERENCE_PX`, never below 1."""
+    :data:`CAP_REFERENCE_PX`, in steps of a half, never below 1 (a calibration's sensor window a
+    few pixels larger than the footage, 1088 rows for 1080, changes nothing: the fit answers
+    even a 1 % change of its caps with a different path)."""
     sides = [min(rig[c].size) for c in cameras]
-    return max(1.0, float(np.median(sides)) / CAP_REFERENCE_PX) if sides else 1.0
+    return max(1.0, round(2.0 * float(np.median(sides)) / CAP_REFERENCE_PX) / 2.0) if sides else 1.0
 
 
 _LIMBS = sorted(set(BONE_LIMB.values()))

@@ -179,12 +179,7 @@ def clean(fg: np.ndarray, *, open_px: int = 3, close_px: int = 3, max_hole_fract
         x, y, w, h, a = st2[:, 0], st2[:, 1], st2[:, 2], st2[:, 3], st2[:, 4]
         inner = (x > 0) & (y > 0) & (x + w < ws) & (y + h < hs) & (a <= max_hole_fraction * area)
         inner[0] = False  # label 0 of the inverted mask is the person
-        holes = np.flatnonzero(inner)
-        if 0 < len(holes) <= 4:  # a few holes: filled one by one, without a lookup over the box
-            for i in holes:
-                sub[lab2 == i] = 1
-        elif len(holes):
-            sub[inner[lab2]] = 1
+        sub[inner[lab2]] = 1
     return m
 
 
@@ -233,7 +228,7 @@ def median_u8(stack: np.ndarray) -> np.ndarray:
     """``np.median(stack, axis=0).astype(np.uint8)`` of a (K, ...) uint8 stack, the same values,
     by selection: each pixel's smallest ``K // 2 + 1`` values are kept in order while the frames
     are inserted one by one (two whole-array minimum / maximum operations per comparison),
-    about ten times faster than numpy's partition along the first axis for a plate's 19 frames."""
+    instead of numpy's partition along the first axis."""
     stack = np.asarray(stack)
     if stack.dtype != np.uint8 or len(stack) == 0:
         raise ValueError(f"expected a non-empty uint8 stack, got {stack.dtype} of {len(stack)}")

@@ -19,9 +19,9 @@ relative on real stages. Without the extension (a machine with no C compiler at 
 or with ``MVPOSE_KERNEL=numpy`` in the environment, the numpy path runs everywhere (slower, the
 same results up to the order of floating-point sums).
 
-Why compiled ahead of time, not with numba: numba compiles on first use, and a fresh install
-(every CI run, every new Dask worker image) paid 13-22 s of compilation on its first frame,
-longer than the whole run it served; the extension is compiled once, by ``pip install``.
+Why compiled ahead of time, not with numba: numba compiles on first use, so every fresh install
+(every CI run, every new Dask worker image) would pay the compilation in its first run; the
+extension is compiled once, by ``pip install``.
 """
 from __future__ import annotations
 
@@ -67,7 +67,7 @@ class StageKernel:
     the objective's own set-up tables, so it computes the same terms with the same constants.
     """
 
-    def __init__(self, obj, anchor_cap: float, outline_cap: float):
+    def __init__(self, obj):
         from ..skeleton import BONE_INDEX, BONES, JOINT_INDEX, KinematicPlan, TORSO_ROTATION, TRANSLATION
 
         M = obj.prepared.maps
@@ -124,18 +124,18 @@ class StageKernel:
         self.samples = (_i(obj._fa), _i(obj._fb), float(cfg.inside), use_sides, _i(obj._sv), _i(obj._si),
                         _i(obj._c1), _i(obj._c2), bool(cfg.pointwise), float(obj.side_cap))
         if cfg.anchors > 0 and obj._an_c is not None:
-            self.anchors = (_i(obj._an_idx), _f(obj._an_c), _f(obj._an_w), float(cfg.anchors), float(anchor_cap))
+            self.anchors = (_i(obj._an_idx), _f(obj._an_c), _f(obj._an_w), float(cfg.anchors), float(obj.anchor_cap))
         else:
-            self.anchors = (np.zeros(0, np.int64), np.zeros((len(cams), 0, 1, 2)), np.zeros(0), 0.0, float(anchor_cap))
+            self.anchors = (np.zeros(0, np.int64), np.zeros((len(cams), 0, 1, 2)), np.zeros(0), 0.0, float(obj.anchor_cap))
         if cfg.outline > 0:
             fixed = obj._ol_fixed_v
             self.outline = (_i(obj._ol_a), _i(obj._ol_b), _f(obj._ol_fr),
                             _f(fixed) if fixed is not None else np.zeros((len(cams), 1)), fixed is not None,
-                            outline_pts, outline_w, float(cfg.outline), float(outline_cap), float(nbones))
+                            outline_pts, outline_w, float(cfg.outline), float(obj.outline_cap), float(nbones))
         else:
             self.outline = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((len(cams), 0)),
                             np.zeros((len(cams), 1)), False, np.zeros((len(cams), 0, 2)), np.zeros((len(cams), 0)),
-                            0.0, float(outline_cap), float(nbones))
+                            0.0, float(obj.outline_cap), float(nbones))
         has_ref = obj.reference is not None
         self.params = (_i(obj._lim_k), _f(obj._lim_lo), _f(obj._lim_hi), float(cfg.limits), float(cfg.temporal),
                        _f(obj.reference if has_ref else np.zeros(len(obj.index))), _f(obj.ref_scale), has_ref,

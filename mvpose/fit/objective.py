@@ -193,16 +193,14 @@ class PreparedFrame:
 #: The image size (pixels of the shorter side) up to which the pixel caps (``pointwise_cap``,
 #: :data:`ANCHOR_CAP`, :data:`OUTLINE_CAP`) hold as they are: they were chosen on images of up
 #: to 1080 rows. Above it they grow with the image, so that they cut at the same distance on the
-#: body: at 3840x2160 fixed caps cut at half of it, and a leg pulled off by a wrong side could no
-#: longer come back (the variant suite's 4K case: left ankle 103 mm, 29 mm with the caps scaled).
+#: body (fixed, they cut at half of it at 3840x2160).
 CAP_REFERENCE_PX = 1080.0
 
 
 def cap_scale(rig: Rig, cameras: Sequence[str]) -> float:
     """The pixel caps' factor for these cameras: their median shorter image side over
-    :data:`CAP_REFERENCE_PX`, in steps of a half, never below 1 (a calibration's sensor window a
-    few pixels larger than the footage, 1088 rows for 1080, changes nothing: the fit answers
-    even a 1 % change of its caps with a different path)."""
+    :data:`CAP_REFERENCE_PX`, in steps of a half, never below 1 (so that a calibration's sensor
+    window a few pixels larger than the footage, 1088 rows for 1080, changes nothing)."""
     sides = [min(rig[c].size) for c in cameras]
     return max(1.0, round(2.0 * float(np.median(sides)) / CAP_REFERENCE_PX) / 2.0) if sides else 1.0
 
@@ -384,8 +382,7 @@ def build_maps(features: Sequence[ViewFeatures], views: list[ViewData], config: 
     Hm = max(b[1][1] for b in boxes)
     C = 1 + 2 * len(_LIMBS)
     # Every cell is written once: a view's maps over its crop, _BIG around it and in the
-    # channels of the limbs it does not see (np.full first would write the whole array twice;
-    # on the real demo's portrait views it is some 80 MB a frame).
+    # channels of the limbs it does not see (np.full first would write the whole array twice).
     maps = np.empty((V, C, Hm, Wm), np.float32)
     for k, (vf, v) in enumerate(zip(features, views)):
         (x0, y0), (w, h) = boxes[k]
@@ -707,14 +704,13 @@ class StageObjective:
         # for eq. 4's sides; the other image terms always go through the maps
         self.compiled = None
         # the pixel caps at this frame's resolution (PreparedFrame.cap_scale)
-        k = float(getattr(prepared, "cap_scale", 1.0))
+        k = prepared.cap_scale
         self.side_cap, self.anchor_cap, self.outline_cap = config.pointwise_cap * k, ANCHOR_CAP * k, OUTLINE_CAP * k
         self._fast = config.lookup == "dt" and prepared.maps is not None
         if prepared.maps is not None:
             self._setup_maps()
         # the same evaluation compiled (mvpose.fit.kernel), where it applies
-        self.compiled = (kernel.StageKernel(self, self.anchor_cap, self.outline_cap)
-                         if (kernel.AVAILABLE and self._fast) else None)
+        self.compiled = kernel.StageKernel(self) if (kernel.AVAILABLE and self._fast) else None
 
     def _setup_maps(self):
         """Each term's setup over the distance maps: index tables of the batched evaluation."""

@@ -113,6 +113,8 @@ def run(
     feature_process: bool = typer.Option(True, "--feature-process/--no-feature-process",
                                          help="Read frames and extract features in a second process while this one fits (same results)."),
     height: Optional[float] = typer.Option(None, "--height", min=0.9, max=2.5, help="The subject's standing height in metres (default: estimated from the silhouettes)."),
+    backward: bool = typer.Option(False, "--backward/--no-backward",
+                                  help="Track the take a second time, from its last frame to its first, and fuse each frame's two fits (their mean where they agree, the better self-checked where not); the summary's error_mm and the exports then hold the fused joints. Off by default: it more than doubles the fit's CPU time (docs/benchmarks.md)."),
     filter: str = typer.Option("none", "--filter", callback=_parsed(parse_filter),
                                help="Filter the take's trajectories once it is fitted: 'butterworth' (zero-phase, over the pose parameters, bone lengths kept; the exports then hold the filtered joints) or 'none' (the default: the per-frame fit)."),
     filter_hz: float = typer.Option(6.0, "--filter-hz", min=0.1, max=1000.0, help="The Butterworth filter's cut-off frequency (Hz; Pose2Sim's default 6)."),
@@ -147,7 +149,7 @@ def run(
                       background_frames=background_frames, save=save, connect=url if connect else None, spawn=spawn, summary=summary,
                       csv=csv, trc=trc, c3d=c3d, bvh=bvh, fps=fps, raw_images=raw_images, fit=not no_fit, preset=preset, threads=threads,
                       feature_process=feature_process, seed=seed, height=height, masks=masks, reference=reference,
-                      detail=detail, filter=filter, filter_hz=filter_hz)
+                      detail=detail, backward=backward, filter=filter, filter_hz=filter_hz)
     if quiet:
         result = run_pipeline(opts)
     else:

@@ -10,11 +10,11 @@ recording (:class:`mvpose.workers.Recording`, over :mod:`mvpose.record`), the ev
 ground truth (:class:`mvpose.evaluate.Evaluation`), the feature quality
 (:class:`mvpose.features.quality.FeatureQuality`), the joint files
 (:class:`mvpose.export.JointsExport`), the timings and the log of the summary
-(:mod:`mvpose.summary`), and the trajectory filter (:class:`mvpose.take.TakeFilter`), which
-filters the whole take once it is fitted, logs it beside the per-frame fit and gives it to the
-joint files. Where the work runs (a feature process and a recorder process, threads,
+(:mod:`mvpose.summary`), and the whole take's steps (:class:`mvpose.take.Take`: the backward
+pass and the trajectory filter), which run once the take is fitted forwards, log their skeletons
+beside the per-frame fit and give the result to the joint files. Where the work runs (a feature process and a recorder process, threads,
 or one thread) is :mod:`mvpose.workers`'s choice; the three give identical results. Frames are
-streamed: memory stays flat however long the sequence. A frame that fails is a result with an
+streamed (the backward pass keeps each frame's features, compressed, until the take's end). A frame that fails is a result with an
 ``error``, and the run goes on.
 """
 from __future__ import annotations
@@ -64,11 +64,10 @@ def frames(source, options: RunOptions) -> Iterator[FrameResult]:
     """The method over a source's frames (which arrive with their prior-free views): relabel
     with the predicted pose, initialise or track, fit. No recorder, no files: a pure sequence."""
     from .features import relabel
-    from .fit.config import FitConfig
     from .fit.track import Tracker
     from .skeleton import Skeleton
 
-    config = options.fit_config if options.fit_config is not None else FitConfig.named(options.preset)
+    config = fit_config(options)
     tracker = Tracker(source.rig, config=config, relabel=relabel,
                       skeleton=Skeleton.default(options.height) if options.height else None,
                       fps=getattr(source, "fps", None) or 25.0)
@@ -128,12 +127,19 @@ def _fit_one(views, tracker, fit: bool, result: FrameResult, warnings: list, sta
     result.fit = ff
 
 
+def fit_config(options: RunOptions):
+    """The run's :class:`mvpose.fit.config.FitConfig`: ``options.fit_config``, else the named preset."""
+    from .fit.config import FitConfig
+
+    return options.fit_config if options.fit_config is not None else FitConfig.named(options.preset)
+
+
 def _import_the_fit() -> None:
     """Import what :func:`frames` and the run's consumers need (numpy, scipy, OpenCV and the
     fit: most of this process's start-up)."""
     import importlib
 
-    for name in ("evaluate", "export", "features", "features.quality", "fit.quality", "fit.track", "summary", "take"):
+    for name in ("evaluate", "export", "features", "features.quality", "fit.backward", "fit.quality", "fit.track", "summary", "take"):
         importlib.import_module(f"{__package__}.{name}")
 
 
@@ -163,11 +169,12 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     from .features.quality import FeatureQuality
     from .fit.quality import FitQualityLog
     from .summary import RunLog, Timings, build_summary
-    from .take import TakeFilter
+    from .take import Take
 
     quality = recording.scores(FeatureQuality(source.rig))  # on the recorder's thread, off the fit's path
     timings, log, evaluation, fit_quality = Timings(), RunLog(source.warnings), Evaluation(source.rig), FitQualityLog()
-    exports, take = JointsExport(options, source.fps), TakeFilter(options, source.fps)  # --csv ..., --filter
+    config = fit_config(options)
+    exports, take = JointsExport(options, source.fps), Take(options, source.fps, source.rig, config)  # --csv, --backward, --filter
     interrupted = False
     try:
         for k, result in enumerate(frames(source, options)):
@@ -185,11 +192,14 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
         raise
     finally:
         source.close()
+    backward, filtered = take.finish(evaluation, recording, exports, timings)  # the whole take (mvpose.take)
     timings.add_seconds("record", recording.wait())
     summary = build_summary(source.rig, source.description(), timings, time.perf_counter() - t_start, quality,
                             evaluation, log, interrupted, (source.fps, source.fps_source))
     summary["fit_quality"] = fit_quality.figures()  # the self-check (mvpose.fit.quality)
-    summary["filter"] = take.finish(evaluation, recording, exports)  # the filtered take (mvpose.take)
+    if backward.get("fused_error_mm"):  # the run's result is the fused take
+        summary["error_mm"] = {**summary["error_mm"], **backward.pop("fused_error_mm")}
+    summary["backward"], summary["filter"] = backward, filtered
     summary["recording"] = {"detail": options.detail, "video_cameras": sorted(source.videos)}
     recording.finish(summary, evaluation.table2_text(), interrupted)
     summary["warnings"] += exports.write()

@@ -41,9 +41,11 @@ entity                                    archetype                             
 ``world/cameras/<cam>/search/samples``    Points2D, LineStrips2D                                    final-iteration bone samples and lines to the nearest side-1 (red) / side-2 (green) points (frames with searches)
 ``world/skeleton/estimate``               Points3D                                                  the fitted 15 joints, keypoint ids, connected by the bones
 ``world/skeleton/ground_truth``           Points3D                                                  the ground-truth joints (when known)
+``world/skeleton/fused``                  Points3D                                                  the forward and backward passes fused (``--backward``), logged after the take is fitted, connected by the bones
 ``world/skeleton/filtered``               Points3D                                                  the filtered joints (``--filter``), logged after the take is fitted, connected by the bones
 ``errors/<joint>``                        Scalars, SeriesLines                                      per-joint 3D error, mm
 ``errors/mean``                           Scalars, SeriesLines                                      mean 3D joint error of the frame, mm
+``errors/fused/mean``                     Scalars, SeriesLines                                      mean 3D joint error of the fused skeleton per frame, mm (``--backward``, when known)
 ``errors/filtered/mean``                  Scalars, SeriesLines                                      mean 3D joint error of the filtered skeleton per frame, mm (``--filter``, when known)
 ``optimizer/<stage>``                     mvpose.StageStats                                         per frame: iterations, evaluations, converged, final cost (detail full / default)
 ``optimizer/<stage>/cost``                Scalars, SeriesLines                                      the best cost after every iteration (``iteration`` timeline only; frames with searches)
@@ -110,6 +112,7 @@ SKIN_CLASS = 41
 ESTIMATE_CLASS = 50  #: the fitted skeleton (keypoint id = joint index)
 GROUND_TRUTH_CLASS = 51
 FILTERED_CLASS = 52  #: the filtered skeleton (``--filter``)
+FUSED_CLASS = 53  #: the forward and backward passes fused (``--backward``)
 
 #: The limb each joint is drawn in (its colour).
 JOINT_LIMB: dict[str, str] = {
@@ -134,6 +137,11 @@ ESTIMATE_COLOR = (255, 255, 255)
 GROUND_TRUTH_COLOR = (60, 255, 60)
 FILTERED_COLOR = (80, 200, 255)
 FILTERED_MEAN_COLOR = (80, 200, 255)
+FUSED_COLOR = (255, 120, 220)
+#: The skeletons logged once the whole take is fitted (:mod:`mvpose.take`): kind -> (class id,
+#: colour, the error series' name).
+TAKE_SKELETONS = {"fused": (FUSED_CLASS, FUSED_COLOR, "fused mean"),
+                  "filtered": (FILTERED_CLASS, FILTERED_COLOR, "filtered mean")}
 SIDE1_COLOR = (255, 40, 40)
 SIDE2_COLOR = (40, 230, 40)
 SIMPLEX_COLOR = (255, 255, 255, 70)
@@ -171,9 +179,12 @@ _ENTITY_TABLE: tuple[tuple[str, str, str], ...] = (
      "final-iteration bone samples and lines to the nearest side-1 (red) / side-2 (green) points (frames with searches)"),
     ("world/skeleton/estimate", "Points3D", "the fitted 15 joints, keypoint ids, connected by the bones"),
     ("world/skeleton/ground_truth", "Points3D", "the ground-truth joints (when known)"),
+    ("world/skeleton/fused", "Points3D",
+     "the forward and backward passes fused (--backward), logged after the take is fitted, connected by the bones"),
     ("world/skeleton/filtered", "Points3D", "the filtered joints (--filter), logged after the take is fitted, connected by the bones"),
     ("errors/<joint>", "Scalars, SeriesLines", "per-joint 3D error, mm"),
     ("errors/mean", "Scalars, SeriesLines", "mean 3D joint error of the frame, mm"),
+    ("errors/fused/mean", "Scalars, SeriesLines", "mean 3D joint error of the fused skeleton per frame, mm (--backward, when known)"),
     ("errors/filtered/mean", "Scalars, SeriesLines", "mean 3D joint error of the filtered skeleton per frame, mm (--filter, when known)"),
     ("optimizer/<stage>", "mvpose.StageStats", "per frame: iterations, evaluations, converged, final cost (detail full / default)"),
     ("optimizer/<stage>/cost", "Scalars, SeriesLines", "the best cost after every iteration (iteration timeline only; frames with searches)"),
@@ -499,8 +510,9 @@ def annotation_context() -> rr.AnnotationContext:
                                        keypoint_annotations=est_kp, keypoint_connections=pairs))
     classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=GROUND_TRUTH_CLASS, label="ground_truth", color=GROUND_TRUTH_COLOR),
                                        keypoint_annotations=gt_kp, keypoint_connections=pairs))
-    classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=FILTERED_CLASS, label="filtered", color=FILTERED_COLOR),
-                                       keypoint_annotations=gt_kp, keypoint_connections=pairs))
+    for kind, (cid, color, _) in TAKE_SKELETONS.items():
+        classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=cid, label=kind, color=color),
+                                           keypoint_annotations=gt_kp, keypoint_connections=pairs))
     return rr.AnnotationContext(classes)
 
 
@@ -666,8 +678,8 @@ class Recorder:
         for name in JOINTS:
             rec.log(f"errors/{name}", rr.SeriesLines(colors=[LIMB_COLORS[JOINT_LIMB[name]]], names=[name], widths=[1.0]), static=True)
         rec.log("errors/mean", rr.SeriesLines(colors=[(255, 255, 255)], names=["mean"], widths=[3.0]), static=True)
-        rec.log("errors/filtered/mean", rr.SeriesLines(colors=[FILTERED_MEAN_COLOR], names=["filtered mean"], widths=[3.0]),
-                static=True)
+        for kind, (_, color, name) in TAKE_SKELETONS.items():
+            rec.log(f"errors/{kind}/mean", rr.SeriesLines(colors=[color], names=[name], widths=[3.0]), static=True)
         for i, (stage, _) in enumerate(STAGES):
             color = LIMB_COLORS.get(stage, LIMB_COLORS["torso"] if stage == "torso" else (200, 200, 200))
             if self.detail.search_every:
@@ -1002,12 +1014,14 @@ class Recorder:
                     rr.LineStrips2D(strips, colors=colors, radii=rr.Radius.ui_points(0.75), draw_order=44.0))
 
     # -- the end -----------------------------------------------------------------------------
-    def log_filtered(self, frames, joints, errors_mean_mm=None) -> None:
-        """The filtered take (:class:`mvpose.fit.filtering.FilteredTrack`'s ``frames`` (T,) and
-        ``joints`` (T, 15, 3)), logged once every frame is fitted, each frame at the time of its
-        fit's results; ``errors_mean_mm``: frame -> mean error (mm) of the filtered joints."""
+    def log_take_skeleton(self, kind: str, frames, joints, errors_mean_mm=None) -> None:
+        """A skeleton of the whole take (``kind``, one of :data:`TAKE_SKELETONS`: the fused
+        passes, the filtered joints; ``frames`` (T,) and ``joints`` (T, 15, 3)), logged once
+        every frame is fitted, each frame at the time of its fit's results; ``errors_mean_mm``:
+        frame -> mean error (mm) of those joints."""
         if not self.enabled:
             return
+        cid = TAKE_SKELETONS[kind][0]
         rec = self.rec
         errors_mean_mm = errors_mean_mm or {}
         for f, J in zip(frames, joints):
@@ -1016,11 +1030,11 @@ class Recorder:
             rec.set_time("iteration", sequence=self._result_ticks.get(f, self._iteration))
             J = np.asarray(J, float)
             ok = _finite_rows(J)
-            rec.log("world/skeleton/filtered", rr.Points3D(J[ok], class_ids=FILTERED_CLASS, keypoint_ids=np.flatnonzero(ok),
-                                                           radii=0.02, show_labels=False))
+            rec.log(f"world/skeleton/{kind}", rr.Points3D(J[ok], class_ids=cid, keypoint_ids=np.flatnonzero(ok),
+                                                          radii=0.02, show_labels=False))
             e = errors_mean_mm.get(f)
             if e is not None and np.isfinite(e):
-                rec.log("errors/filtered/mean", rr.Scalars(float(e)))
+                rec.log(f"errors/{kind}/mean", rr.Scalars(float(e)))
 
     def log_summary(self, summary: Mapping, markdown_table: str = "") -> None:
         """Store the summary (static ``summary`` JSON and the description's table), with every

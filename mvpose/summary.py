@@ -15,7 +15,7 @@ from .options import RunOptions
 SUMMARY_SCHEMA_VERSION = 1
 
 #: The stages of ``seconds_per_frame``, in this order; the rest go to ``seconds_per_frame_detail``.
-MAIN_STAGES = ("render", "read", "features", "init", "fit", "record")
+MAIN_STAGES = ("render", "read", "features", "init", "fit", "backward", "record")
 
 
 class Timings:

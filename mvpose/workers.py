@@ -432,7 +432,7 @@ class RemoteRecorder:
     """:class:`mvpose.record.Recorder` in a child process: started first (it imports rerun
     meanwhile), then :meth:`open` with the Recorder's arguments.
 
-    The logging calls (``log_setup``, ``log_frame``, ``log_filtered``, ``log_summary``) are queued and return at
+    The logging calls (``log_setup``, ``log_frame``, ``log_take_skeleton``, ``log_summary``) are queued and return at
     once (at most ``depth`` wait); :meth:`sync` waits until the child has logged everything
     queued and returns the CPU seconds it has spent logging; :meth:`close` and :meth:`abort`
     wait for the file to be finished (and renamed onto its target) and raise what went wrong
@@ -511,8 +511,8 @@ class RemoteRecorder:
     def log_summary(self, *args, **kw) -> None:
         self._send("log_summary", *args, **kw)
 
-    def log_filtered(self, *args, **kw) -> None:
-        self._send("log_filtered", *args, **kw)
+    def log_take_skeleton(self, *args, **kw) -> None:
+        self._send("log_take_skeleton", *args, **kw)
 
     def sync(self) -> float:
         """Wait until everything queued is logged; the child's logging CPU seconds so far."""
@@ -671,10 +671,11 @@ class Recording:
             self.abort()
             raise
 
-    def filtered(self, track, errors_mean_mm=None) -> None:
-        """Log the filtered take (:class:`mvpose.fit.filtering.FilteredTrack`) once every frame
-        is logged (``errors_mean_mm``: frame -> mean error, mm)."""
-        self._pool.submit(self.recorder.log_filtered, track.frames, track.joints, errors_mean_mm).result()
+    def take_skeleton(self, kind: str, frames, joints, errors_mean_mm=None) -> None:
+        """Log a skeleton of the whole take (``kind``: ``fused``, ``filtered``;
+        :meth:`mvpose.record.Recorder.log_take_skeleton`) once every frame is logged
+        (``errors_mean_mm``: frame -> mean error, mm)."""
+        self._pool.submit(self.recorder.log_take_skeleton, kind, frames, joints, errors_mean_mm).result()
 
     def finish(self, summary: dict, table_text: str, interrupted: bool) -> None:
         """Log the summary and close the file (as :meth:`abort` does, when interrupted)."""

@@ -126,9 +126,11 @@ def write_requested(options, estimates, fps: float) -> list[str]:
 # ------------------------------------------------------------------------------------------
 # From a saved recording
 # ------------------------------------------------------------------------------------------
-#: the recording's per-frame fit and its filtered take (``mvpose run --filter``)
+#: the recording's per-frame fit, its filtered take (``mvpose run --filter``) and its fused passes
+#: (``mvpose run --backward``)
 ESTIMATE_ENTITY = "world/skeleton/estimate"
 FILTERED_ENTITY = "world/skeleton/filtered"
+FUSED_ENTITY = "world/skeleton/fused"
 
 
 def motion_from_recording(path: str | os.PathLike, fps: float | None = None) -> tuple[Motion, str]:
@@ -140,8 +142,9 @@ def motion_from_recording(path: str | os.PathLike, fps: float | None = None) -> 
 def trajectory_from_recording(path: str | os.PathLike, fps: float | None = None,
                               per_frame_fit: bool = False) -> tuple[Motion, str, str]:
     """The joints of a recording, per ``frame`` -- the filtered take (``world/skeleton/filtered``)
-    when the run filtered it, as its own exports did, else (or with ``per_frame_fit``) the
-    per-frame fit (``world/skeleton/estimate``) -- and its frame rate: ``fps`` if given, else the
+    when the run filtered it, else the fused passes (``world/skeleton/fused``) when it ran the
+    backward pass, as its own exports did, else (or with ``per_frame_fit``) the per-frame fit
+    (``world/skeleton/estimate``) -- and its frame rate: ``fps`` if given, else the
     summary's ``frame_rate``, else the ``time`` timeline, else 25. Returns (motion, where the
     rate came from, which joints it holds)."""
     from ..record import RecordingReadError, entity_arrays, entity_rows, read_recording
@@ -154,8 +157,9 @@ def trajectory_from_recording(path: str | os.PathLike, fps: float | None = None,
     except RecordingReadError as e:
         raise InputError(f"{p}: {e}") from None
     entity = ESTIMATE_ENTITY
-    if not per_frame_fit and entity_arrays(chunks, FILTERED_ENTITY, "Points3D:positions"):
-        entity = FILTERED_ENTITY
+    if not per_frame_fit:  # what the run's own exports held: the filtered, else the fused take
+        entity = next((e for e in (FILTERED_ENTITY, FUSED_ENTITY) if entity_arrays(chunks, e, "Points3D:positions")),
+                      ESTIMATE_ENTITY)
     pos = entity_arrays(chunks, entity, "Points3D:positions")
     ids = {t: v for t, v in entity_arrays(chunks, entity, "Points3D:keypoint_ids")}
     frames, joints = [], []
@@ -175,7 +179,7 @@ def trajectory_from_recording(path: str | os.PathLike, fps: float | None = None,
     source = "--fps"
     if fps is None:
         fps, source = _recorded_rate(chunks, entity_rows)
-    holds = "the filtered joints" if entity == FILTERED_ENTITY else "the per-frame fit"
+    holds = {FILTERED_ENTITY: "the filtered joints", FUSED_ENTITY: "the fused joints"}.get(entity, "the per-frame fit")
     return Motion(np.array(frames), np.stack(joints), float(fps), holds), source, f"{holds} ({entity})"
 
 

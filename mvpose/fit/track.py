@@ -142,6 +142,8 @@ class Tracker:
         the last frame-to-frame change), and the temporal prior's tolerances
         (``ObjectiveConfig.temporal_scale``, set for 25 fps) are scaled by 25 / fps, so that they
         allow the same speed in metres and radians per second at any frame rate.
+    reverse : the frames come last first (the backward pass): the walking direction, which
+        tells front from back, is read the other way round.
     refine_height : with no ``skeleton`` given, rescale the default skeleton whenever a frame's
         triangulated silhouette top shows the person taller than so far (mid-stride crowns are
         low, so the first frame's estimate is usually short; the crown's height in the fitted pose
@@ -149,8 +151,10 @@ class Tracker:
     """
 
     def __init__(self, rig: Rig, config: FitConfig = FitConfig(), relabel: Callable | None = None,
-                 skeleton: Skeleton | None = None, refine_height: bool = True, fps: float = 25.0):
+                 skeleton: Skeleton | None = None, refine_height: bool = True, fps: float = 25.0,
+                 reverse: bool = False):
         self.rig = rig
+        self.reverse = bool(reverse)
         self.fps = float(fps) if fps and np.isfinite(fps) and fps > 0 else 25.0
         self.config = at_frame_rate(config, self.fps)
         self.relabel = relabel
@@ -170,6 +174,18 @@ class Tracker:
         self.tried: list[tuple[int, str, float, float]] = []  # (frame, start, mean IoU, cost) of every start tried
         self._searched: dict[str, int] = {}  # limb stage -> the step it was last searched again
         self._pelvis: deque[np.ndarray] = deque(maxlen=init_window_frames(self.fps) + 1)  # recent pelvis positions
+
+    def resume_from(self, fit: FrameFit) -> None:
+        """Track on from a frame fitted by another tracker (the backward pass starts from the
+        forward pass's last frame, :mod:`mvpose.fit.backward`): its pose starts the next frame,
+        its self-check is the recent quality, front / back counts as decided, and the first
+        frames' rechecks (``TrackConfig.recheck_s``) are not run again."""
+        self.history = [np.asarray(fit.params, float).copy()]
+        if fit.quality is not None:
+            self.recent.append(fit.quality)
+        self._pelvis.append(np.asarray(fit.joints, float)[JOINT_INDEX["pelvis"]].copy())
+        self._facing_decided = True
+        self._steps = max(self._recheck_steps, default=0)
 
     # ------------------------------------------------------------------------------------------
     def predicted_params(self) -> np.ndarray | None:
@@ -290,7 +306,8 @@ class Tracker:
         if frame - self._first_frame > init_window_frames(self.fps):
             self._facing_decided = True
             return ff
-        back = walks_backwards(self._first_joints, ff.joints)
+        back = (walks_backwards(ff.joints, self._first_joints) if self.reverse
+                else walks_backwards(self._first_joints, ff.joints))
         if back is None:
             return ff
         self._facing_decided = True
@@ -376,7 +393,10 @@ class Tracker:
         """The horizontal direction (unit (2,)) the pelvis moved in over the last
         :data:`mvpose.fit.init.FACING_WINDOW_S` of tracked frames, or None while it moved less
         than :data:`mvpose.fit.init.FACING_MIN_TRAVEL` (standing, or just started)."""
-        return travel_direction(self._pelvis[0], self._pelvis[-1]) if len(self._pelvis) >= 2 else None
+        if len(self._pelvis) < 2:
+            return None
+        first, last = (self._pelvis[-1], self._pelvis[0]) if self.reverse else (self._pelvis[0], self._pelvis[-1])
+        return travel_direction(first, last)
 
     def _turn_allowed(self, fit: FrameFit, current: FrameFit) -> bool:
         """Whether a start's ``fit`` may replace ``current`` when it faces the other way (more

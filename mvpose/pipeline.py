@@ -173,8 +173,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
 
     quality = recording.scores(FeatureQuality(source.rig))  # on the recorder's thread, off the fit's path
     timings, log, evaluation, fit_quality = Timings(), RunLog(source.warnings), Evaluation(source.rig), FitQualityLog()
-    config = fit_config(options)
-    exports, take = JointsExport(options, source.fps), Take(options, source.fps, source.rig, config)  # --csv, --backward, --filter
+    exports, take = JointsExport(options, source.fps), Take(options, source.fps, source.rig, fit_config(options))
     interrupted = False
     try:
         for k, result in enumerate(frames(source, options)):
@@ -197,9 +196,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     summary = build_summary(source.rig, source.description(), timings, time.perf_counter() - t_start, quality,
                             evaluation, log, interrupted, (source.fps, source.fps_source))
     summary["fit_quality"] = fit_quality.figures()  # the self-check (mvpose.fit.quality)
-    if backward.get("fused_error_mm"):  # the run's result is the fused take
-        summary["error_mm"] = {**summary["error_mm"], **backward.pop("fused_error_mm")}
-    summary["backward"], summary["filter"] = backward, filtered
+    summary.update(take.summary_keys(summary["error_mm"], backward, filtered))  # error_mm of the run's result
     summary["recording"] = {"detail": options.detail, "video_cameras": sorted(source.videos)}
     recording.finish(summary, evaluation.table2_text(), interrupted)
     summary["warnings"] += exports.write()

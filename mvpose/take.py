@@ -94,6 +94,17 @@ class Take:
                    "backward_joints": np.stack([back[self.frames[i]].joints for i in order])}
         return frames, params, joints, skeletons, figures
 
+    @staticmethod
+    def summary_keys(error_mm: dict, backward: dict, filtered: dict) -> dict:
+        """The summary's ``backward`` and ``filter`` keys (from :meth:`finish`), and its
+        ``error_mm`` as the fused take's when the backward pass ran (the run's result)."""
+        backward = dict(backward)
+        fused = backward.pop("fused_error_mm", None)
+        keys = {"backward": backward, "filter": filtered}
+        if fused:
+            keys["error_mm"] = {**error_mm, **fused}
+        return keys
+
     def finish(self, evaluation, recording, exports, timings=None) -> tuple[dict, dict]:
         """The backward pass, then the filter; each scored (``evaluation``:
         :class:`mvpose.evaluate.Evaluation`), logged (``recording``:

@@ -186,8 +186,9 @@ def run_fake(recorder, rig: Rig, frames: int = 3, iterations: int = 40, perturb=
         if fit is not None:
             prev = fit.params
             fitted.append((f, fit.joints, float(np.mean(err))))
-    if fitted:  # the filtered take, logged at the end as the pipeline does (here: the fits themselves)
-        recorder.log_take_skeleton("filtered", [f for f, _, _ in fitted], [j for _, j, _ in fitted], {f: e for f, _, e in fitted})
+    if fitted:  # the fused and the filtered take, logged at the end as the pipeline does (here: the fits themselves)
+        for kind in ("fused", "filtered"):
+            recorder.log_take_skeleton(kind, [f for f, _, _ in fitted], [j for _, j, _ in fitted], {f: e for f, _, e in fitted})
     summary = {"frames": frames, "cameras": rig.names, "seconds_per_frame": {"total": 1.234},
                "error_mm": {"mean": float(np.mean(errors_all)) if errors_all else None}, "failed_frames": []}
     recorder.log_summary(summary, "| joint | error |\n|---|---|\n| all | 1 |")

@@ -157,6 +157,66 @@ def test_clean_fills_holes_as_on_the_whole_image():
     assert filled > 20  # holes were there to fill
 
 
+def _clean_reference(fg, open_px=3, close_px=3, max_hole_fraction=0.004, reattach_gap=0.04, reattach_min_fraction=0.002):
+    """clean() written plainly: OpenCV's component statistics on the whole image at every step."""
+    m = fg.astype(np.uint8)
+    for op, k in ((cv2.MORPH_OPEN, open_px), (cv2.MORPH_CLOSE, close_px)):
+        if k > 1:
+            m = cv2.morphologyEx(m, op, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    n, lab, st, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    if n <= 1:
+        return np.zeros_like(m)
+    big = 1 + int(np.argmax(st[1:, 4]))
+    keep = np.zeros(n, bool)
+    keep[big] = True
+    r = max(1, int(round(reattach_gap * st[big, 3])))
+    near = cv2.dilate((lab == big).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    for i in range(1, n):
+        if i != big and st[i, 4] >= reattach_min_fraction * st[1:, 4].max() and reattach_gap > 0 and (near[lab == i]).any():
+            keep[i] = True
+    m = keep[lab].astype(np.uint8)
+    n2, lab2, st2, _ = cv2.connectedComponentsWithStats((1 - m).astype(np.uint8), connectivity=4)
+    H, W = m.shape
+    x, y, w, h, a = st2.T
+    inner = (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (a <= max_hole_fraction * m.sum())
+    inner[0] = False
+    m[inner[lab2]] = 1
+    return m
+
+
+def test_clean_matches_the_plain_whole_image_version():
+    """clean() labels without statistics where one component is found and searches holes in the
+    mask's box; on random masks (one or several blobs, specks, holes, blobs at the border) it
+    returns what the plain whole-image version with OpenCV's statistics returns."""
+    rng = np.random.default_rng(1)
+    seen = set()
+    for _ in range(200):
+        H, W = (int(v) for v in rng.integers(30, 120, 2))
+        m = np.zeros((H, W), np.uint8)
+        for _ in range(int(rng.integers(0, 5))):
+            cv2.circle(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), int(rng.integers(2, 25)), 1, -1)
+        for _ in range(int(rng.integers(0, 8))):
+            cv2.circle(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), int(rng.integers(1, 4)), 0, -1)
+        m |= (rng.random((H, W)) < 0.01).astype(np.uint8)
+        fg = m.astype(bool)
+        for kw in ({}, {"open_px": 1, "close_px": 1}, {"reattach_gap": 0.3, "max_hole_fraction": 0.05}):
+            out = S.clean(fg, **kw)
+            assert out.dtype == np.uint8
+            assert np.array_equal(out, _clean_reference(fg, **kw)), kw
+            seen.add(min(cv2.connectedComponents(out)[0], 3))
+    assert seen == {1, 2, 3}  # empty results, one component, several (re-attached) components
+
+
+def test_drop_small_keeps_the_regions_of_at_least_min_area():
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        m = (rng.random((40, 60)) < 0.45).astype(np.uint8)
+        n, lab, st, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+        for min_area in (1, 3, 10, 200):
+            ref = np.isin(lab, [i for i in range(1, n) if st[i, cv2.CC_STAT_AREA] >= min_area]).astype(np.uint8)
+            assert np.array_equal(K.drop_small(m, min_area), ref)
+
+
 def test_degenerate_inputs():
     img = np.zeros((120, 160, 3), np.uint8)
     img[:] = BLUE

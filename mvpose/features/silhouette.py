@@ -137,50 +137,59 @@ def _mahalanobis_fg(img, mean, icov, bright, chroma_sigma, dark_fraction) -> np.
 def clean(fg: np.ndarray, *, open_px: int = 3, close_px: int = 3, max_hole_fraction: float = 0.004,
           reattach_gap: float = 0.04, reattach_min_fraction: float = 0.002) -> np.ndarray:
     """Morphological clean-up of a raw foreground mask (uint8 0/1 in, uint8 0/1 out)."""
-    m = fg.astype(np.uint8)
+    m = np.asarray(fg, bool).astype(np.uint8)
     if open_px > 1:
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px)))
     if close_px > 1:
         m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close_px, close_px)))
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    # the labels alone first: OpenCV's statistics cost several times the labelling, and one
+    # component (the usual case) needs none (it is the mask itself: nothing to choose or re-attach)
+    n, lab = cv2.connectedComponents(m, connectivity=8)
     if n <= 1:
         return np.zeros_like(m)
-    areas = stats[1:, cv2.CC_STAT_AREA]
-    big = 1 + int(np.argmax(areas))
-    keep = np.zeros(n, bool)
-    keep[big] = True
-    main_h = stats[big, cv2.CC_STAT_HEIGHT]
-    cand = [i for i in range(1, n) if i != big and stats[i, cv2.CC_STAT_AREA] >= reattach_min_fraction * areas.max()]
-    if cand and reattach_gap > 0:
-        r = max(1, int(round(reattach_gap * main_h)))
-        x, y, w, h = stats[big, :4]
-        y0, y1, x0, x1 = max(0, y - r), min(m.shape[0], y + h + r), max(0, x - r), min(m.shape[1], x + w + r)
-        near = cv2.dilate((lab[y0:y1, x0:x1] == big).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-        touched = np.unique(lab[y0:y1, x0:x1][near.astype(bool)])
-        for i in cand:
-            if i in touched:
-                keep[i] = True
-    kept = np.flatnonzero(keep)
-    # one component (the usual case): a comparison, several times cheaper than the table lookup
-    m = (lab == kept[0]).astype(np.uint8) if len(kept) == 1 else keep.astype(np.uint8)[lab]
+    if n > 2:
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+        areas = stats[1:, cv2.CC_STAT_AREA]
+        big = 1 + int(np.argmax(areas))
+        keep = np.zeros(n, bool)
+        keep[big] = True
+        main_h = stats[big, cv2.CC_STAT_HEIGHT]
+        cand = [i for i in range(1, n) if i != big and stats[i, cv2.CC_STAT_AREA] >= reattach_min_fraction * areas.max()]
+        if cand and reattach_gap > 0:
+            r = max(1, int(round(reattach_gap * main_h)))
+            x, y, w, h = stats[big, :4]
+            y0, y1, x0, x1 = max(0, y - r), min(m.shape[0], y + h + r), max(0, x - r), min(m.shape[1], x + w + r)
+            near = cv2.dilate((lab[y0:y1, x0:x1] == big).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+            touched = np.unique(lab[y0:y1, x0:x1][near.astype(bool)])
+            for i in cand:
+                if i in touched:
+                    keep[i] = True
+        kept = np.flatnonzero(keep)
+        # one component kept: a comparison, several times cheaper than the table lookup
+        m = (lab == kept[0]).astype(np.uint8) if len(kept) == 1 else keep.astype(np.uint8)[lab]
     # fill small holes (background components not touching the border), looked for in the
     # mask's box plus a 1-pixel ring: the ring belongs to the outside background, so a region
     # touching the box's edge is open to the image border, as in the whole image
     H, W = m.shape
-    rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
-    y0, y1 = max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, H)
-    x0, x1 = max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, W)
+    bx, by, bw, bh = cv2.boundingRect(m)
+    y0, y1 = max(by - 1, 0), min(by + bh + 1, H)
+    x0, x1 = max(bx - 1, 0), min(bx + bw + 1, W)
     sub = m[y0:y1, x0:x1]  # a view: filling it fills m
     inv = (1 - sub).astype(np.uint8)
-    n2, lab2, st2, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
+    n2, lab2 = cv2.connectedComponents(inv, connectivity=4)
     if n2 > 2:
-        area = int(m.sum())
-        hs, ws = sub.shape
-        x, y, w, h, a = st2[:, 0], st2[:, 1], st2[:, 2], st2[:, 3], st2[:, 4]
-        inner = (x > 0) & (y > 0) & (x + w < ws) & (y + h < hs) & (a <= max_hole_fraction * area)
-        inner[0] = False  # label 0 of the inverted mask is the person
+        area = cv2.countNonZero(m)
+        # a hole: a component with no pixel on the box's edge (label 0 is the person)
+        inner = np.bincount(lab2.ravel(), minlength=n2) <= max_hole_fraction * area
+        inner[_edge_labels(lab2)] = False
+        inner[0] = False
         sub[inner[lab2]] = 1
     return m
+
+
+def _edge_labels(lab: np.ndarray) -> np.ndarray:
+    """The labels present on the outer rows and columns of a label image."""
+    return np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
 
 
 def extract(image: np.ndarray, background: np.ndarray | None = None, *, working_scale: float = 0.5,

@@ -309,6 +309,15 @@ def _resize_mask(m: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return cv2.resize(m.astype(np.uint8) * 255, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR) > 127
 
 
+def drop_small(mask: np.ndarray, min_area: int) -> np.ndarray:
+    """The 8-connected regions of a 0/1 uint8 mask of at least ``min_area`` pixels (uint8 0/1).
+    The areas are counted from the labels (OpenCV's statistics cost several times the labelling)."""
+    n, lab = cv2.connectedComponents(mask, connectivity=8)
+    keep = np.bincount(lab.ravel(), minlength=n) >= min_area
+    keep[0] = False
+    return keep[lab].astype(np.uint8)
+
+
 def detect(image: np.ndarray, silhouette: Silhouette | None = None, model: SkinModel | None = None, *,
            threshold: float = 1.0, min_area: int = 150, working_scale: float = 1.0, dilate_px: int = 6,
            hand_inset: float = 0.2, face_max_drop: float = 0.25, hand_back: float = 0.051, elbow_out: float = 0.013,
@@ -366,11 +375,8 @@ def detect(image: np.ndarray, silhouette: Silhouette | None = None, model: SkinM
     k3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
     mu = cv2.morphologyEx(mu, cv2.MORPH_OPEN, k3)
     mu = cv2.morphologyEx(mu, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)))
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(mu, connectivity=8)
     min_small = max(1, int(round(min_area * s * s)))
-    keep = np.zeros(n, bool)
-    keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_small
-    mu = keep[lab].astype(np.uint8)
+    mu = drop_small(mu, min_small)
     # fill holes inside each region (eyes, mouth, specular highlights)
     if mu.any():
         cs, _ = cv2.findContours(mu, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)

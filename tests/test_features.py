@@ -217,6 +217,52 @@ def test_drop_small_keeps_the_regions_of_at_least_min_area():
             assert np.array_equal(K.drop_small(m, min_area), ref)
 
 
+def test_nearest_parts_is_the_feature_transforms_choice():
+    """contour_gt_labels looks for the nearest ground-truth part of a pixel off the silhouette
+    in a small disk instead of the crop's whole Euclidean feature transform; on random part maps
+    (lattices: many pixels at equal distances from several parts) it picks the very pixel the
+    feature transform picks, and the labels of random contours are the plain version's."""
+    from scipy import ndimage
+
+    def plain(points, parts):  # contour_gt_labels with the feature transform of the whole crop
+        P = np.asarray(points, int).reshape(-1, 2)
+        H, W = parts.shape
+        x, y = np.clip(P[:, 0], 0, W - 1), np.clip(P[:, 1], 0, H - 1)
+        lab = parts[y, x].astype(np.int64)
+        bad = lab == 0
+        x0, x1, y0, y1 = max(0, x.min() - 40), min(W, x.max() + 41), max(0, y.min() - 40), min(H, y.max() + 41)
+        sub = parts[y0:y1, x0:x1]
+        if bad.any() and sub.any():
+            _, (iy, ix) = ndimage.distance_transform_edt(sub == 0, return_indices=True)
+            lab[bad] = sub[iy[y[bad] - y0, x[bad] - x0], ix[y[bad] - y0, x[bad] - x0]]
+        return Q._PART_TO_LIMB[lab]
+
+    rng = np.random.default_rng(3)
+    ids = np.array(sorted(Q.PARTS), np.uint8)
+    far = 0
+    for it in range(300):
+        H, W = (int(v) for v in rng.integers(5, 50, 2))
+        parts = np.zeros((H, W), np.uint8)
+        if it % 2:
+            parts[::int(rng.integers(2, 5)), ::int(rng.integers(2, 5))] = 1
+            parts = parts * rng.choice(ids, (H, W))
+        else:
+            parts[rng.random((H, W)) < 0.05] = 1
+            parts = parts * rng.choice(ids[:3], (H, W))
+        if not parts.any():
+            continue
+        ys, xs = np.nonzero(parts == 0)
+        _, (iy, ix) = ndimage.distance_transform_edt(parts == 0, return_indices=True)
+        d2 = (iy[ys, xs] - ys) ** 2 + (ix[ys, xs] - xs) ** 2
+        near = d2 <= 64
+        got = Q._nearest_parts(parts, ys[near], xs[near])
+        assert np.array_equal(got, parts[iy[ys[near], xs[near]], ix[ys[near], xs[near]]])
+        far += int(not near.all())
+        pts = np.stack([rng.integers(-3, W + 3, 40), rng.integers(-3, H + 3, 40)], 1)
+        assert np.array_equal(Q.contour_gt_labels(pts, parts), plain(pts, parts))
+    assert far > 10  # pixels beyond the disk (the feature transform's path) were there too
+
+
 def test_degenerate_inputs():
     img = np.zeros((120, 160, 3), np.uint8)
     img[:] = BLUE

@@ -80,9 +80,44 @@ def contour_gt_labels(points: np.ndarray, gt_parts: np.ndarray) -> np.ndarray:
         y0, y1 = max(0, y.min() - 40), min(H, y.max() + 41)
         sub = parts[y0:y1, x0:x1]
         if np.any(sub):
-            _, (iy, ix) = ndimage.distance_transform_edt(sub == 0, return_indices=True)
-            lab[bad] = sub[iy[y[bad] - y0, x[bad] - x0], ix[y[bad] - y0, x[bad] - x0]]
+            by, bx = y[bad] - y0, x[bad] - x0
+            near = _nearest_parts(sub, by, bx)
+            if near is None:  # a pixel with no part near it: the whole crop's feature transform
+                _, (iy, ix) = ndimage.distance_transform_edt(sub == 0, return_indices=True)
+                near = sub[iy[by, bx], ix[by, bx]]
+            lab[bad] = near
     return _PART_TO_LIMB[lab]
+
+
+def _disk_offsets(radius: int) -> tuple[np.ndarray, np.ndarray]:
+    """(dy, dx) of the pixel offsets within ``radius``, nearest first, ties by dx then dy."""
+    dy, dx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
+    d2 = dy * dy + dx * dx
+    keep = d2 <= radius * radius
+    dy, dx, d2 = dy[keep], dx[keep], d2[keep]
+    order = np.lexsort((dy, dx, d2))
+    return dy[order], dx[order]
+
+
+#: the search disk of :func:`_nearest_parts` (pixels): contour pixels off the ground-truth
+#: silhouette are mostly 1-2 px from it
+_NEAR = _disk_offsets(8)
+
+
+def _nearest_parts(parts: np.ndarray, ys: np.ndarray, xs: np.ndarray) -> np.ndarray | None:
+    """The value of the nearest non-zero pixel of ``parts`` to each pixel (ys, xs), as
+    ``ndimage.distance_transform_edt(parts == 0, return_indices=True)`` picks it (among pixels
+    at the same distance, the one of the smallest column, then row), found among the pixels
+    within 8 px (the whole disk: the distance is exact); None when a pixel has none that near."""
+    dy, dx = _NEAR
+    H, W = parts.shape
+    py, px = ys[:, None] + dy[None], xs[:, None] + dx[None]
+    inside = (py >= 0) & (py < H) & (px >= 0) & (px < W)
+    v = np.where(inside, parts[np.clip(py, 0, H - 1), np.clip(px, 0, W - 1)], 0)
+    hit = v != 0
+    if not hit.any(axis=1).all():
+        return None
+    return v[np.arange(len(ys)), np.argmax(hit, axis=1)]  # the first offset with a part
 
 
 def contour_label_accuracy(contour: ContourLabels, gt_parts: np.ndarray) -> dict[str, float | int]:

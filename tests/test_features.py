@@ -263,6 +263,29 @@ def test_nearest_parts_is_the_feature_transforms_choice():
     assert far > 10  # pixels beyond the disk (the feature transform's path) were there too
 
 
+def test_foreground_plate_is_the_plain_formula_and_its_terms_cut_to_a_box():
+    """foreground_plate (reused buffers, a copied to three channels) is the plain float32
+    formula, and the plate terms of a whole image cut to a box give the box's own result."""
+    rng = np.random.default_rng(4)
+    one = np.ones((1, 3), np.float32)
+    for _ in range(20):
+        H, W = (int(v) for v in rng.integers(10, 60, 2))
+        plate = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+        img = np.clip(plate * rng.uniform(0.3, 1.6, (H, W, 1)) + rng.normal(0, 20, (H, W, 3)), 0, 255).astype(np.uint8)
+        I, B = img.astype(np.float32), plate.astype(np.float32) + 1.0
+        bb = cv2.transform(B * B, one)
+        a = cv2.transform(I * B, one) / bb
+        cd = np.sqrt(cv2.transform((I - a[..., None] * B) ** 2, one) / bb)
+        ref = (cd > 0.12) | (a < 0.45) | (a > 1.35)
+        assert np.array_equal(S.foreground_plate(img, plate), ref)
+        assert 0 < ref.sum() < ref.size
+        y0, x0 = (int(v) for v in rng.integers(0, 5, 2))
+        y1, x1 = H - int(rng.integers(0, 5)), W - int(rng.integers(0, 5))
+        Bt, bbt = S._plate_terms(plate)
+        box = S.foreground_plate(np.ascontiguousarray(img[y0:y1, x0:x1]), None, terms=(Bt[y0:y1, x0:x1], bbt[y0:y1, x0:x1]))
+        assert np.array_equal(box, ref[y0:y1, x0:x1])
+
+
 def test_degenerate_inputs():
     img = np.zeros((120, 160, 3), np.uint8)
     img[:] = BLUE

@@ -73,11 +73,12 @@ def foreground_plate(img: np.ndarray, plate: np.ndarray, *, plate_chroma: float 
         B = plate.astype(np.float32) + 1.0
         bb = cv2.transform(B * B, one)
     # a = I.B / |B|^2 (brightness ratio), cd = |I - a B| / |B| (chroma distance); computed in
-    # one reused buffer (the temporaries of the plain expressions doubled the time)
+    # one reused buffer (the temporaries of the plain expressions doubled the time); a B with a
+    # copied to three channels first (numpy's broadcast of a[..., None] took four times longer)
     t = I * B
     a = cv2.transform(t, one)
     a /= bb
-    np.multiply(a[..., None], B, out=t)
+    np.multiply(cv2.merge((a, a, a)), B, out=t)
     np.subtract(I, t, out=t)
     np.multiply(t, t, out=t)
     cd = cv2.transform(t, one)
@@ -348,8 +349,11 @@ def _refine_full(img, background, m, *, small, **kw) -> np.ndarray:
     x0, x1 = max(0, int(xs.min() * Wf / ws) - 2 * r), min(Wf, int((xs.max() + 1) * Wf / ws) + 2 * r)
     roi = np.ascontiguousarray(img[y0:y1, x0:x1])
     if background is not None:
-        raw = foreground_plate(roi, np.ascontiguousarray(np.asarray(background)[y0:y1, x0:x1]), plate_chroma=kw["plate_chroma"],
-                               plate_dark=kw["plate_dark"], plate_bright=kw["plate_bright"])
+        # the plate's full-resolution terms, cached, cut to the box (they are per pixel: B is
+        # the plate + 1, |B|^2 a sum of squares of integers, exact in float32)
+        B, bb = _plate_terms(np.asarray(background))
+        raw = foreground_plate(roi, None, plate_chroma=kw["plate_chroma"], plate_dark=kw["plate_dark"],
+                               plate_bright=kw["plate_bright"], terms=(B[y0:y1, x0:x1], bb[y0:y1, x0:x1]))
     else:
         mean, icov, bright = border_model(small, kw["border"])
         raw = _mahalanobis_fg(roi, mean, icov, bright, kw["chroma_sigma"], kw["dark_fraction"])

@@ -286,6 +286,21 @@ def test_foreground_plate_is_the_plain_formula_and_its_terms_cut_to_a_box():
         assert np.array_equal(box, ref[y0:y1, x0:x1])
 
 
+def test_root_is_the_whole_masks_centroid():
+    """keypoints_small takes the moments of the mask's box, moved to the image's origin: the
+    root is the whole mask's centroid to the last bit."""
+    rng = np.random.default_rng(6)
+    for _ in range(100):
+        H, W = (int(v) for v in rng.integers(20, 200, 2))
+        m = np.zeros((H, W), np.uint8)
+        for _ in range(int(rng.integers(1, 4))):
+            cv2.ellipse(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), (int(rng.integers(1, 60)), int(rng.integers(1, 60))),
+                        float(rng.uniform(0, 180)), 0, 360, 1, -1)
+        M = cv2.moments(m, binaryImage=True)
+        root = S.keypoints_small(m, 0.5, 0.5)["root"]
+        assert np.array_equal(root, S._full(M["m10"] / M["m00"], M["m01"] / M["m00"], 0.5, 0.5))
+
+
 def test_degenerate_inputs():
     img = np.zeros((120, 160, 3), np.uint8)
     img[:] = BLUE

@@ -460,11 +460,14 @@ def keypoints_small(m: np.ndarray, sx: float, sy: float, *, foot_band: float = 0
                     knee_band: float = 0.04) -> dict[str, np.ndarray]:
     """Region keypoints from a working-resolution mask, returned in full-resolution pixels:
     root, head_top, foot_a/b, sole_a/b, knee_a/b, crotch, and ``bottom`` (lowest row)."""
-    M = cv2.moments(m, binaryImage=True)
+    # the moments of the mask's box, moved to the image's origin: integer sums, exact in doubles
+    m8 = np.ascontiguousarray(m if m.dtype == np.uint8 else m != 0, dtype=np.uint8)
+    bx, by, bw, bh = cv2.boundingRect(m8)
+    M = cv2.moments(m8[by:by + bh, bx:bx + bw], binaryImage=True)
     if M["m00"] <= 0:
         return {}
     kp: dict[str, np.ndarray] = {}
-    cx, cy = M["m10"] / M["m00"], M["m01"] / M["m00"]
+    cx, cy = (M["m10"] + bx * M["m00"]) / M["m00"], (M["m01"] + by * M["m00"]) / M["m00"]
     kp["root"] = _full(cx, cy, sx, sy)
     rows = np.flatnonzero(m.any(1))
     y0, y1 = int(rows[0]), int(rows[-1])

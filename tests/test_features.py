@@ -157,6 +157,150 @@ def test_clean_fills_holes_as_on_the_whole_image():
     assert filled > 20  # holes were there to fill
 
 
+def _clean_reference(fg, open_px=3, close_px=3, max_hole_fraction=0.004, reattach_gap=0.04, reattach_min_fraction=0.002):
+    """clean() written plainly: OpenCV's component statistics on the whole image at every step."""
+    m = fg.astype(np.uint8)
+    for op, k in ((cv2.MORPH_OPEN, open_px), (cv2.MORPH_CLOSE, close_px)):
+        if k > 1:
+            m = cv2.morphologyEx(m, op, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k)))
+    n, lab, st, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    if n <= 1:
+        return np.zeros_like(m)
+    big = 1 + int(np.argmax(st[1:, 4]))
+    keep = np.zeros(n, bool)
+    keep[big] = True
+    r = max(1, int(round(reattach_gap * st[big, 3])))
+    near = cv2.dilate((lab == big).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    for i in range(1, n):
+        if i != big and st[i, 4] >= reattach_min_fraction * st[1:, 4].max() and reattach_gap > 0 and (near[lab == i]).any():
+            keep[i] = True
+    m = keep[lab].astype(np.uint8)
+    n2, lab2, st2, _ = cv2.connectedComponentsWithStats((1 - m).astype(np.uint8), connectivity=4)
+    H, W = m.shape
+    x, y, w, h, a = st2.T
+    inner = (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (a <= max_hole_fraction * m.sum())
+    inner[0] = False
+    m[inner[lab2]] = 1
+    return m
+
+
+def test_clean_matches_the_plain_whole_image_version():
+    """clean() labels without statistics where one component is found and searches holes in the
+    mask's box; on random masks (one or several blobs, specks, holes, blobs at the border) it
+    returns what the plain whole-image version with OpenCV's statistics returns."""
+    rng = np.random.default_rng(1)
+    seen = set()
+    for _ in range(200):
+        H, W = (int(v) for v in rng.integers(30, 120, 2))
+        m = np.zeros((H, W), np.uint8)
+        for _ in range(int(rng.integers(0, 5))):
+            cv2.circle(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), int(rng.integers(2, 25)), 1, -1)
+        for _ in range(int(rng.integers(0, 8))):
+            cv2.circle(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), int(rng.integers(1, 4)), 0, -1)
+        m |= (rng.random((H, W)) < 0.01).astype(np.uint8)
+        fg = m.astype(bool)
+        for kw in ({}, {"open_px": 1, "close_px": 1}, {"reattach_gap": 0.3, "max_hole_fraction": 0.05}):
+            out = S.clean(fg, **kw)
+            assert out.dtype == np.uint8
+            assert np.array_equal(out, _clean_reference(fg, **kw)), kw
+            seen.add(min(cv2.connectedComponents(out)[0], 3))
+    assert seen == {1, 2, 3}  # empty results, one component, several (re-attached) components
+
+
+def test_drop_small_keeps_the_regions_of_at_least_min_area():
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        m = (rng.random((40, 60)) < 0.45).astype(np.uint8)
+        n, lab, st, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+        for min_area in (1, 3, 10, 200):
+            ref = np.isin(lab, [i for i in range(1, n) if st[i, cv2.CC_STAT_AREA] >= min_area]).astype(np.uint8)
+            assert np.array_equal(K.drop_small(m, min_area), ref)
+
+
+def test_nearest_parts_is_the_feature_transforms_choice():
+    """contour_gt_labels looks for the nearest ground-truth part of a pixel off the silhouette
+    in a small disk instead of the crop's whole Euclidean feature transform; on random part maps
+    (lattices: many pixels at equal distances from several parts) it picks the very pixel the
+    feature transform picks, and the labels of random contours are the plain version's."""
+    from scipy import ndimage
+
+    def plain(points, parts):  # contour_gt_labels with the feature transform of the whole crop
+        P = np.asarray(points, int).reshape(-1, 2)
+        H, W = parts.shape
+        x, y = np.clip(P[:, 0], 0, W - 1), np.clip(P[:, 1], 0, H - 1)
+        lab = parts[y, x].astype(np.int64)
+        bad = lab == 0
+        x0, x1, y0, y1 = max(0, x.min() - 40), min(W, x.max() + 41), max(0, y.min() - 40), min(H, y.max() + 41)
+        sub = parts[y0:y1, x0:x1]
+        if bad.any() and sub.any():
+            _, (iy, ix) = ndimage.distance_transform_edt(sub == 0, return_indices=True)
+            lab[bad] = sub[iy[y[bad] - y0, x[bad] - x0], ix[y[bad] - y0, x[bad] - x0]]
+        return Q._PART_TO_LIMB[lab]
+
+    rng = np.random.default_rng(3)
+    ids = np.array(sorted(Q.PARTS), np.uint8)
+    far = 0
+    for it in range(300):
+        H, W = (int(v) for v in rng.integers(5, 50, 2))
+        parts = np.zeros((H, W), np.uint8)
+        if it % 2:
+            parts[::int(rng.integers(2, 5)), ::int(rng.integers(2, 5))] = 1
+            parts = parts * rng.choice(ids, (H, W))
+        else:
+            parts[rng.random((H, W)) < 0.05] = 1
+            parts = parts * rng.choice(ids[:3], (H, W))
+        if not parts.any():
+            continue
+        ys, xs = np.nonzero(parts == 0)
+        _, (iy, ix) = ndimage.distance_transform_edt(parts == 0, return_indices=True)
+        d2 = (iy[ys, xs] - ys) ** 2 + (ix[ys, xs] - xs) ** 2
+        near = d2 <= 64
+        got = Q._nearest_parts(parts, ys[near], xs[near])
+        assert np.array_equal(got, parts[iy[ys[near], xs[near]], ix[ys[near], xs[near]]])
+        far += int(not near.all())
+        pts = np.stack([rng.integers(-3, W + 3, 40), rng.integers(-3, H + 3, 40)], 1)
+        assert np.array_equal(Q.contour_gt_labels(pts, parts), plain(pts, parts))
+    assert far > 10  # pixels beyond the disk (the feature transform's path) were there too
+
+
+def test_foreground_plate_is_the_plain_formula_and_its_terms_cut_to_a_box():
+    """foreground_plate (reused buffers, a copied to three channels) is the plain float32
+    formula, and the plate terms of a whole image cut to a box give the box's own result."""
+    rng = np.random.default_rng(4)
+    one = np.ones((1, 3), np.float32)
+    for _ in range(20):
+        H, W = (int(v) for v in rng.integers(10, 60, 2))
+        plate = rng.integers(0, 256, (H, W, 3), dtype=np.uint8)
+        img = np.clip(plate * rng.uniform(0.3, 1.6, (H, W, 1)) + rng.normal(0, 20, (H, W, 3)), 0, 255).astype(np.uint8)
+        I, B = img.astype(np.float32), plate.astype(np.float32) + 1.0
+        bb = cv2.transform(B * B, one)
+        a = cv2.transform(I * B, one) / bb
+        cd = np.sqrt(cv2.transform((I - a[..., None] * B) ** 2, one) / bb)
+        ref = (cd > 0.12) | (a < 0.45) | (a > 1.35)
+        assert np.array_equal(S.foreground_plate(img, plate), ref)
+        assert 0 < ref.sum() < ref.size
+        y0, x0 = (int(v) for v in rng.integers(0, 5, 2))
+        y1, x1 = H - int(rng.integers(0, 5)), W - int(rng.integers(0, 5))
+        Bt, bbt = S._plate_terms(plate)
+        box = S.foreground_plate(np.ascontiguousarray(img[y0:y1, x0:x1]), None, terms=(Bt[y0:y1, x0:x1], bbt[y0:y1, x0:x1]))
+        assert np.array_equal(box, ref[y0:y1, x0:x1])
+
+
+def test_root_is_the_whole_masks_centroid():
+    """keypoints_small takes the moments of the mask's box, moved to the image's origin: the
+    root is the whole mask's centroid to the last bit."""
+    rng = np.random.default_rng(6)
+    for _ in range(100):
+        H, W = (int(v) for v in rng.integers(20, 200, 2))
+        m = np.zeros((H, W), np.uint8)
+        for _ in range(int(rng.integers(1, 4))):
+            cv2.ellipse(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), (int(rng.integers(1, 60)), int(rng.integers(1, 60))),
+                        float(rng.uniform(0, 180)), 0, 360, 1, -1)
+        M = cv2.moments(m, binaryImage=True)
+        root = S.keypoints_small(m, 0.5, 0.5)["root"]
+        assert np.array_equal(root, S._full(M["m10"] / M["m00"], M["m01"] / M["m00"], 0.5, 0.5))
+
+
 def test_degenerate_inputs():
     img = np.zeros((120, 160, 3), np.uint8)
     img[:] = BLUE

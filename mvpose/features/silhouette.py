@@ -73,11 +73,12 @@ def foreground_plate(img: np.ndarray, plate: np.ndarray, *, plate_chroma: float 
         B = plate.astype(np.float32) + 1.0
         bb = cv2.transform(B * B, one)
     # a = I.B / |B|^2 (brightness ratio), cd = |I - a B| / |B| (chroma distance); computed in
-    # one reused buffer (the temporaries of the plain expressions doubled the time)
+    # one reused buffer (the temporaries of the plain expressions doubled the time); a B with a
+    # copied to three channels first (numpy's broadcast of a[..., None] took four times longer)
     t = I * B
     a = cv2.transform(t, one)
     a /= bb
-    np.multiply(a[..., None], B, out=t)
+    np.multiply(cv2.merge((a, a, a)), B, out=t)
     np.subtract(I, t, out=t)
     np.multiply(t, t, out=t)
     cd = cv2.transform(t, one)
@@ -137,50 +138,59 @@ def _mahalanobis_fg(img, mean, icov, bright, chroma_sigma, dark_fraction) -> np.
 def clean(fg: np.ndarray, *, open_px: int = 3, close_px: int = 3, max_hole_fraction: float = 0.004,
           reattach_gap: float = 0.04, reattach_min_fraction: float = 0.002) -> np.ndarray:
     """Morphological clean-up of a raw foreground mask (uint8 0/1 in, uint8 0/1 out)."""
-    m = fg.astype(np.uint8)
+    m = np.asarray(fg, bool).astype(np.uint8)
     if open_px > 1:
         m = cv2.morphologyEx(m, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (open_px, open_px)))
     if close_px > 1:
         m = cv2.morphologyEx(m, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (close_px, close_px)))
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    # the labels alone first: OpenCV's statistics cost several times the labelling, and one
+    # component (the usual case) needs none (it is the mask itself: nothing to choose or re-attach)
+    n, lab = cv2.connectedComponents(m, connectivity=8)
     if n <= 1:
         return np.zeros_like(m)
-    areas = stats[1:, cv2.CC_STAT_AREA]
-    big = 1 + int(np.argmax(areas))
-    keep = np.zeros(n, bool)
-    keep[big] = True
-    main_h = stats[big, cv2.CC_STAT_HEIGHT]
-    cand = [i for i in range(1, n) if i != big and stats[i, cv2.CC_STAT_AREA] >= reattach_min_fraction * areas.max()]
-    if cand and reattach_gap > 0:
-        r = max(1, int(round(reattach_gap * main_h)))
-        x, y, w, h = stats[big, :4]
-        y0, y1, x0, x1 = max(0, y - r), min(m.shape[0], y + h + r), max(0, x - r), min(m.shape[1], x + w + r)
-        near = cv2.dilate((lab[y0:y1, x0:x1] == big).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-        touched = np.unique(lab[y0:y1, x0:x1][near.astype(bool)])
-        for i in cand:
-            if i in touched:
-                keep[i] = True
-    kept = np.flatnonzero(keep)
-    # one component (the usual case): a comparison, several times cheaper than the table lookup
-    m = (lab == kept[0]).astype(np.uint8) if len(kept) == 1 else keep.astype(np.uint8)[lab]
+    if n > 2:
+        n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+        areas = stats[1:, cv2.CC_STAT_AREA]
+        big = 1 + int(np.argmax(areas))
+        keep = np.zeros(n, bool)
+        keep[big] = True
+        main_h = stats[big, cv2.CC_STAT_HEIGHT]
+        cand = [i for i in range(1, n) if i != big and stats[i, cv2.CC_STAT_AREA] >= reattach_min_fraction * areas.max()]
+        if cand and reattach_gap > 0:
+            r = max(1, int(round(reattach_gap * main_h)))
+            x, y, w, h = stats[big, :4]
+            y0, y1, x0, x1 = max(0, y - r), min(m.shape[0], y + h + r), max(0, x - r), min(m.shape[1], x + w + r)
+            near = cv2.dilate((lab[y0:y1, x0:x1] == big).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+            touched = np.unique(lab[y0:y1, x0:x1][near.astype(bool)])
+            for i in cand:
+                if i in touched:
+                    keep[i] = True
+        kept = np.flatnonzero(keep)
+        # one component kept: a comparison, several times cheaper than the table lookup
+        m = (lab == kept[0]).astype(np.uint8) if len(kept) == 1 else keep.astype(np.uint8)[lab]
     # fill small holes (background components not touching the border), looked for in the
     # mask's box plus a 1-pixel ring: the ring belongs to the outside background, so a region
     # touching the box's edge is open to the image border, as in the whole image
     H, W = m.shape
-    rows, cols = np.flatnonzero(m.any(axis=1)), np.flatnonzero(m.any(axis=0))
-    y0, y1 = max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, H)
-    x0, x1 = max(int(cols[0]) - 1, 0), min(int(cols[-1]) + 2, W)
+    bx, by, bw, bh = cv2.boundingRect(m)
+    y0, y1 = max(by - 1, 0), min(by + bh + 1, H)
+    x0, x1 = max(bx - 1, 0), min(bx + bw + 1, W)
     sub = m[y0:y1, x0:x1]  # a view: filling it fills m
     inv = (1 - sub).astype(np.uint8)
-    n2, lab2, st2, _ = cv2.connectedComponentsWithStats(inv, connectivity=4)
+    n2, lab2 = cv2.connectedComponents(inv, connectivity=4)
     if n2 > 2:
-        area = int(m.sum())
-        hs, ws = sub.shape
-        x, y, w, h, a = st2[:, 0], st2[:, 1], st2[:, 2], st2[:, 3], st2[:, 4]
-        inner = (x > 0) & (y > 0) & (x + w < ws) & (y + h < hs) & (a <= max_hole_fraction * area)
-        inner[0] = False  # label 0 of the inverted mask is the person
+        area = cv2.countNonZero(m)
+        # a hole: a component with no pixel on the box's edge (label 0 is the person)
+        inner = np.bincount(lab2.ravel(), minlength=n2) <= max_hole_fraction * area
+        inner[_edge_labels(lab2)] = False
+        inner[0] = False
         sub[inner[lab2]] = 1
     return m
+
+
+def _edge_labels(lab: np.ndarray) -> np.ndarray:
+    """The labels present on the outer rows and columns of a label image."""
+    return np.unique(np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]]))
 
 
 def extract(image: np.ndarray, background: np.ndarray | None = None, *, working_scale: float = 0.5,
@@ -339,8 +349,11 @@ def _refine_full(img, background, m, *, small, **kw) -> np.ndarray:
     x0, x1 = max(0, int(xs.min() * Wf / ws) - 2 * r), min(Wf, int((xs.max() + 1) * Wf / ws) + 2 * r)
     roi = np.ascontiguousarray(img[y0:y1, x0:x1])
     if background is not None:
-        raw = foreground_plate(roi, np.ascontiguousarray(np.asarray(background)[y0:y1, x0:x1]), plate_chroma=kw["plate_chroma"],
-                               plate_dark=kw["plate_dark"], plate_bright=kw["plate_bright"])
+        # the plate's full-resolution terms, cached, cut to the box (they are per pixel: B is
+        # the plate + 1, |B|^2 a sum of squares of integers, exact in float32)
+        B, bb = _plate_terms(np.asarray(background))
+        raw = foreground_plate(roi, None, plate_chroma=kw["plate_chroma"], plate_dark=kw["plate_dark"],
+                               plate_bright=kw["plate_bright"], terms=(B[y0:y1, x0:x1], bb[y0:y1, x0:x1]))
     else:
         mean, icov, bright = border_model(small, kw["border"])
         raw = _mahalanobis_fg(roi, mean, icov, bright, kw["chroma_sigma"], kw["dark_fraction"])
@@ -447,11 +460,14 @@ def keypoints_small(m: np.ndarray, sx: float, sy: float, *, foot_band: float = 0
                     knee_band: float = 0.04) -> dict[str, np.ndarray]:
     """Region keypoints from a working-resolution mask, returned in full-resolution pixels:
     root, head_top, foot_a/b, sole_a/b, knee_a/b, crotch, and ``bottom`` (lowest row)."""
-    M = cv2.moments(m, binaryImage=True)
+    # the moments of the mask's box, moved to the image's origin: integer sums, exact in doubles
+    m8 = np.ascontiguousarray(m if m.dtype == np.uint8 else m != 0, dtype=np.uint8)
+    bx, by, bw, bh = cv2.boundingRect(m8)
+    M = cv2.moments(m8[by:by + bh, bx:bx + bw], binaryImage=True)
     if M["m00"] <= 0:
         return {}
     kp: dict[str, np.ndarray] = {}
-    cx, cy = M["m10"] / M["m00"], M["m01"] / M["m00"]
+    cx, cy = (M["m10"] + bx * M["m00"]) / M["m00"], (M["m01"] + by * M["m00"]) / M["m00"]
     kp["root"] = _full(cx, cy, sx, sy)
     rows = np.flatnonzero(m.any(1))
     y0, y1 = int(rows[0]), int(rows[-1])

@@ -49,6 +49,7 @@ class FrameResult:
     warnings: tuple[str, ...] = ()
     error: str | None = None
     init_yaw: float = 0.0  # the first frame's facing direction (for the evaluation's baseline)
+    height_profile: object = None  # the height profile made at this frame (mvpose.fit.proportions), if any
 
     @functools.cached_property
     def errors_mm(self) -> np.ndarray | None:
@@ -109,12 +110,17 @@ def _fit_one(views, tracker, fit: bool, result: FrameResult, warnings: list, sta
     if not fit:
         return
     first = not tracker.history
-    t0, c0 = time.perf_counter(), time.thread_time()
+    t0, c0, h0 = time.perf_counter(), time.thread_time(), tracker.height_seconds
     with samples_later():  # the recording computes the kept fit's samples if it shows them
         ff = tracker.step(views, frame=result.frame)
-    dt, cpu = time.perf_counter() - t0, time.thread_time() - c0
+    height = tracker.height_seconds - h0  # the height's profiles (mvpose.fit.proportions), their own line
+    dt, cpu = time.perf_counter() - t0 - height, time.thread_time() - c0 - height
+    if height:
+        _add(result.seconds, "height", height)
     stages_share = min(1.0, sum(st.seconds for st in ff.stages) / max(dt, 1e-9))
     state["skeleton"] = tracker.skeleton
+    if first and tracker.height_profiles:
+        result.height_profile = tracker.height_profiles[-1][1]
     if first:  # the initialisation's own search, and the views relabelled with its pose
         _add(result.seconds, "init", cpu * (1.0 - stages_share))
         result.features = {v.camera: relabel(v, predicted_joints_2d(tracker.init.params, tracker.skeleton, rig[v.camera]))

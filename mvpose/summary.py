@@ -15,7 +15,7 @@ from .options import RunOptions
 SUMMARY_SCHEMA_VERSION = 1
 
 #: The stages of ``seconds_per_frame``, in this order; the rest go to ``seconds_per_frame_detail``.
-MAIN_STAGES = ("render", "read", "features", "init", "fit", "backward", "record")
+MAIN_STAGES = ("render", "read", "features", "init", "height", "fit", "backward", "record")
 
 
 class Timings:
@@ -49,11 +49,32 @@ class RunLog:
     def __init__(self, warnings=()):
         self.failed: list[dict] = []
         self.warnings: list[str] = list(warnings)
+        self.skeletons: list = []  # (frame, Skeleton) where it changed
+        self.profiles: list = []  # (frame, HeightProfile)
 
     def add(self, result) -> None:
         if result.error is not None:
             self.failed.append({"frame": result.frame, "error": result.error})
         self.warnings.extend(f"frame {result.frame}: {w}" for w in result.warnings)
+        sk = getattr(result, "skeleton", None)
+        if sk is not None and (not self.skeletons or self.skeletons[-1][1].height != sk.height):
+            self.skeletons.append((result.frame, sk))
+        if getattr(result, "height_profile", None) is not None:
+            self.profiles.append((result.frame, result.height_profile))
+
+    def skeleton_figures(self) -> dict | None:
+        """The summary's ``skeleton``: the height tracked with at the end (m) and its bone lengths,
+        the heights it went through (``changes``: frame and height) and the height profiles
+        (frame, the profile's height, its candidate heights and costs); None without a fit."""
+        if not self.skeletons:
+            return None
+        sk = self.skeletons[-1][1]
+        return {"height_m": round(float(sk.height), 4),
+                "lengths_m": {k: round(float(v), 4) for k, v in sk.lengths.items()},
+                "changes": [{"frame": int(f), "height_m": round(float(s.height), 4)} for f, s in self.skeletons],
+                "height_profiles": [{"frame": int(f), "height_m": round(p.height, 4),
+                                     "heights_m": [round(h, 4) for h in p.heights], "costs": [round(c, 1) for c in p.costs]}
+                                    for f, p in self.profiles]}
 
 
 def build_summary(rig, source_description: str, timings: Timings, total: float, quality, evaluation,
@@ -75,6 +96,7 @@ def build_summary(rig, source_description: str, timings: Timings, total: float, 
         "failed_frames": log.failed,
         "warnings": log.warnings[:200],
         "interrupted": interrupted,
+        "skeleton": log.skeleton_figures(),
     }
 
 

@@ -23,13 +23,13 @@ def bound_mm(measured: float) -> float:
 
 
 # -- the default sequence's first frames: the small run of conftest.py (3 cameras, 640x360) ----------
-DEFAULT_MEAN_MM = 27.24
-DEFAULT_LIMB_MEAN_MM = 28.05
-DEFAULT_WORST_FRAME_MM = 34.17
+DEFAULT_MEAN_MM = 21.16
+DEFAULT_LIMB_MEAN_MM = 22.03
+DEFAULT_WORST_FRAME_MM = 30.22
 DEFAULT_PER_JOINT_MM = {
-    "pelvis": 20.49, "left_hip": 21.16, "left_knee": 33.54, "left_ankle": 42.05, "right_hip": 26.82,
-    "right_knee": 22.29, "right_ankle": 39.9, "neck": 20.18, "head": 31.3, "left_shoulder": 47.36,
-    "left_elbow": 18.5, "left_hand": 14.05, "right_shoulder": 38.45, "right_elbow": 22.11, "right_hand": 10.4,
+    "pelvis": 17.28, "left_hip": 17.16, "left_knee": 20.05, "left_ankle": 20.11, "right_hip": 22.37,
+    "right_knee": 16.16, "right_ankle": 24.41, "neck": 13.63, "head": 22.15, "left_shoulder": 34.34,
+    "left_elbow": 37.06, "left_hand": 7.74, "right_shoulder": 30.49, "right_elbow": 20.49, "right_hand": 14.02,
 }
 
 # -- a hard rig: 3 cameras on a 2.5 m circle, 2.2 m high (the suite's radius_2.5), 640x360 --------------

@@ -39,6 +39,7 @@ def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
     reinit = take(swaps, "track.reinit", "track.reinit_window", "track.recheck_s", "init.limb_starts",
                   "track.arm_search_every_s", "track.limb_search_on_loss", "init.poses")
     planted = take(reinit, "objective.plant")
+    height = take(planted, "track.height_profile")
     return [
         ("paper", "the paper's eqs. 3-4 exactly (summed distances per bone and view)", paper),
         ("+pointwise", "eq. 4 point by point, capped; context limbs, re-split sides, 30 samples", pointwise),
@@ -49,5 +50,7 @@ def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
         ("+swaps", "leg swap tests, front/back from the walking and the feet", swaps),
         ("+reinit", "self-check re-initialisation (multi-start, also at early rechecks) and the limbs searched again",
          reinit),
-        ("+planted (default)", "the arms planted in the torso stage (hands held, arms by IK)", planted),
+        ("+planted", "the arms planted in the torso stage (hands held, arms by IK)", planted),
+        ("+height (default)", "the skeleton's height from the objective's profile of the first frame (mvpose.fit.proportions)",
+         height),
     ]

@@ -97,6 +97,9 @@ class TrackConfig:
     recheck_s: with ``reinit``, the times (seconds after the first frame) at which a frame is
     refitted from those candidates whatever its self-check says: a track wrong from its first
     frame is as wrong in its recent past, and only another start tells.
+    height_profile: with no height given, the skeleton's height is the one the views are
+    explained best by (:mod:`mvpose.fit.proportions`: the first frame, then the first second's
+    frames), not the crown's height grown whenever a taller crown shows.
     """
 
     velocity: float = 0.0
@@ -108,6 +111,7 @@ class TrackConfig:
     reinit_window: int = 8
     reinit_margin: float = 0.01
     recheck_s: tuple[float, ...] = ()
+    height_profile: bool = False
 
 
 @dataclass(frozen=True)
@@ -177,6 +181,7 @@ FitConfig.NAMED.update({
                             swap_legs_margin=0.03),
         init=InitConfig(rest_prior=CLAVICLE_PRIOR, face=True, limb_starts=True, feet=True, poses=True),
         track=TrackConfig(velocity=0.3, velocity_legs=0.8, facing_from_motion=True, arm_search_every_s=1.0,
-                          limb_search_on_loss=True, reinit=True, reinit_window=25, recheck_s=(0.12, 0.32)),
+                          limb_search_on_loss=True, reinit=True, reinit_window=25, recheck_s=(0.12, 0.32),
+                          height_profile=True),
     ),
 })

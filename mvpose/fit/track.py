@@ -17,6 +17,7 @@ explained kept by one rule (:meth:`Tracker._choose`)::
 """
 from __future__ import annotations
 
+import time
 from collections import deque
 from dataclasses import dataclass, replace
 from typing import Callable, Sequence
@@ -34,6 +35,7 @@ from .poses import (ARMS, CROWN, FACING_COS, FACING_WINDOW_S, LEGS, LIMB_STAGES,
                     pose_hypothesis, reflected_params, swap_arm_params, swap_leg_params, travel_direction,
                     turned_params, walks_backwards, yaw_of)
 from .config import FitConfig
+from .proportions import HEIGHT_MARGIN, height_profile, rescaled
 from .quality import FitQuality, fit_quality
 from .stages import fit_frame, predicted_joints_2d
 from .types import FrameFit
@@ -174,6 +176,11 @@ class Tracker:
         self.tried: list[tuple[int, str, float, float]] = []  # (frame, start, mean IoU, cost) of every start tried
         self._searched: dict[str, int] = {}  # limb stage -> the step it was last searched again
         self._pelvis: deque[np.ndarray] = deque(maxlen=init_window_frames(self.fps) + 1)  # recent pelvis positions
+        #: the height from the objective (TrackConfig.height_profile): the profiles made, (frame,
+        #: HeightProfile), and the CPU seconds they took
+        self.profiles_height = bool(self.config.track.height_profile) and self.refine_height
+        self.height_profiles: list = []
+        self.height_seconds = 0.0
 
     def resume_from(self, fit: FrameFit) -> None:
         """Track on from a frame fitted by another tracker (the backward pass starts from the
@@ -216,6 +223,8 @@ class Tracker:
         views = list(views)
         if not self.history:
             ff, q = self._initialise(views, frame)
+            if self.profiles_height:
+                ff, q = self._profile_first_frame(views, ff, q, frame)
         else:
             if self.refine_height:
                 self._update_height(views)
@@ -235,6 +244,30 @@ class Tracker:
         self.history.append(ff.params.copy())
         del self.history[:-3]
         return ff
+
+    # -- the height from the objective (mvpose.fit.proportions) ---------------------------------
+    def _set_height(self, height: float) -> float:
+        """Change the skeleton to the default at ``height``; the ratio to the old height."""
+        ratio = height / self.skeleton.height
+        self.skeleton = Skeleton.default(height)
+        self.history = [rescaled(p, 1.0, ratio) for p in self.history]
+        return ratio
+
+    def _profile_first_frame(self, views, ff: FrameFit, q, frame: int):
+        """The first frame's height profile (:func:`mvpose.fit.proportions.height_profile`) on
+        its fit; when it says the person is taller than the crown did by more than
+        :data:`HEIGHT_MARGIN`, the skeleton is the profile's and the frame is fitted again."""
+        t0 = time.thread_time()
+        crown = self.skeleton.height  # the initialisation's, from the crown
+        prof = height_profile([(views, ff.params)], self.rig, crown, self.config)
+        self.height_profiles.append((frame, prof))
+        if prof.height > crown * (1.0 + HEIGHT_MARGIN):
+            start = rescaled(ff.params, crown, prof.height)
+            self._set_height(prof.height)
+            ff = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame)
+            q = self._quality(views, ff, frame)
+        self.height_seconds += time.thread_time() - t0
+        return ff, q
 
     def _initialise(self, views, frame: int):
         """The first frame initialised (:func:`mvpose.fit.init.initialise`) and fitted; with
@@ -483,4 +516,4 @@ class Tracker:
         if np.all(np.isfinite(X)):
             h = float(X[2]) / CROWN
             if 0.9 < h < 2.5 and h > sk.height * 1.005:
-                self.skeleton = Skeleton.default(h)
+                self._set_height(h)

@@ -28,6 +28,7 @@ case, and the rank correlation pooled over every frame of every case
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -126,8 +127,8 @@ def pooled_rank_correlation(rows: list[dict]) -> tuple[float | None, int]:
     return rank_correlation(pairs), len(pairs)
 
 
-def case_row(case: SuiteCase, summary: dict, wall: float) -> dict:
-    """The figures of one case from its run summary."""
+def case_row(case: SuiteCase, summary: dict, wall: float, true_height: float | None = None) -> dict:
+    """The figures of one case from its run summary (``true_height``: the rendered subject's, m)."""
     e = summary["error_mm"]
     pf = e.get("per_frame") or []
     row = {"case": case.name, "varies": case.varies, "frames": summary["frames"],
@@ -147,8 +148,25 @@ def case_row(case: SuiteCase, summary: dict, wall: float) -> dict:
         "score_error": score_error_pairs(summary), "selfcheck_rho": rank_correlation(score_error_pairs(summary)),
         "filtered_mean_mm": ((summary.get("filter") or {}).get("error_mm") or {}).get("mean"),
         "failed_frames": len(summary["failed_frames"]), "wall_s": round(wall, 1),
+        "height_m": (summary.get("skeleton") or {}).get("height_m"), "true_height_m": true_height,
     })
     return row
+
+
+def true_height(joints_csv: Path) -> float | None:
+    """The rendered subject's height (m): its shin over the default proportion of the shin (the
+    suite's subjects are retargeted onto the default proportions); None without the file."""
+    import csv
+
+    from .skeleton import DEFAULT_PROPORTIONS
+
+    if not joints_csv.is_file():
+        return None
+    rows = {(r["frame"], r["joint"]): [float(r[k]) for k in "xyz"] for r in csv.DictReader(joints_csv.open())}
+    frames = sorted({f for f, _ in rows})
+    shins = [math.dist(rows[(f, "left_knee")], rows[(f, "left_ankle")]) for f in frames
+             if (f, "left_knee") in rows and (f, "left_ankle") in rows]
+    return round(sorted(shins)[len(shins) // 2] / DEFAULT_PROPORTIONS["left_shin"], 4) if shins else None
 
 
 def run_case(case: SuiteCase, workdir: Path, mocap: Path | None, fit_config=None) -> dict:
@@ -168,7 +186,12 @@ def run_case(case: SuiteCase, workdir: Path, mocap: Path | None, fit_config=None
         s = run(RunOptions(data=seq, fit_config=fit_config, filter="butterworth"))  # both errors: per frame and filtered
     except Exception as e:  # noqa: BLE001 - a case that fails is reported, the suite goes on
         return {"case": case.name, "varies": case.varies, "error": f"{type(e).__name__}: {e}"}
-    return case_row(case, s, time.perf_counter() - t0)
+    return case_row(case, s, time.perf_counter() - t0, true_height(seq / "ground_truth" / "joints.csv"))
+
+
+def _height(row: dict) -> str:
+    h, t = row.get("height_m"), row.get("true_height_m")
+    return "" if h is None else (f"{h:.3f}" if t is None else f"{h:.3f} ({t:.3f})")
 
 
 def markdown(rows: list[dict]) -> str:
@@ -185,19 +208,19 @@ def markdown(rows: list[dict]) -> str:
         lines.append(f"**Self-check**: rank correlation of the score with the per-frame error {rho} pooled over "
                      f"{n} frames (Spearman; negative: the score drops where the error rises).\n")
     lines.append("| case | varies | frames | mean mm | filtered mm | worst joint (mm) | worst frame (mm) | first frame mm | "
-                 "last/first 10 | fit_quality IoU | self-check rho | s/frame |")
-    lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
+                 "last/first 10 | fit_quality IoU | self-check rho | height m (truth) | s/frame |")
+    lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         if "mean_mm" not in r:
             lines.append(f"| {r['case']} | {r['varies']} | | {r.get('skipped') or 'failed: ' + r.get('error', '?')} |"
-                         " | | | | | | | |")
+                         " | | | | | | | | |")
             continue
         filtered = r.get("filtered_mean_mm")
         lines.append(f"| {r['case']} | {r['varies']} | {r['frames']} | {r['mean_mm']:.1f} | "
                      f"{'' if filtered is None else f'{filtered:.1f}'} | {r['worst_joint']} "
                      f"({r['worst_joint_mm']:.0f}) | {r['worst_frame']} ({r['worst_frame_mm']:.0f}) | "
                      f"{r['first_frame_mm']:.0f} | {r['drift']} | {r['fit_quality']} | {r.get('selfcheck_rho')} | "
-                     f"{r['s_per_frame']:.2f} |")
+                     f"{_height(r)} | {r['s_per_frame']:.2f} |")
     return "\n".join(lines) + "\n"
 
 

@@ -9,12 +9,23 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 
+import importlib
+
 import numpy as np
 
-from . import contour as _contour
-from . import silhouette as _silhouette
-from . import skin as _skin
 from .types import ContourLabels, Ellipse, LimbSides, Silhouette, Skin, ViewFeatures
+
+#: The stages' modules, imported on first use: a process that only reads the results (the
+#: recorder, unpickling a frame's :class:`ViewFeatures`) needs :mod:`.types` alone, not the
+#: stages' scipy.sparse, scipy.ndimage and OpenCV set-up (~0.4 CPU-s of its start-up).
+_STAGES = ("contour", "quality", "silhouette", "skin")
+
+
+def __getattr__(name: str):
+    if name in _STAGES:
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["FeatureConfig", "extract_view", "relabel", "Silhouette", "Skin", "Ellipse", "LimbSides",
            "ContourLabels", "ViewFeatures"]
@@ -52,7 +63,7 @@ _PLATE_ONLY = ("plate_chroma", "plate_dark", "plate_bright", "chroma_sigma", "da
 
 
 def extract_view(image: np.ndarray, camera_name: str, *, background: np.ndarray | None = None,
-                 skin_model: _skin.SkinModel | None = None, prior: dict | None = None,
+                 skin_model: "skin.SkinModel | None" = None, prior: dict | None = None,
                  config: FeatureConfig | None = None, mask: np.ndarray | None = None) -> ViewFeatures:
     """All features of one RGB uint8 view: silhouette, skin, labelled contour.
 
@@ -63,6 +74,8 @@ def extract_view(image: np.ndarray, camera_name: str, *, background: np.ndarray 
     the person; it replaces the background subtraction (the clean-up, keypoints and contour are
     the same). ``seconds`` holds the time of each sub-stage.
     """
+    from . import contour as _contour, silhouette as _silhouette, skin as _skin
+
     cfg = config or FeatureConfig()
     warnings: list[str] = []
     t0 = time.perf_counter()
@@ -89,6 +102,8 @@ def extract_view(image: np.ndarray, camera_name: str, *, background: np.ndarray 
 def relabel(view_features: ViewFeatures, prior: dict | None, config: FeatureConfig | None = None) -> ViewFeatures:
     """Re-run only the hand assignment and the contour labelling / left-right naming with a new
     ``prior`` (the silhouette and the skin regions are kept)."""
+    from . import contour as _contour, skin as _skin
+
     cfg = config or FeatureConfig()
     t0 = time.perf_counter()
     sk = _skin.assign_hands(view_features.skin, prior)

@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from functools import reduce
 
 import numpy as np
-from scipy import signal
 
 from ..options import FILTER_NAMES as FILTERS  # the filters ``mvpose run --filter`` offers
 from ..skeleton import N_JOINTS, N_PARAMS, TRANSLATION, forward_kinematics
@@ -130,6 +129,9 @@ def _segments(grid_known: np.ndarray, values: np.ndarray, max_gap: int) -> list[
 
 def _lowpass(x: np.ndarray, rate: float, spec: FilterSpec) -> np.ndarray | None:
     """``x`` (n, k) zero-phase low-pass filtered along its first axis (None: too short)."""
+    from scipy import signal  # here, not at the top: importing it costs ~0.8 CPU-s (it pulls
+    # in scipy.stats), in every run's start-up, while the default run does not filter
+
     b, a = signal.butter(spec.order // 2, spec.cutoff_hz / (0.5 * rate), btype="low")
     if len(x) < MIN_SAMPLES:
         return None

@@ -47,6 +47,7 @@ from ..cameras import Rig
 from .calibration import load_calibration
 from .trc import read_trc_table
 from ..errors import InputError
+from .images import decode_rgb, decode_single
 from ..skeleton import JOINT_INDEX, N_JOINTS
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
@@ -67,29 +68,29 @@ RECORDABLE_VIDEO_CODECS = ("avc1", "h264", "H264", "hev1", "hvc1", "hevc", "av01
 
 def read_image(path: Path, expected_size: tuple[int, int] | None = None) -> np.ndarray:
     """Read an image file as RGB uint8 (H, W, 3); one-line InputError when it cannot be used."""
-    data = np.fromfile(str(path), dtype=np.uint8) if path.is_file() else None
-    if data is None:
-        raise InputError(f"{path}: image file not found")
-    img = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    try:
+        data = path.read_bytes()
+    except (FileNotFoundError, IsADirectoryError):
+        raise InputError(f"{path}: image file not found") from None
+    except OSError as e:
+        raise InputError(f"{path}: cannot be read ({e.strerror or e})") from None
+    img = decode_rgb(data)
     if img is None:
         raise InputError(f"{path}: not a readable image (corrupt or unknown format)")
     if expected_size is not None and (img.shape[1], img.shape[0]) != tuple(expected_size):
         raise InputError(
             f"{path}: image is {img.shape[1]}x{img.shape[0]} but the calibration says {expected_size[0]}x{expected_size[1]}"
         )
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    return img
 
 
 def read_mask(path: Path) -> np.ndarray | None:
     """Read a single-channel PNG (mask or label map) as uint8, or None when absent/unreadable."""
-    if not path.is_file():
+    try:
+        data = path.read_bytes()
+    except OSError:
         return None
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        return None
-    if img.ndim == 3:
-        img = img[..., 0]
-    return img
+    return decode_single(data)
 
 
 _DIGITS = re.compile(r"(\d+)(?!.*\d)")

@@ -113,6 +113,7 @@ def run(
     feature_process: bool = typer.Option(True, "--feature-process/--no-feature-process",
                                          help="Read frames and extract features in a second process while this one fits (same results)."),
     height: Optional[float] = typer.Option(None, "--height", min=0.9, max=2.5, help="The subject's standing height in metres (default: estimated from the silhouettes)."),
+    skeleton_from: Optional[Path] = typer.Option(None, "--skeleton-from", help="A static trial of the subject (joints CSV frame,joint,x,y,z in metres, or a TRC; Pose2Sim's markers read as ours): the upper arms, forearms, thighs and shins and the shoulder and hip widths are taken from it (medians over its frames, left and right alike), the torso and head from the silhouettes."),
     backward: bool = typer.Option(False, "--backward/--no-backward",
                                   help="Track the take a second time, from its last frame to its first, and fuse each frame's two fits (their mean where they agree, the better self-checked where not); the summary's error_mm and the exports then hold the fused joints. Off by default: it more than doubles the fit's CPU time (docs/benchmarks.md)."),
     filter: str = typer.Option("none", "--filter", callback=_parsed(parse_filter),
@@ -148,7 +149,7 @@ def run(
     opts = RunOptions(data=data, calibration=calibration, cameras=cameras, frames=frames,
                       background_frames=background_frames, save=save, connect=url if connect else None, spawn=spawn, summary=summary,
                       csv=csv, trc=trc, c3d=c3d, bvh=bvh, fps=fps, raw_images=raw_images, fit=not no_fit, preset=preset, threads=threads,
-                      feature_process=feature_process, seed=seed, height=height, masks=masks, reference=reference,
+                      feature_process=feature_process, seed=seed, height=height, skeleton_from=skeleton_from, masks=masks, reference=reference,
                       detail=detail, backward=backward, filter=filter, filter_hz=filter_hz)
     if quiet:
         result = run_pipeline(opts)

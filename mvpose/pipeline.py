@@ -69,9 +69,10 @@ def frames(source, options: RunOptions) -> Iterator[FrameResult]:
     from .skeleton import Skeleton
 
     config = fit_config(options)
+    trial = static_trial(options)
     tracker = Tracker(source.rig, config=config, relabel=relabel,
                       skeleton=Skeleton.default(options.height) if options.height else None,
-                      fps=getattr(source, "fps", None) or 25.0)
+                      fps=getattr(source, "fps", None) or 25.0, lengths=trial.lengths if trial else None)
     state = {"skeleton": None, "init_yaw": 0.0}
     for fr in source.frames():
         result = FrameResult(fr.frame, fr.images, gt_joints=fr.gt_joints, pre_quality=fr.pre_quality,
@@ -140,6 +141,22 @@ def fit_config(options: RunOptions):
     return options.fit_config if options.fit_config is not None else FitConfig.named(options.preset)
 
 
+def static_trial(options: RunOptions):
+    """The :class:`mvpose.fit.proportions.StaticTrial` of ``options.skeleton_from`` (None without
+    one); a file that cannot be used is an InputError naming it."""
+    if options.skeleton_from is None:
+        return None
+    from .fit.proportions import limb_lengths
+    from .io.footage import read_reference
+
+    path = options.skeleton_from
+    _, joints = read_reference(path)  # InputError naming the file when it cannot be read
+    try:
+        return limb_lengths(joints, where=str(path))
+    except ValueError as e:
+        raise InputError(str(e)) from None
+
+
 def _import_the_fit() -> None:
     """Import what :func:`frames` and the run's consumers need (numpy, scipy, OpenCV and the
     fit: most of this process's start-up)."""
@@ -167,7 +184,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
 
     if options.preset not in PRESETS:
         raise InputError(f"unknown preset {options.preset!r}; choose one of {', '.join(PRESETS)}")
-    t_start = time.perf_counter()
+    trial, t_start = static_trial(options), time.perf_counter()  # a bad trial stops the run before anything starts
     # the fit's modules imported while the feature process starts and opens the footage
     source, recording = workers.start(options, lambda src: description_markdown(src, options), meanwhile=_import_the_fit)
     from .evaluate import Evaluation
@@ -178,7 +195,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     from .take import Take
 
     quality = recording.scores(FeatureQuality(source.rig))  # on the recorder's thread, off the fit's path
-    timings, log, evaluation, fit_quality = Timings(), RunLog(source.warnings), Evaluation(source.rig), FitQualityLog()
+    timings, log, evaluation, fit_quality = Timings(), RunLog(source.warnings, trial, options.skeleton_from), Evaluation(source.rig), FitQualityLog()
     exports, take = JointsExport(options, source.fps), Take(options, source.fps, source.rig, fit_config(options))
     interrupted = False
     try:

@@ -227,6 +227,16 @@ class Skeleton:
             raise ValueError(f"implausible body height {height!r} m")
         return Skeleton({k: v * height for k, v in DEFAULT_PROPORTIONS.items()}, HIP_DROP * height, height)
 
+    def with_lengths(self, lengths: "dict[str, float] | None") -> "Skeleton":
+        """This skeleton with the bones named in ``lengths`` (metres) that long, the rest as
+        they are (the subject's own limbs on the crown's torso: ``mvpose run --skeleton-from``)."""
+        if not lengths:
+            return self
+        unknown = sorted(set(lengths) - set(self.lengths))
+        if unknown:
+            raise KeyError(f"no bone named {', '.join(unknown)}")
+        return Skeleton({**self.lengths, **{k: float(v) for k, v in lengths.items()}}, self.hip_drop, self.height)
+
     def offset(self, bone: Bone) -> np.ndarray:
         """Rest-pose vector from the bone's parent joint to its child joint (body frame)."""
         v = np.asarray(bone.rest) * self.lengths[bone.name]

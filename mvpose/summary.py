@@ -8,6 +8,8 @@ frames and the warnings; :func:`build_summary` puts them together with the featu
 """
 from __future__ import annotations
 
+import math
+
 from collections import defaultdict
 
 from .options import RunOptions
@@ -46,7 +48,8 @@ class Timings:
 class RunLog:
     """The failed frames (``{frame, error}``) and every warning, the source's first."""
 
-    def __init__(self, warnings=()):
+    def __init__(self, warnings=(), static_trial=None, static_trial_file=None):
+        self.static_trial, self.static_trial_file = static_trial, static_trial_file  # --skeleton-from
         self.failed: list[dict] = []
         self.warnings: list[str] = list(warnings)
         self.skeletons: list = []  # (frame, Skeleton) where it changed
@@ -65,16 +68,25 @@ class RunLog:
     def skeleton_figures(self) -> dict | None:
         """The summary's ``skeleton``: the height tracked with at the end (m) and its bone lengths,
         the heights it went through (``changes``: frame and height) and the height profiles
-        (frame, the profile's height, its candidate heights and costs); None without a fit."""
+        (frame, the profile's height, its candidate heights and costs), and the static trial's
+        lengths (``--skeleton-from``: its file, frames, lengths, their spread over the frames and
+        each side's median); None without a fit."""
         if not self.skeletons:
             return None
         sk = self.skeletons[-1][1]
+        trial = self.static_trial
+        given = None if trial is None else {
+            "file": str(self.static_trial_file), "frames": trial.frames,
+            "lengths_m": {k: round(v, 4) for k, v in trial.lengths.items()},
+            "spread_m": {k: round(v, 4) for k, v in trial.spread.items()},
+            "sides_m": {k: [round(v, 4) if math.isfinite(v) else None for v in ab] for k, ab in trial.sides.items()}}
         return {"height_m": round(float(sk.height), 4),
                 "lengths_m": {k: round(float(v), 4) for k, v in sk.lengths.items()},
                 "changes": [{"frame": int(f), "height_m": round(float(s.height), 4)} for f, s in self.skeletons],
                 "height_profiles": [{"frame": int(f), "height_m": round(p.height, 4),
                                      "heights_m": [round(h, 4) for h in p.heights], "costs": [round(c, 1) for c in p.costs]}
-                                    for f, p in self.profiles]}
+                                    for f, p in self.profiles],
+                "static_trial": given}
 
 
 def build_summary(rig, source_description: str, timings: Timings, total: float, quality, evaluation,

@@ -149,3 +149,13 @@ def test_the_command_line_knows_the_fit_presets():
     from mvpose.options import PRESETS
 
     assert sorted(PRESETS) == sorted(FitConfig.NAMED)
+
+
+def test_a_static_trial_that_cannot_be_read_stops_the_run_in_one_line(tmp_path):
+    bad = tmp_path / "trial.csv"
+    bad.write_text("frame,joint,x,y,z\n0,head,0,0,1.7\n")
+    msg = one_line_error(cli("run", "--skeleton-from", bad, "--frames", "0:1", "--save", tmp_path / "x.rrd"))
+    assert str(bad) in msg and "no frame has both joints" in msg
+    msg = one_line_error(cli("run", "--skeleton-from", tmp_path / "nope.trc", "--frames", "0:1", "--save", tmp_path / "x.rrd"))
+    assert "nope.trc" in msg
+    assert not (tmp_path / "x.rrd").exists()

@@ -66,3 +66,77 @@ def test_the_tracker_takes_the_profiles_height_over_a_short_crown(first_frame):
     # the crown of a walking first frame is short; the profile is nearer the truth
     assert abs(on.skeleton.height - truth) < abs(off.skeleton.height - truth)
     assert on.skeleton.height == pytest.approx(prof.height) and prof.height > off.skeleton.height * (1 + HEIGHT_MARGIN)
+
+
+# -- a static trial (mvpose run --skeleton-from) -----------------------------------------------
+def _trial_joints(skeleton, n=12, seed=3):
+    """Joints of ``skeleton`` in ``n`` random poses (the limbs moved, the clavicles at rest)."""
+    from mvpose.skeleton import PARAMS
+
+    rng = np.random.default_rng(seed)
+    moved = [PARAM_INDEX[p] for p in PARAMS if p.split(".")[0].endswith(("upper_arm", "forearm", "thigh", "shin"))]
+    out = []
+    for _ in range(n):
+        q = standing_params(skeleton, xy=rng.normal(size=2), yaw=float(rng.uniform(-3, 3)))
+        q[moved] += rng.uniform(-0.6, 0.6, len(moved))
+        out.append(forward_kinematics(q, skeleton))
+    return np.stack(out)
+
+
+def test_a_static_trial_gives_the_limbs_left_and_right_alike():
+    from mvpose.fit.proportions import limb_lengths
+
+    sk = Skeleton.default(1.7).with_lengths({"left_shin": 0.40, "right_shin": 0.44, "left_forearm": 0.26})
+    J = _trial_joints(sk)
+    J[2, JOINT_INDEX["left_knee"]] = np.nan  # a joint missing in one frame: that frame left out of two bones
+    t = limb_lengths(J)
+    assert t.lengths["left_shin"] == t.lengths["right_shin"] == pytest.approx(0.42)
+    assert t.sides["shin"] == pytest.approx((0.40, 0.44))
+    assert t.lengths["left_forearm"] == pytest.approx((0.26 + 0.180 * 1.7) / 2)
+    assert t.lengths["right_thigh"] == pytest.approx(0.245 * 1.7)
+    assert t.lengths["left_upper_arm"] == pytest.approx(0.172 * 1.7)
+    assert t.lengths["left_clavicle"] == pytest.approx(0.100 * 1.7)  # half the shoulders' span
+    assert t.lengths["right_hip"] == pytest.approx(0.055 * 1.7)  # half the hips' span
+    assert set(t.lengths) == {f"{s}_{b}" for s in ("left", "right")
+                              for b in ("upper_arm", "forearm", "thigh", "shin", "clavicle", "hip")}
+    assert t.frames == 12 and t.spread["shin"] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_static_trial_that_cannot_be_used_says_why():
+    from mvpose.fit.proportions import limb_lengths
+
+    J = _trial_joints(Skeleton.default(1.7))
+    with pytest.raises(ValueError, match="trial.csv: .* not a person's .*metres"):
+        limb_lengths(J * 1000.0, where="trial.csv")  # millimetres
+    only_heads = np.full_like(J, np.nan)
+    only_heads[:, JOINT_INDEX["head"]] = J[:, JOINT_INDEX["head"]]
+    with pytest.raises(ValueError, match="no frame has both joints of any limb"):
+        limb_lengths(only_heads)
+    with pytest.raises(ValueError, match=r"must be \(frames, 15, 3\)"):
+        limb_lengths(J[:, :14])
+    with pytest.raises(KeyError, match="left_toe"):
+        Skeleton.default(1.7).with_lengths({"left_toe": 0.1})
+
+
+def test_the_tracker_keeps_a_static_trials_limbs_whatever_the_height(first_frame):
+    """The limbs are the trial's from the first frame's initialisation on; the crown's height
+    (here grown by hand) changes the torso and head only, and no height profile is made."""
+    from mvpose.features import relabel
+    from mvpose.fit.track import Tracker
+
+    rig, views, gt, truth = first_frame
+    given = {"left_shin": 0.41, "right_shin": 0.41, "left_forearm": 0.27, "right_forearm": 0.27}
+    tr = Tracker(rig, config=FitConfig.named("robust"), relabel=relabel, lengths=given)
+    ff = tr.step(views, frame=0)
+    assert tr.height_profiles == [] and {k: tr.skeleton.lengths[k] for k in given} == given
+    J = np.asarray(ff.joints)
+    assert np.linalg.norm(J[JOINT_INDEX["left_knee"]] - J[JOINT_INDEX["left_ankle"]]) == pytest.approx(0.41)
+    h = tr.skeleton.height
+    tz = tr.history[-1][PARAM_INDEX["torso.tz"]]
+    tr._set_height(h * 1.05)
+    assert {k: tr.skeleton.lengths[k] for k in given} == given
+    assert tr.skeleton.lengths["torso"] == pytest.approx(DEFAULT_PROPORTIONS["torso"] * h * 1.05)
+    # the pelvis stays on the same legs: scaled by the legs' change (thighs only), not the height's
+    legs = lambda sk: sk.hip_drop + sk.lengths["left_thigh"] + sk.lengths["left_shin"]  # noqa: E731
+    assert tr.history[-1][PARAM_INDEX["torso.tz"]] == pytest.approx(
+        tz * legs(tr.skeleton) / legs(Skeleton.default(h).with_lengths(given)))

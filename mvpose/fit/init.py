@@ -246,7 +246,8 @@ def feet_score(joints: np.ndarray, features: Sequence[ViewFeatures], rig: Rig, *
 # --------------------------------------------------------------------------------------------
 def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig = FitConfig(),
                yaws: Sequence[float] | None = None, skeleton: Skeleton | None = None,
-               relabel: Callable | None = None, floor_z: float = 0.0) -> Initialisation:
+               relabel: Callable | None = None, floor_z: float = 0.0,
+               lengths: dict[str, float] | None = None) -> Initialisation:
     """Initialise the first frame with no pose given.
 
     Parameters
@@ -256,6 +257,8 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
     config : FitConfig used to fit each yaw hypothesis.
     yaws : yaw hypotheses (radians); default 8 directions 45 degrees apart.
     skeleton : use these bone lengths instead of the height-scaled default.
+    lengths : with no ``skeleton``, bones whose lengths are given (a static trial's,
+        :func:`mvpose.fit.proportions.limb_lengths`) on the height-scaled default.
     relabel : optional ``relabel(vf, prior: dict joint -> (2,)) -> ViewFeatures`` applied per
         hypothesis before fitting it (the left / right labelling depends on the hypothesis).
     floor_z : floor height, metres.
@@ -272,7 +275,7 @@ def initialise(features: Sequence[ViewFeatures], rig: Rig, *, config: FitConfig 
         config = config.updated(objective={"rest_prior": config.init.rest_prior})
     height = estimate_height(features, rig, floor_z)
     info["height"] = height
-    sk = skeleton if skeleton is not None else Skeleton.default(float(np.clip(height / CROWN, 1.0, 2.4)))
+    sk = skeleton if skeleton is not None else Skeleton.default(float(np.clip(height / CROWN, 1.0, 2.4))).with_lengths(lengths)
     kp = triangulate_keypoints(features, rig, ("root", "head_top", "head", "neck", "left_hand", "right_hand",
                                                "hand_a", "hand_b", "foot_a", "foot_b"))
     info["keypoints"] = kp

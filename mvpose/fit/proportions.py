@@ -1,4 +1,5 @@
-"""The subject's height from the fit's own objective (``TrackConfig.height_profile``).
+"""The subject's proportions: the height from the fit's own objective
+(``TrackConfig.height_profile``), or the limbs from a static trial (:func:`limb_lengths`).
 
 The skeleton is the default proportions at a height (:meth:`mvpose.skeleton.Skeleton.default`).
 The crown says the height only when the person stands straight: mid-stride, or with a knee
@@ -17,6 +18,19 @@ takes the profile's height when it is taller than the crown's by more than
 :data:`HEIGHT_MARGIN` (the crown is a lower bound), then fits the frame again; later frames
 still grow it when a taller crown shows. Not done later in the take: a skeleton changed in
 mid-track moved the default sequence's track off (42 mm against 29 with a profile at 1 s).
+
+**A static trial** (``mvpose run --skeleton-from FILE``), as Pose2Sim scales its model to each
+subject: the joints of the subject from any other system or take (a CSV or a TRC, read as a
+reference is), and :func:`limb_lengths` takes from them what the silhouettes cannot tell -- the
+upper arms, forearms, thighs and shins, and the shoulder and hip widths -- as the median over the
+file's frames, left and right alike (the mean of the two sides' medians). The torso, the head and
+the hips' drop stay the crown's: other systems define the pelvis, the neck and the head
+otherwise (Pose2Sim's and MediaPipe's neck is the shoulders' midpoint), and the limbs are where
+the height's proportions go wrong for a subject (the demo's shins: 0.36-0.37 m in both peers'
+joints, 0.425 m at the crown's height). The tracker keeps these lengths whatever the height does
+(:meth:`mvpose.skeleton.Skeleton.with_lengths`); the height profile is then not run (it only scales
+the default proportions). The file's joints define the lengths: with a peer's wrists as
+``*_hand``, the fitted hands are its wrists.
 """
 from __future__ import annotations
 
@@ -27,11 +41,11 @@ import numpy as np
 
 from ..cameras import Rig
 from ..features.types import ViewFeatures
-from ..skeleton import PARAM_INDEX, Skeleton
+from ..skeleton import JOINT_INDEX, PARAM_INDEX, Skeleton
 from .config import FitConfig
 
-__all__ = ["HEIGHT_GRID", "HEIGHT_MARGIN", "HEIGHT_RANGE", "HeightProfile", "height_profile",
-           "rescaled"]
+__all__ = ["HEIGHT_GRID", "HEIGHT_MARGIN", "HEIGHT_RANGE", "HeightProfile", "LIMB_BONES", "StaticTrial",
+           "height_profile", "limb_lengths", "rescaled"]
 
 #: The candidate heights, as factors on the current height: the first frame's profile, and the
 #: window's (around the first frame's answer).
@@ -92,3 +106,71 @@ def height_profile(samples: Sequence[tuple[Sequence[ViewFeatures], np.ndarray]],
             h = float(np.clip(-b / (2 * a), heights[best - 1], heights[best + 1]))
     h = float(np.clip(h, *HEIGHT_RANGE))
     return HeightProfile(h, tuple(float(x) for x in heights), tuple(float(c) for c in costs))
+
+
+#: What a static trial gives (:func:`limb_lengths`): each bone's two joints, per side; the
+#: clavicle and the hip are half the span between the two sides' shoulders and hips.
+LIMB_BONES: dict[str, tuple[str, str]] = {
+    "upper_arm": ("shoulder", "elbow"),
+    "forearm": ("elbow", "hand"),
+    "thigh": ("hip", "knee"),
+    "shin": ("knee", "ankle"),
+}
+_SPANS = {"clavicle": "shoulder", "hip": "hip"}
+#: A bone shorter or longer than this (m) in a static trial is not a person's (wrong units, or
+#: joints that are not the ones named).
+LENGTH_RANGE = (0.05, 0.8)
+
+
+@dataclass(frozen=True)
+class StaticTrial:
+    """The lengths a static trial gives (``lengths``: bone name -> metres, both sides' bones
+    named), the frames they were taken over, and per length the spread of its frames (the
+    interquartile range, m) and its two sides' medians (``sides``: name -> (left, right))."""
+
+    lengths: dict[str, float]
+    frames: int
+    spread: dict[str, float]
+    sides: dict[str, tuple[float, float]]
+
+
+def limb_lengths(joints: np.ndarray, where: str = "the static trial") -> StaticTrial:
+    """The limbs' lengths and the shoulder and hip half-widths of a subject from ``joints``
+    ((T, 15, 3) metres, NaN where a joint is missing): each the median over the frames that have
+    both of its joints, the left and right bones the mean of the two sides' medians (module
+    docstring). A length no frame gives is left out; none at all, or an implausible one
+    (:data:`LENGTH_RANGE`), is a ValueError naming ``where``."""
+    J = np.asarray(joints, float)
+    if J.ndim != 3 or J.shape[1:] != (len(JOINT_INDEX), 3):
+        raise ValueError(f"{where}: joints must be (frames, {len(JOINT_INDEX)}, 3), not {J.shape}")
+
+    def median(a: str, b: str, scale: float = 1.0):
+        d = np.linalg.norm(J[:, JOINT_INDEX[a]] - J[:, JOINT_INDEX[b]], axis=1) * scale
+        d = d[np.isfinite(d)]
+        return (float(np.median(d)), float(np.subtract(*np.percentile(d, [75, 25])))) if d.size else None
+
+    lengths, spread, sides = {}, {}, {}
+    pairs = {name: ((f"left_{a}", f"left_{b}"), (f"right_{a}", f"right_{b}")) for name, (a, b) in LIMB_BONES.items()}
+    for name, (left, right) in pairs.items():
+        got = [median(*left), median(*right)]
+        vals = [g for g in got if g is not None]
+        if not vals:
+            continue
+        v = float(np.mean([g[0] for g in vals]))
+        lengths[f"left_{name}"] = lengths[f"right_{name}"] = v
+        spread[name] = float(max(g[1] for g in vals))
+        sides[name] = tuple(g[0] if g is not None else float("nan") for g in got)
+    for name, joint in _SPANS.items():
+        g = median(f"left_{joint}", f"right_{joint}", 0.5)
+        if g is not None:
+            lengths[f"left_{name}"] = lengths[f"right_{name}"] = g[0]
+            spread[name] = g[1]
+            sides[name] = (g[0], g[0])
+    if not lengths:
+        raise ValueError(f"{where}: no frame has both joints of any limb (shoulder, elbow, hand, hip, knee, ankle)")
+    bad = {k: v for k, v in lengths.items() if not LENGTH_RANGE[0] <= v <= LENGTH_RANGE[1]}
+    if bad:
+        k, v = next(iter(bad.items()))
+        raise ValueError(f"{where}: {k} would be {v:.3f} m, not a person's (are the joints in metres?)")
+    frames = int(np.sum(np.isfinite(J).all(axis=2).any(axis=1)))
+    return StaticTrial(lengths, frames, spread, sides)

@@ -102,6 +102,12 @@ class Candidate:
     fit: FrameFit | None = None
 
 
+def _leg_length(sk: Skeleton) -> float:
+    """The standing pelvis's height above the ankles: the hip's drop and the longer leg."""
+    return sk.hip_drop + max(sk.lengths["left_thigh"] + sk.lengths["left_shin"],
+                             sk.lengths["right_thigh"] + sk.lengths["right_shin"])
+
+
 def recovery_candidates(fit_params, previous, prediction) -> list[Candidate]:
     """The starts a lost (or rechecked) track is refitted from: the previous pose (no velocity),
     the fit with the legs or the arms exchanged (only those limbs refitted, the rest of the body
@@ -146,6 +152,9 @@ class Tracker:
         allow the same speed in metres and radians per second at any frame rate.
     reverse : the frames come last first (the backward pass): the walking direction, which
         tells front from back, is read the other way round.
+    lengths : bones whose lengths are known (a static trial's,
+        :func:`mvpose.fit.proportions.limb_lengths`): kept whatever the height (the crown's, or
+        ``skeleton``'s) does to the others; no height profile then.
     refine_height : with no ``skeleton`` given, rescale the default skeleton whenever a frame's
         triangulated silhouette top shows the person taller than so far (mid-stride crowns are
         low, so the first frame's estimate is usually short; the crown's height in the fitted pose
@@ -154,13 +163,14 @@ class Tracker:
 
     def __init__(self, rig: Rig, config: FitConfig = FitConfig(), relabel: Callable | None = None,
                  skeleton: Skeleton | None = None, refine_height: bool = True, fps: float = 25.0,
-                 reverse: bool = False):
+                 reverse: bool = False, lengths: dict[str, float] | None = None):
         self.rig = rig
+        self.lengths = dict(lengths) if lengths else None
         self.reverse = bool(reverse)
         self.fps = float(fps) if fps and np.isfinite(fps) and fps > 0 else 25.0
         self.config = at_frame_rate(config, self.fps)
         self.relabel = relabel
-        self.skeleton: Skeleton | None = skeleton
+        self.skeleton: Skeleton | None = skeleton.with_lengths(self.lengths) if skeleton is not None else None
         self.refine_height = bool(refine_height) and skeleton is None
         self.history: list[np.ndarray] = []  # fitted params, most recent last
         self.init = None  # the Initialisation of the first frame
@@ -178,7 +188,7 @@ class Tracker:
         self._pelvis: deque[np.ndarray] = deque(maxlen=init_window_frames(self.fps) + 1)  # recent pelvis positions
         #: the height from the objective (TrackConfig.height_profile): the profiles made, (frame,
         #: HeightProfile), and the CPU seconds they took
-        self.profiles_height = bool(self.config.track.height_profile) and self.refine_height
+        self.profiles_height = bool(self.config.track.height_profile) and self.refine_height and not self.lengths
         self.height_profiles: list = []
         self.height_seconds = 0.0
 
@@ -247,10 +257,13 @@ class Tracker:
 
     # -- the height from the objective (mvpose.fit.proportions) ---------------------------------
     def _set_height(self, height: float) -> float:
-        """Change the skeleton to the default at ``height``; the ratio to the old height."""
-        ratio = height / self.skeleton.height
-        self.skeleton = Skeleton.default(height)
-        self.history = [rescaled(p, 1.0, ratio) for p in self.history]
+        """Change the skeleton to the default at ``height`` (the given :attr:`lengths` kept);
+        the history's pelvis height scaled with the legs. Returns the ratio to the old height."""
+        old = self.skeleton
+        ratio = height / old.height
+        self.skeleton = Skeleton.default(height).with_lengths(self.lengths)
+        legs = ratio if not self.lengths else _leg_length(self.skeleton) / _leg_length(old)
+        self.history = [rescaled(p, 1.0, legs) for p in self.history]
         return ratio
 
     def _profile_first_frame(self, views, ff: FrameFit, q, frame: int):
@@ -276,7 +289,7 @@ class Tracker:
         initialisation's front / back is a guess when the face does not tell (or tells wrong).
         Returns (FrameFit, FitQuality) and sets :attr:`init`."""
         init = initialisation.initialise(views, self.rig, config=self.config, relabel=self.relabel,
-                                         skeleton=self.skeleton)
+                                         skeleton=self.skeleton, lengths=self.lengths)
         self.skeleton = init.skeleton
         current = self._fit_candidate(views, Candidate("initialisation", init.params), frame, None)
         self.tried.append((frame, current[2], current[1].mean, current[0].cost))

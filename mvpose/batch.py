@@ -44,7 +44,7 @@ OUTPUTS = ("recording.rrd", "summary.json", "joints.csv", "joints.trc")
 #: written besides by sessions that fit (not needed for a session to count as complete)
 FIT_OUTPUTS = ("joints.c3d", "joints.bvh")
 _RUN_KEYS = {"calibration", "frames", "cameras", "background_frames", "preset", "objective", "seed", "raw_images", "fit",
-             "threads", "height", "detail", "filter", "filter_hz"}
+             "threads", "height", "skeleton_from", "detail", "filter", "filter_hz"}
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 
 
@@ -78,8 +78,9 @@ def load_manifest(path: str | Path) -> list[Session]:
         if unknown:
             raise InputError(f"{where}: unknown option(s) {', '.join(sorted(unknown))}")
         opts = {k: v for k, v in t.items() if k in _RUN_KEYS}
-        if "calibration" in opts:
-            opts["calibration"] = str((base / opts["calibration"]).resolve())
+        for key in ("calibration", "skeleton_from"):  # files beside the manifest
+            if key in opts:
+                opts[key] = str((base / opts[key]).resolve())
         if "cameras" in opts and isinstance(opts["cameras"], str):
             opts["cameras"] = [c.strip() for c in opts["cameras"].split(",") if c.strip()]
         sessions.append(Session(name, (base / str(t["data"])).resolve(), opts))
@@ -105,6 +106,7 @@ def run_options(session: Session, out_dir: Path):
         raw_images=bool(o.get("raw_images", False)), fit=fit,
         preset=str(o.get("preset", o.get("objective", "robust"))), threads=int(o.get("threads", 1)), seed=int(o.get("seed", 0)),
         height=float(o["height"]) if o.get("height") is not None else None,
+        skeleton_from=Path(o["skeleton_from"]) if o.get("skeleton_from") else None,
         detail=parse_detail(str(o.get("detail", "default")), option=f"{session.name}: detail"),
         filter=parse_filter(str(o.get("filter", "none")), option=f"{session.name}: filter"),
         filter_hz=float(o.get("filter_hz", 6.0)),

@@ -130,3 +130,15 @@ def test_a_session_filters_as_mvpose_run_does_unless_told_otherwise(tmp_path):
     assert (ob.filter, ob.filter_hz) == ("butterworth", 4.0)
     with pytest.raises(OptionError, match="c: filter"):
         run_options(c, tmp_path / "out")
+
+
+def test_a_sessions_static_trial_resolves_beside_the_manifest(tmp_path):
+    from mvpose.batch import run_options
+
+    (tmp_path / "sub").mkdir()
+    p = tmp_path / "sub" / "m.toml"
+    p.write_text('[[session]]\nname = "a"\ndata = "x"\nskeleton_from = "trials/static.trc"\n'
+                 '[[session]]\nname = "b"\ndata = "y"\n')
+    a, b = load_manifest(p)
+    assert run_options(a, tmp_path / "out").skeleton_from == (tmp_path / "sub" / "trials" / "static.trc").resolve()
+    assert run_options(b, tmp_path / "out").skeleton_from is None

@@ -26,8 +26,8 @@ upper arms, forearms, thighs and shins, and the shoulder and hip widths -- as th
 file's frames, left and right alike (the mean of the two sides' medians). The torso, the head and
 the hips' drop stay the crown's: other systems define the pelvis, the neck and the head
 otherwise (Pose2Sim's and MediaPipe's neck is the shoulders' midpoint), and the limbs are where
-the height's proportions go wrong for a subject (the demo's shins: 0.36-0.37 m in both peers'
-joints, 0.425 m at the crown's height). The tracker keeps these lengths whatever the height does
+the height's proportions go wrong for a subject (a synthetic subject with CMU subject 07's own
+limbs: its shins 0.41 m, the default proportions' at the crown's height 0.36). The tracker keeps these lengths whatever the height does
 (:meth:`mvpose.skeleton.Skeleton.with_lengths`); the height profile is then not run (it only scales
 the default proportions). The file's joints define the lengths: with a peer's wrists as
 ``*_hand``, the fitted hands are its wrists.

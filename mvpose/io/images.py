@@ -49,7 +49,7 @@ def _jpeg_encoder():
     """imagecodecs' libjpeg-turbo encoder, or None without imagecodecs (OpenCV then encodes)."""
     try:
         from imagecodecs import jpeg8_encode
-    except ImportError:  # pragma: no cover - imagecodecs is a dependency; kept working without it
+    except Exception:  # noqa: BLE001 - pragma: no cover - imagecodecs missing or broken: OpenCV does it all
         return None
     return jpeg8_encode
 
@@ -60,7 +60,7 @@ def _spng():
     reads the footage needs it), or None without imagecodecs: every file then goes through OpenCV."""
     try:
         from imagecodecs import spng_decode
-    except ImportError:  # pragma: no cover - imagecodecs is a dependency; kept working without it
+    except Exception:  # noqa: BLE001 - pragma: no cover - imagecodecs missing or broken: OpenCV does it all
         return None
     return spng_decode
 

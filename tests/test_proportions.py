@@ -140,3 +140,31 @@ def test_the_tracker_keeps_a_static_trials_limbs_whatever_the_height(first_frame
     legs = lambda sk: sk.hip_drop + sk.lengths["left_thigh"] + sk.lengths["left_shin"]  # noqa: E731
     assert tr.history[-1][PARAM_INDEX["torso.tz"]] == pytest.approx(
         tz * legs(tr.skeleton) / legs(Skeleton.default(h).with_lengths(given)))
+
+
+def test_a_run_with_a_static_trial_tracks_with_its_limbs_and_says_so(tmp_path):
+    """The pipeline end to end (2 frames of the small run): the trial's lengths in the tracked
+    skeleton and in the summary's ``skeleton.static_trial``, which is valid JSON (a side no
+    frame gives is null, not NaN)."""
+    import json
+
+    from mvpose.options import RunOptions
+    from mvpose.pipeline import run
+    from mvpose.skeleton import JOINTS
+    from tests.conftest import SMALL_RUN
+    from dataclasses import replace
+
+    J = _trial_joints(Skeleton.default(1.6).with_lengths({"left_shin": 0.40, "right_shin": 0.40}), n=5)
+    J[:, JOINT_INDEX["right_hand"]] = np.nan  # the right forearm in no frame
+    trial = tmp_path / "trial.csv"
+    trial.write_text("frame,joint,x,y,z\n" + "".join(
+        f"{f},{j},{x},{y},{z}\n" for f in range(len(J)) for j, (x, y, z) in zip(JOINTS, J[f]) if np.isfinite(x)))
+    s = run(RunOptions(synth=replace(SMALL_RUN, frames=(0, 2, 1)), skeleton_from=trial, summary=tmp_path / "s.json"))
+    got = json.loads((tmp_path / "s.json").read_text())["skeleton"]
+    assert got == json.loads(json.dumps(s["skeleton"]))
+    st = got["static_trial"]
+    assert st["file"] == str(trial) and st["frames"] == 5
+    assert st["lengths_m"]["left_shin"] == got["lengths_m"]["left_shin"] == pytest.approx(0.40, abs=1e-4)
+    assert st["sides_m"]["forearm"][1] is None
+    assert got["lengths_m"]["right_forearm"] == pytest.approx(0.180 * 1.6, abs=1e-4)  # the left side's
+    assert got["height_profiles"] == []

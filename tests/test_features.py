@@ -122,6 +122,18 @@ def test_arc_positions_are_the_shortest_paths_on_rendered_contours():
     assert checked > 40
 
 
+def _random_blobs(rng, size, blobs, radii) -> np.ndarray:
+    """A random 0/1 uint8 mask of a (H, W) drawn from ``size``: ``blobs`` (a range) filled discs
+    of ``radii`` (a range), then up to 7 small holes punched (radius 1-3), as the clean-up meets."""
+    H, W = (int(v) for v in rng.integers(*size, 2))
+    m = np.zeros((H, W), np.uint8)
+    for _ in range(int(rng.integers(*blobs))):
+        cv2.circle(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), int(rng.integers(*radii)), 1, -1)
+    for _ in range(int(rng.integers(0, 8))):
+        cv2.circle(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), int(rng.integers(1, 4)), 0, -1)
+    return m
+
+
 def test_clean_fills_holes_as_on_the_whole_image():
     """clean() looks for holes in the mask's box only; on random blobs, with holes and blobs
     at the image border, it fills exactly what the whole-image search fills."""
@@ -140,12 +152,7 @@ def test_clean_fills_holes_as_on_the_whole_image():
     rng = np.random.default_rng(0)
     filled = 0
     for _ in range(150):
-        H, W = (int(v) for v in rng.integers(20, 100, 2))
-        m = np.zeros((H, W), np.uint8)
-        for _ in range(int(rng.integers(1, 5))):
-            cv2.circle(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), int(rng.integers(3, 30)), 1, -1)
-        for _ in range(int(rng.integers(0, 8))):
-            cv2.circle(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), int(rng.integers(1, 4)), 0, -1)
+        m = _random_blobs(rng, (20, 100), blobs=(1, 5), radii=(3, 30))
         for frac in (0.004, 1.0):
             # no opening / closing / re-attachment: the hole filling alone, after the biggest blob
             out = S.clean(m, open_px=1, close_px=1, max_hole_fraction=frac, reattach_gap=0)
@@ -191,13 +198,8 @@ def test_clean_matches_the_plain_whole_image_version():
     rng = np.random.default_rng(1)
     seen = set()
     for _ in range(200):
-        H, W = (int(v) for v in rng.integers(30, 120, 2))
-        m = np.zeros((H, W), np.uint8)
-        for _ in range(int(rng.integers(0, 5))):
-            cv2.circle(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), int(rng.integers(2, 25)), 1, -1)
-        for _ in range(int(rng.integers(0, 8))):
-            cv2.circle(m, (int(rng.integers(0, W)), int(rng.integers(0, H))), int(rng.integers(1, 4)), 0, -1)
-        m |= (rng.random((H, W)) < 0.01).astype(np.uint8)
+        m = _random_blobs(rng, (30, 120), blobs=(0, 5), radii=(2, 25))
+        m |= (rng.random(m.shape) < 0.01).astype(np.uint8)
         fg = m.astype(bool)
         for kw in ({}, {"open_px": 1, "close_px": 1}, {"reattach_gap": 0.3, "max_hole_fraction": 0.05}):
             out = S.clean(fg, **kw)

@@ -61,15 +61,16 @@ class FrameResult:
         return joint_errors(self.fit.joints, self.gt_joints)
 
 
-def frames(source, options: RunOptions) -> Iterator[FrameResult]:
+def frames(source, options: RunOptions, trial=None) -> Iterator[FrameResult]:
     """The method over a source's frames (which arrive with their prior-free views): relabel
-    with the predicted pose, initialise or track, fit. No recorder, no files: a pure sequence."""
+    with the predicted pose, initialise or track, fit. No recorder, no files: a pure sequence.
+    ``trial``: ``options.skeleton_from``'s :func:`static_trial` when already read."""
     from .features import relabel
     from .fit.track import Tracker
     from .skeleton import Skeleton
 
     config = fit_config(options)
-    trial = static_trial(options)
+    trial = trial if trial is not None else static_trial(options)
     tracker = Tracker(source.rig, config=config, relabel=relabel,
                       skeleton=Skeleton.default(options.height) if options.height else None,
                       fps=getattr(source, "fps", None) or 25.0, lengths=trial.lengths if trial else None)
@@ -199,7 +200,7 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
     exports, take = JointsExport(options, source.fps), Take(options, source.fps, source.rig, fit_config(options))
     interrupted = False
     try:
-        for k, result in enumerate(frames(source, options)):
+        for k, result in enumerate(frames(source, options, trial)):
             for consumer in (timings, log, evaluation, exports, fit_quality, take, recording):
                 consumer.add(result)
             if progress:
@@ -214,12 +215,12 @@ def run(options: RunOptions, progress: Callable[[int, int], None] | None = None,
         raise
     finally:
         source.close()
-    backward, filtered = take.finish(evaluation, recording, exports, timings)  # the whole take (mvpose.take)
+    backward, filtered, fused = take.finish(evaluation, recording, exports, timings)  # the whole take (mvpose.take)
     timings.add_seconds("record", recording.wait())
     summary = build_summary(source.rig, source.description(), timings, time.perf_counter() - t_start, quality,
                             evaluation, log, interrupted, (source.fps, source.fps_source))
     summary["fit_quality"] = fit_quality.figures()  # the self-check (mvpose.fit.quality)
-    summary.update(take.summary_keys(summary["error_mm"], backward, filtered))  # error_mm of the run's result
+    summary.update(take.summary_keys(summary["error_mm"], backward, filtered, fused))  # error_mm of the run's result
     summary["recording"] = {"detail": options.detail, "video_cameras": sorted(source.videos)}
     recording.finish(summary, evaluation.table2_text(), interrupted)
     summary["warnings"] += exports.write()

@@ -67,8 +67,8 @@ class Take:
 
     # ------------------------------------------------------------------------------------------
     def _backward_pass(self):
-        """(frames, params, joints, skeletons, figures) of the fused take (None with no backward
-        pass or fewer than two frames)."""
+        """(frames, params, joints, skeletons, the backward pass's own joints, figures) of the
+        fused take (None with no backward pass or fewer than two frames)."""
         if not self.backward or len(self.frames) < 2:
             return None
         from .features import relabel
@@ -90,22 +90,20 @@ class Take:
         figures = {"on": True, "holds": FUSED_FIT, "frames": len(fused),
                    "sources": {s: int(sum(f.source == s for f in fused)) for s in SOURCES},
                    "disagreement_mm": {"median": round(1000 * float(np.median(d)), 1), "max": round(1000 * float(np.max(d)), 1)},
-                   "cpu_seconds": round(seconds, 3),
-                   "backward_joints": np.stack([back[self.frames[i]].joints for i in order])}
-        return frames, params, joints, skeletons, figures
+                   "cpu_seconds": round(seconds, 3)}
+        back_joints = np.stack([back[self.frames[i]].joints for i in order])
+        return frames, params, joints, skeletons, back_joints, figures
 
     @staticmethod
-    def summary_keys(error_mm: dict, backward: dict, filtered: dict) -> dict:
+    def summary_keys(error_mm: dict, backward: dict, filtered: dict, fused: dict | None) -> dict:
         """The summary's ``backward`` and ``filter`` keys (from :meth:`finish`), and its
-        ``error_mm`` as the fused take's when the backward pass ran (the run's result)."""
-        backward = dict(backward)
-        fused = backward.pop("fused_error_mm", None)
+        ``error_mm`` as the fused take's (``fused``) when the backward pass ran (the run's result)."""
         keys = {"backward": backward, "filter": filtered}
         if fused:
             keys["error_mm"] = {**error_mm, **fused}
         return keys
 
-    def finish(self, evaluation, recording, exports, timings=None) -> tuple[dict, dict]:
+    def finish(self, evaluation, recording, exports, timings=None) -> tuple[dict, dict, dict | None]:
         """The backward pass, then the filter; each scored (``evaluation``:
         :class:`mvpose.evaluate.Evaluation`), logged (``recording``:
         :class:`mvpose.workers.Recording`) and given to ``exports``
@@ -113,30 +111,29 @@ class Take:
         ``holds``, ``frames``, ``sources``: how many frames are fused or kept from one pass,
         ``disagreement_mm``, ``cpu_seconds``, and ``error_mm`` of the forward pass and of the
         backward pass alone when scored) and ``filter`` (``method``, ``cutoff_hz``, ``order``,
-        ``holds``, ``frames``, ``segments``, ``notes``, ``error_mm``)."""
-        backward = {"on": False, "holds": PER_FRAME_FIT}
+        ``holds``, ``frames``, ``segments``, ``notes``, ``error_mm``), and the fused take's
+        errors (``error_mm``'s figures; None without the backward pass or a reference)."""
+        backward, fused = {"on": False, "holds": PER_FRAME_FIT}, None
         order = np.argsort(self.frames, kind="stable")
         frames = np.array([self.frames[i] for i in order], int)
         params = [self.fits[i].params for i in order]
         skeletons = [self.skeletons[i] for i in order]
         passes = self._backward_pass()
         if passes is not None:
-            frames, params, joints, skeletons, backward = passes
-            back_joints = backward.pop("backward_joints")
+            frames, params, joints, skeletons, back_joints, backward = passes
             if timings is not None:
                 timings.add_seconds("backward", backward["cpu_seconds"])
             fused = evaluation.track_figures(frames, joints)
             per_frame = dict(zip(fused["frames"], fused["per_frame"])) if fused else {}
             backward["error_mm"] = {"forward": evaluation.figures() if fused else None,
                                     "backward": evaluation.track_figures(frames, back_joints)}
-            backward["fused_error_mm"] = fused
             recording.take_skeleton("fused", frames, joints, per_frame)
             exports.use(frames, joints, FUSED_FIT)
         if not self.spec.active or not len(frames):
-            return backward, {"method": "none", "holds": backward["holds"], "error_mm": None}
+            return backward, {"method": "none", "holds": backward["holds"], "error_mm": None}, fused
         track = filter_track(frames, np.stack(params), skeletons, self.rate, self.spec)
         figures = evaluation.track_figures(track.frames, track.joints)
         per_frame = dict(zip(figures["frames"], figures["per_frame"])) if figures else {}
         recording.take_skeleton("filtered", track.frames, track.joints, per_frame)
         exports.use(track.frames, track.joints, track.spec.describe())
-        return backward, {**track.figures(), "error_mm": figures}
+        return backward, {**track.figures(), "error_mm": figures}, fused

@@ -256,15 +256,13 @@ class Tracker:
         return ff
 
     # -- the height from the objective (mvpose.fit.proportions) ---------------------------------
-    def _set_height(self, height: float) -> float:
+    def _set_height(self, height: float) -> None:
         """Change the skeleton to the default at ``height`` (the given :attr:`lengths` kept);
-        the history's pelvis height scaled with the legs. Returns the ratio to the old height."""
+        the history's pelvis height scaled with the legs."""
         old = self.skeleton
-        ratio = height / old.height
         self.skeleton = Skeleton.default(height).with_lengths(self.lengths)
-        legs = ratio if not self.lengths else _leg_length(self.skeleton) / _leg_length(old)
+        legs = height / old.height if not self.lengths else _leg_length(self.skeleton) / _leg_length(old)
         self.history = [rescaled(p, 1.0, legs) for p in self.history]
-        return ratio
 
     def _profile_first_frame(self, views, ff: FrameFit, q, frame: int):
         """The first frame's height profile (:func:`mvpose.fit.proportions.height_profile`) on

@@ -103,10 +103,9 @@ def _fit_one(views, tracker, fit: bool, result: FrameResult, warnings: list, sta
         warnings.extend(f"{v.camera}: {w}" for w in v.warnings)
     if all(v.silhouette.area == 0 for v in views):
         raise MvposeError("empty silhouette in every view (the person is not in the picture)")
-    priors = tracker.priors() if fit else {c.name: None for c in rig}
-    if any(p is not None for p in priors.values()):  # left/right naming from the predicted pose
+    if fit and tracker.history:  # left/right naming from the predicted pose
         t0 = time.thread_time()
-        views = [relabel(v, priors[v.camera]) for v in views]
+        views = tracker.relabelled(views)
         _add(result.seconds, "features", time.thread_time() - t0)
     result.features = {v.camera: v for v in views}
     if not fit:

@@ -93,8 +93,5 @@ def track_backward(frames: Iterable[tuple[int, Sequence[ViewFeatures]]], rig: Ri
     tracker.resume_from(last)
     out: dict[int, FrameFit] = {int(last.frame): last}
     for frame, views in frames:
-        priors = tracker.priors()
-        if relabel is not None:
-            views = [relabel(v, priors[v.camera]) for v in views]
-        out[int(frame)] = tracker.step(list(views), frame=int(frame))
+        out[int(frame)] = tracker.step(tracker.relabelled(views), frame=int(frame))
     return out

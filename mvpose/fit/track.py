@@ -226,6 +226,14 @@ class Tracker:
             return {c.name: None for c in self.rig}
         return {c.name: predicted_joints_2d(p, self.skeleton, c) for c in self.rig}
 
+    def relabelled(self, views: Sequence[ViewFeatures]) -> list[ViewFeatures]:
+        """``views`` relabelled (``relabel``) with the next frame's :meth:`priors` (left / right
+        named from the predicted pose); as they are before the first frame or without ``relabel``."""
+        priors = self.priors()
+        if self.relabel is None or all(p is None for p in priors.values()):
+            return list(views)
+        return [self.relabel(v, priors[v.camera]) for v in views]
+
     def step(self, views: Sequence[ViewFeatures], frame: int = 0) -> FrameFit:
         """Fit one frame: predict -> fit -> check -> recover (the first frame: initialise and
         choose among the first frame's candidates). The result carries its self-check

@@ -54,6 +54,7 @@ class RunLog:
         self.warnings: list[str] = list(warnings)
         self.skeletons: list = []  # (frame, Skeleton) where it changed
         self.profiles: list = []  # (frame, HeightProfile)
+        self.floor = None  # (frame, FloorEstimate, floor tracked on, measured)
 
     def add(self, result) -> None:
         if result.error is not None:
@@ -64,11 +65,15 @@ class RunLog:
             self.skeletons.append((result.frame, sk))
         if getattr(result, "height_profile", None) is not None:
             self.profiles.append((result.frame, result.height_profile))
+        if getattr(result, "floor", None) is not None:
+            self.floor = (result.frame, *result.floor)
 
     def skeleton_figures(self) -> dict | None:
         """The summary's ``skeleton``: the height tracked with at the end (m) and its bone lengths,
         the heights it went through (``changes``: frame and height) and the height profiles
-        (frame, the profile's height, its candidate heights and costs), and the static trial's
+        (frame, the profile's height, its candidate heights and costs), the floor (``floor``: the
+        first frame's estimate from the soles, per view, the floor tracked on and whether that is
+        the estimate rather than z = 0), and the static trial's
         lengths (``--skeleton-from``: its file, frames, lengths, their spread over the frames and
         each side's median); None without a fit."""
         if not self.skeletons:
@@ -86,6 +91,12 @@ class RunLog:
                 "height_profiles": [{"frame": int(f), "height_m": round(p.height, 4),
                                      "heights_m": [round(h, 4) for h in p.heights], "costs": [round(c, 1) for c in p.costs]}
                                     for f, p in self.profiles],
+                "floor": None if self.floor is None else {
+                    "frame": int(self.floor[0]),
+                    "estimate_m": round(float(self.floor[1].z), 4) if self.floor[1].found else None,
+                    "views_m": {k: round(float(v), 4) for k, v in self.floor[1].views.items()},
+                    "agree": list(self.floor[1].agree),
+                    "z_m": round(float(self.floor[2]), 4), "measured": bool(self.floor[3])},
                 "static_trial": given}
 
 

@@ -168,3 +168,82 @@ def test_a_run_with_a_static_trial_tracks_with_its_limbs_and_says_so(tmp_path):
     assert st["sides_m"]["forearm"][1] is None
     assert got["lengths_m"]["right_forearm"] == pytest.approx(0.180 * 1.6, abs=1e-4)  # the left side's
     assert got["height_profiles"] == []
+    # the floor is estimated at the first frame, and the studio's z = 0 kept
+    fl = got["floor"]
+    assert fl["frame"] == 0 and fl["measured"] is False and fl["z_m"] == 0.0 and abs(fl["estimate_m"]) < 0.04
+    assert len(fl["views_m"]) >= 2 and set(fl["agree"]) <= set(fl["views_m"])
+
+
+# -- the floor (TrackConfig.floor) ------------------------------------------------------------
+def _raised(rig, h):
+    """The same cameras in a world whose z = 0 lies ``h`` m below the studio's floor (a person on
+    a platform ``h`` high): every point's z is ``h`` more, the images the same."""
+    from dataclasses import replace
+
+    from mvpose.cameras import Rig
+
+    up = np.array([0.0, 0.0, h])
+    return Rig(tuple(replace(c, t=np.asarray(c.t, float) - np.asarray(c.R, float) @ up) for c in rig), dict(rig.metadata))
+
+
+def test_the_floor_is_found_under_the_feet(first_frame):
+    """The studio's floor is z = 0: the soles give it to within the margin (measured 0.7-3.5 cm
+    on the synthetic first frames); on a world 0.12 m lower they give it 0.12 m higher, exactly
+    as much (the same images, the same geometry)."""
+    from mvpose.fit.proportions import FLOOR_MARGIN, floor_height
+
+    rig, views, gt, truth = first_frame
+    est = floor_height(views, rig, gt, truth)
+    assert est is not None and abs(est.z) < FLOOR_MARGIN and set(est.views) <= {c.name for c in rig}
+    assert est.found and len(est.agree) >= max(2, (len(est.views) + 1) // 2)
+    assert est.z == pytest.approx(float(np.median([est.views[n] for n in est.agree])))
+    up = floor_height(views, _raised(rig, 0.12), gt + [0.0, 0.0, 0.12], truth)
+    assert up.z == pytest.approx(est.z + 0.12, abs=1e-6)
+    # one view's soles 60 px higher (on the wrong foot, or at the image's edge): the others
+    # agree without it, and the floor stays theirs
+    from dataclasses import replace
+    from mvpose.fit.proportions import FLOOR_AGREE
+
+    odd = views[0].camera
+    moved = [v if v.camera != odd else replace(v, silhouette=replace(v.silhouette, keypoints={
+        k: (q - [0.0, 60.0] if k.startswith("sole") else q) for k, q in v.silhouette.keypoints.items()})) for v in views]
+    got = floor_height(moved, rig, gt, truth)
+    assert got.views[odd] > est.views[odd] + FLOOR_AGREE and odd not in got.agree
+    assert abs(got.z - est.z) < FLOOR_AGREE
+    # no sole in any view (the feet cut off): no estimate
+    cut = [replace(v, silhouette=replace(v.silhouette, keypoints={k: q for k, q in v.silhouette.keypoints.items()
+                                                                  if not k.startswith("sole")})) for v in views]
+    assert floor_height(cut, rig, gt, truth) is None
+    # three views that all disagree (one's soles 60 px higher, one's 60 px lower): no floor
+    assert len(views) == 3
+    shift = {views[0].camera: -60.0, views[1].camera: 60.0}
+    apart = [replace(v, silhouette=replace(v.silhouette, keypoints={
+        k: (q + [0.0, shift.get(v.camera, 0.0)] if k.startswith("sole") else q) for k, q in v.silhouette.keypoints.items()}))
+        for v in views]
+    none = floor_height(apart, rig, gt, truth)
+    assert len(none.views) == 3 and not none.found and none.agree == ()
+
+
+def test_the_tracker_measures_the_height_from_a_raised_floor(first_frame):
+    """A person on a 0.10 m platform: without the floor the crown reads him 0.10 m taller; with
+    it the floor is measured (within the margin of 0.10) and the height is the crown's above it,
+    as on the studio's own floor (the height profile is then not made)."""
+    from mvpose.features import relabel
+    from mvpose.fit.proportions import FLOOR_MARGIN
+    from mvpose.fit.track import Tracker
+
+    rig, views, gt, truth = first_frame
+    plain = FitConfig.named("robust").updated(track={"height_profile": False})
+    level = Tracker(rig, config=plain, relabel=relabel)
+    level.step(views, frame=0)
+    assert not level.floor_measured and level.floor == 0.0 and abs(level.floor_estimate.z) < FLOOR_MARGIN
+    raised = _raised(rig, 0.10)
+    naive = Tracker(raised, config=plain.updated(track={"floor": False}), relabel=relabel)
+    naive.step(views, frame=0)
+    assert naive.skeleton.height == pytest.approx(level.skeleton.height + 0.10 / 0.994, abs=0.01)
+    on = Tracker(raised, config=FitConfig.named("robust"), relabel=relabel)
+    ff = on.step(views, frame=0)
+    assert on.floor_measured and abs(on.floor - 0.10) < FLOOR_MARGIN and on.height_profiles == []
+    assert abs(on.skeleton.height - level.skeleton.height) < 0.03, (on.skeleton.height, level.skeleton.height)
+    # the fit stands on the raised floor: its joints are the level fit's, 0.10 m up, to within a few cm
+    assert np.median(np.linalg.norm(ff.joints - gt - [0.0, 0.0, 0.10], axis=1)) < 0.06

@@ -40,6 +40,7 @@ def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
                   "track.arm_search_every_s", "track.limb_search_on_loss", "init.poses")
     planted = take(reinit, "objective.plant")
     height = take(planted, "track.height_profile")
+    floor = take(height, "track.floor")
     return [
         ("paper", "the paper's eqs. 3-4 exactly (summed distances per bone and view)", paper),
         ("+pointwise", "eq. 4 point by point, capped; context limbs, re-split sides, 30 samples", pointwise),
@@ -51,6 +52,8 @@ def ablation_ladder() -> list[tuple[str, str, FitConfig]]:
         ("+reinit", "self-check re-initialisation (multi-start, also at early rechecks) and the limbs searched again",
          reinit),
         ("+planted", "the arms planted in the torso stage (hands held, arms by IK)", planted),
-        ("+height (default)", "the skeleton's height from the objective's profile of the first frame (mvpose.fit.proportions)",
+        ("+height", "the skeleton's height from the objective's profile of the first frame (mvpose.fit.proportions)",
          height),
+        ("+floor (default)", "the floor from the first frame's soles; the crown's height measured from it (mvpose.fit.proportions)",
+         floor),
     ]

@@ -100,6 +100,9 @@ class TrackConfig:
     height_profile: with no height given, the skeleton's height is the one the views are
     explained best by (:mod:`mvpose.fit.proportions`: the first frame, then the first second's
     frames), not the crown's height grown whenever a taller crown shows.
+    floor: with no height given, the floor is found under the first frame's fit from the
+    silhouettes' soles (:func:`mvpose.fit.proportions.floor_height`; a person on a platform, or a
+    calibration whose origin is not on the floor) and the crown's height measured from it.
     """
 
     velocity: float = 0.0
@@ -112,6 +115,7 @@ class TrackConfig:
     reinit_margin: float = 0.01
     recheck_s: tuple[float, ...] = ()
     height_profile: bool = False
+    floor: bool = False
 
 
 @dataclass(frozen=True)
@@ -182,6 +186,6 @@ FitConfig.NAMED.update({
         init=InitConfig(rest_prior=CLAVICLE_PRIOR, face=True, limb_starts=True, feet=True, poses=True),
         track=TrackConfig(velocity=0.3, velocity_legs=0.8, facing_from_motion=True, arm_search_every_s=1.0,
                           limb_search_on_loss=True, reinit=True, reinit_window=25, recheck_s=(0.12, 0.32),
-                          height_profile=True),
+                          height_profile=True, floor=True),
     ),
 })

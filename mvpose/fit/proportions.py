@@ -44,8 +44,8 @@ from ..features.types import ViewFeatures
 from ..skeleton import JOINT_INDEX, PARAM_INDEX, Skeleton
 from .config import FitConfig
 
-__all__ = ["HEIGHT_GRID", "HEIGHT_MARGIN", "HEIGHT_RANGE", "HeightProfile", "LIMB_BONES", "StaticTrial",
-           "height_profile", "limb_lengths", "rescaled"]
+__all__ = ["FLOOR_AGREE", "FLOOR_MARGIN", "FOOTPRINT", "FloorEstimate", "HEIGHT_GRID", "HEIGHT_MARGIN", "HEIGHT_RANGE", "HeightProfile", "LIMB_BONES", "StaticTrial",
+           "floor_height", "height_profile", "limb_lengths", "rescaled"]
 
 #: The candidate heights, as factors on the current height: the first frame's profile, and the
 #: window's (around the first frame's answer).
@@ -70,18 +70,19 @@ class HeightProfile:
     costs: tuple[float, ...]
 
 
-def rescaled(params: np.ndarray, height_from: float, height_to: float) -> np.ndarray:
+def rescaled(params: np.ndarray, height_from: float, height_to: float, floor: float = 0.0) -> np.ndarray:
     """A pose of a skeleton ``height_from`` tall for one ``height_to`` tall: the same angles, the
-    pelvis's height scaled with the body (the feet stay on the same floor)."""
+    pelvis's height above the ``floor`` (m) scaled with the body (the feet stay on the floor)."""
     q = np.asarray(params, float).copy()
-    q[_TZ] *= height_to / height_from
+    q[_TZ] = floor + (q[_TZ] - floor) * (height_to / height_from)
     return q
 
 
 def height_profile(samples: Sequence[tuple[Sequence[ViewFeatures], np.ndarray]], rig: Rig, height: float,
-                   config: FitConfig, grid: Sequence[float] = HEIGHT_GRID) -> HeightProfile:
+                   config: FitConfig, grid: Sequence[float] = HEIGHT_GRID, floor: float = 0.0) -> HeightProfile:
     """The height whose default skeleton explains ``samples`` ((views, fitted pose) pairs, the
-    poses fitted with a skeleton ``height`` tall) best (module docstring)."""
+    poses fitted with a skeleton ``height`` tall standing on a ``floor`` at that z, m) best
+    (module docstring)."""
     from .objective import prepare_frame
     from .stages import fit_frame, predicted_joints_2d
 
@@ -96,7 +97,7 @@ def height_profile(samples: Sequence[tuple[Sequence[ViewFeatures], np.ndarray]],
     for i, h in enumerate(heights):
         sk = Skeleton.default(h)
         for (views, params), pr in zip(samples, prepared):
-            costs[i] += fit_frame(views, rig, sk, rescaled(params, height, h), config=config, prepared=pr,
+            costs[i] += fit_frame(views, rig, sk, rescaled(params, height, h, floor), config=config, prepared=pr,
                                   want_samples=False).cost
     best = int(np.argmin(costs))
     h = float(heights[best])
@@ -174,3 +175,102 @@ def limb_lengths(joints: np.ndarray, where: str = "the static trial") -> StaticT
         raise ValueError(f"{where}: {k} would be {v:.3f} m, not a person's (are the joints in metres?)")
     frames = int(np.sum(np.isfinite(J).all(axis=2).any(axis=1)))
     return StaticTrial(lengths, frames, spread, sides)
+
+
+#: The first frame's floor (:func:`floor_height`) replaces the world's z = 0 when it is farther
+#: from it than this (m): the synthetic studio's floors, at z = 0, read 0.7-3.5 cm from their
+#: first frames (the feet's real shape against the footprint's ellipse).
+FLOOR_MARGIN = 0.04
+#: Views whose soles give floors this close (m) agree (the studio's per-view spread on a first
+#: frame is 1-3 cm); the floor is the median of the largest agreeing group, which must hold at
+#: least half the views and two: one view's sole on the wrong foot, or at the image's edge, must
+#: not move the floor (a 3-camera rig whose views said 0.07, 0.14 and 0.59 m over z = 0).
+FLOOR_AGREE = 0.025
+#: The foot's footprint around the ankle, fractions of the body height (Drillis and Contini: the
+#: foot 0.152 long, 0.055 wide; the ankle a quarter of the foot's length from the heel): the heel
+#: this far behind the ankle, the toes this far ahead, half the width to either side.
+FOOTPRINT = {"heel": 0.035, "toe": 0.117, "half_width": 0.0275}
+
+
+@dataclass(frozen=True)
+class FloorEstimate:
+    """The floor's height (``z``, m) under a fitted pose, from the views' soles: per view the
+    lowest sole's height (``views``: camera name -> m), ``agree`` the views of the largest group
+    that agree (:data:`FLOOR_AGREE`), ``z`` their median (NaN when no group holds half the
+    views and two)."""
+
+    z: float
+    views: dict[str, float]
+    agree: tuple[str, ...] = ()
+
+    @property
+    def found(self) -> bool:
+        """Whether the views agree on a floor."""
+        return bool(np.isfinite(self.z))
+
+
+def _footprint_point(ankle: np.ndarray, forward: np.ndarray, toward: np.ndarray, height: float) -> np.ndarray:
+    """The point (x, y) of a foot's footprint (:data:`FOOTPRINT`, an ellipse from the heel to the
+    toes, the ankle over it) farthest along the horizontal direction ``toward`` (unit (2,)): where
+    a camera in that direction sees the foot's lowest point."""
+    f = np.asarray(forward, float)
+    lat = np.array([-f[1], f[0]])
+    a = 0.5 * (FOOTPRINT["heel"] + FOOTPRINT["toe"]) * height
+    w = FOOTPRINT["half_width"] * height
+    centre = ankle[:2] + (0.5 * (FOOTPRINT["toe"] - FOOTPRINT["heel"]) * height) * f
+    u = np.array([toward @ f, toward @ lat])
+    k = np.array([a * a * u[0], w * w * u[1]]) / max(float(np.sqrt(a * a * u[0] ** 2 + w * w * u[1] ** 2)), 1e-12)
+    return centre + k[0] * f + k[1] * lat
+
+
+def floor_height(views: Sequence[ViewFeatures], rig: Rig, joints: np.ndarray, height: float,
+                 min_views: int = 2) -> FloorEstimate | None:
+    """The floor under a fitted pose (``joints`` (15, 3), a skeleton ``height`` m tall) from the
+    silhouettes' soles (the lowest pixel of each foot, :func:`mvpose.features.silhouette.body_keypoints`).
+    Each sole is the nearest fitted ankle's foot seen from that camera: its footprint's point
+    nearest the camera (:func:`_footprint_point`, the feet pointing where the body faces), and its
+    ray met with the vertical line through that point gives the sole's height. A view's floor is
+    its lowest sole, the floor the median of the largest group of views that agree
+    (:data:`FLOOR_AGREE`; NaN if it holds fewer than half the views or than ``min_views``). None
+    with fewer than ``min_views`` views that see a sole (the feet cut by the image, or no
+    silhouette)."""
+    from ..features.silhouette import body_keypoints
+    from .poses import facing
+
+    J = np.asarray(joints, float)
+    ankles = J[[JOINT_INDEX["left_ankle"], JOINT_INDEX["right_ankle"]]]
+    forward = facing(J)
+    per_view: dict[str, float] = {}
+    for v in views:
+        kp = body_keypoints(v.silhouette)
+        soles = [kp[k] for k in ("sole_a", "sole_b") if k in kp]
+        if not soles:
+            continue
+        cam = rig[v.camera]
+        a2 = cam.project(ankles)
+        o, d = cam.ray(np.asarray(soles, float))
+        zs = []
+        for s, di in zip(soles, d):
+            a = ankles[int(np.argmin(np.linalg.norm(a2 - s, axis=1)))]
+            toward = o[:2] - a[:2]
+            if float(np.linalg.norm(toward)) < 1e-6:
+                continue
+            p = _footprint_point(a, forward, toward / np.linalg.norm(toward), height)
+            dh = di[:2]
+            n2 = float(dh @ dh)
+            if n2 < 1e-9:
+                continue
+            t = float((p - o[:2]) @ dh) / n2
+            if t > 0:
+                zs.append(float(o[2] + t * di[2]))
+        if zs:
+            per_view[v.camera] = min(zs)
+    if len(per_view) < min_views:
+        return None
+    names = sorted(per_view, key=per_view.get)
+    z = np.array([per_view[n] for n in names])
+    groups = [np.flatnonzero(np.abs(z - zi) <= FLOOR_AGREE) for zi in z]
+    best = max(groups, key=lambda g: (len(g), -float(np.ptp(z[g]))))
+    if len(best) < max(min_views, (len(z) + 1) // 2):
+        return FloorEstimate(float("nan"), per_view)
+    return FloorEstimate(float(np.median(z[best])), per_view, tuple(names[i] for i in best))

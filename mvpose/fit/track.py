@@ -35,7 +35,7 @@ from .poses import (ARMS, CROWN, FACING_COS, FACING_WINDOW_S, LEGS, LIMB_STAGES,
                     pose_hypothesis, reflected_params, swap_arm_params, swap_leg_params, travel_direction,
                     turned_params, walks_backwards, yaw_of)
 from .config import FitConfig
-from .proportions import HEIGHT_MARGIN, height_profile, rescaled
+from .proportions import FLOOR_MARGIN, HEIGHT_MARGIN, floor_height, height_profile, rescaled
 from .quality import FitQuality, fit_quality
 from .stages import fit_frame, predicted_joints_2d
 from .types import FrameFit
@@ -191,6 +191,12 @@ class Tracker:
         self.profiles_height = bool(self.config.track.height_profile) and self.refine_height and not self.lengths
         self.height_profiles: list = []
         self.height_seconds = 0.0
+        #: the floor's height (m): the world's z = 0 until the first frame's soles show it elsewhere
+        #: (TrackConfig.floor; then the crown's height is measured from it), and that estimate
+        #: (:class:`mvpose.fit.proportions.FloorEstimate`, None if not made)
+        self.floor = 0.0
+        self.floor_estimate = None
+        self.floor_measured = False  # the floor taken from the estimate (and the height measured from it)
 
     def resume_from(self, fit: FrameFit) -> None:
         """Track on from a frame fitted by another tracker (the backward pass starts from the
@@ -241,7 +247,9 @@ class Tracker:
         views = list(views)
         if not self.history:
             ff, q = self._initialise(views, frame)
-            if self.profiles_height:
+            if self.config.track.floor and self.refine_height:
+                ff, q = self._floor_first_frame(views, ff, q, frame)
+            if self.profiles_height and not self.floor_measured:
                 ff, q = self._profile_first_frame(views, ff, q, frame)
         else:
             if self.refine_height:
@@ -270,7 +278,35 @@ class Tracker:
         old = self.skeleton
         self.skeleton = Skeleton.default(height).with_lengths(self.lengths)
         legs = height / old.height if not self.lengths else _leg_length(self.skeleton) / _leg_length(old)
-        self.history = [rescaled(p, 1.0, legs) for p in self.history]
+        self.history = [rescaled(p, 1.0, legs, self.floor) for p in self.history]
+
+    def _floor_first_frame(self, views, ff: FrameFit, q, frame: int):
+        """The floor under the first frame's fit (:func:`mvpose.fit.proportions.floor_height`);
+        when the views agree on it and it is more than :data:`FLOOR_MARGIN` off the world's z = 0, the floor is taken from
+        it, the crown's height measured from it and the frame fitted again. The height is then
+        the crown's above the measured floor, and no height profile is made (its costs keep
+        falling with the height on a raised floor: the body model has no feet, and a taller
+        skeleton reaches the soles; docs/benchmarks.md, "The floor")."""
+        t0 = time.thread_time()
+        est = floor_height(views, self.rig, ff.joints, self.skeleton.height)
+        self.floor_estimate = est
+        if est is not None and est.found and abs(est.z - self.floor) > FLOOR_MARGIN:
+            crown = self.skeleton.height * CROWN + self.floor  # the crown's z the height was read from
+            old = self.skeleton.height
+            self.floor, self.floor_measured = est.z, True
+            height = float(np.clip((crown - self.floor) / CROWN, 0.9, 2.5))
+            self.skeleton = Skeleton.default(height).with_lengths(self.lengths)
+            # the frame's fit on the new skeleton from two starts, the lower cost kept: the
+            # first fit rescaled, and a new initialisation (its choice among the facings and
+            # poses is a close call on a real first frame, and the skeleton changes it)
+            rescaled_fit = fit_frame(views, self.rig, self.skeleton, rescaled(ff.params, old, height, self.floor),
+                                     config=self.config, frame=frame)
+            first_init = self.init
+            ff, q = self._initialise(views, frame)
+            if rescaled_fit.cost < ff.cost:
+                ff, q, self.init = rescaled_fit, self._quality(views, rescaled_fit, frame), first_init
+        self.height_seconds += time.thread_time() - t0
+        return ff, q
 
     def _profile_first_frame(self, views, ff: FrameFit, q, frame: int):
         """The first frame's height profile (:func:`mvpose.fit.proportions.height_profile`) on
@@ -278,10 +314,10 @@ class Tracker:
         :data:`HEIGHT_MARGIN`, the skeleton is the profile's and the frame is fitted again."""
         t0 = time.thread_time()
         crown = self.skeleton.height  # the initialisation's, from the crown
-        prof = height_profile([(views, ff.params)], self.rig, crown, self.config)
+        prof = height_profile([(views, ff.params)], self.rig, crown, self.config, floor=self.floor)
         self.height_profiles.append((frame, prof))
         if prof.height > crown * (1.0 + HEIGHT_MARGIN):
-            start = rescaled(ff.params, crown, prof.height)
+            start = rescaled(ff.params, crown, prof.height, self.floor)
             self._set_height(prof.height)
             ff = fit_frame(views, self.rig, self.skeleton, start, config=self.config, frame=frame)
             q = self._quality(views, ff, frame)
@@ -295,7 +331,7 @@ class Tracker:
         initialisation's front / back is a guess when the face does not tell (or tells wrong).
         Returns (FrameFit, FitQuality) and sets :attr:`init`."""
         init = initialisation.initialise(views, self.rig, config=self.config, relabel=self.relabel,
-                                         skeleton=self.skeleton, lengths=self.lengths)
+                                         skeleton=self.skeleton, lengths=self.lengths, floor_z=self.floor)
         self.skeleton = init.skeleton
         current = self._fit_candidate(views, Candidate("initialisation", init.params), frame, None)
         self.tried.append((frame, current[2], current[1].mean, current[0].cost))
@@ -533,6 +569,6 @@ class Tracker:
                 uv[c] = p
         X, _ = robust_triangulate(sub, uv, 25.0)
         if np.all(np.isfinite(X)):
-            h = float(X[2]) / CROWN
+            h = (float(X[2]) - self.floor) / CROWN
             if 0.9 < h < 2.5 and h > sk.height * 1.005:
                 self._set_height(h)

@@ -44,8 +44,9 @@ from ..features.types import ViewFeatures
 from ..skeleton import JOINT_INDEX, PARAM_INDEX, Skeleton
 from .config import FitConfig
 
-__all__ = ["FLOOR_AGREE", "FLOOR_MARGIN", "FOOTPRINT", "FloorEstimate", "HEIGHT_GRID", "HEIGHT_MARGIN", "HEIGHT_RANGE", "HeightProfile", "LIMB_BONES", "StaticTrial",
-           "floor_height", "height_profile", "limb_lengths", "rescaled"]
+__all__ = ["FLOOR_AGREE", "FLOOR_MARGIN", "FOOTPRINT", "FloorEstimate", "HEIGHT_GRID", "HEIGHT_MARGIN",
+           "HEIGHT_RANGE", "HeightProfile", "LIMB_BONES", "StaticTrial", "floor_height", "height_profile",
+           "limb_lengths", "rescaled"]
 
 #: The candidate heights, as factors on the current height: the first frame's profile, and the
 #: window's (around the first frame's answer).

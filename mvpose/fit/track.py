@@ -282,8 +282,10 @@ class Tracker:
 
     def _floor_first_frame(self, views, ff: FrameFit, q, frame: int):
         """The floor under the first frame's fit (:func:`mvpose.fit.proportions.floor_height`);
-        when the views agree on it and it is more than :data:`FLOOR_MARGIN` off the world's z = 0, the floor is taken from
-        it, the crown's height measured from it and the frame fitted again. The height is then
+        when the views agree on it and it is more than :data:`FLOOR_MARGIN` off the world's
+        z = 0, the floor is taken from it, the crown's height measured from it and the frame
+        fitted again (the rescaled fit and a new initialisation, the lower cost kept; the
+        first-frame records, :attr:`tried` and :attr:`restarts`, then hold both). The height is then
         the crown's above the measured floor, and no height profile is made (its costs keep
         falling with the height on a raised floor: the body model has no feet, and a taller
         skeleton reaches the soles; docs/benchmarks.md, "The floor")."""

@@ -26,7 +26,7 @@ names of :data:`mvpose.skeleton.STAGES`; the same table is returned by :func:`en
 entity                                    archetype                                                 what
 ========================================  ========================================================  ======================================================================
 ``world``                                 ViewCoordinates, AnnotationContext                        static: world frame (right-handed, Z up, metres); class ids of limbs, parts, joints
-``world/floor``                           LineStrips3D                                              static: a 1 m grid on the floor z = 0 around the capture volume
+``world/floor``                           LineStrips3D                                              static: a 1 m grid on the floor around the capture volume: z = 0, or the floor measured under the first frame's feet
 ``world/cameras/<cam>``                   Transform3D, Pinhole                                      static: world-to-camera pose (OpenCV R, t), intrinsics K, image size
 ``world/cameras/<cam>/background``        EncodedImage                                              static: the empty-scene background plate (when given)
 ``world/cameras/<cam>/image``             AssetVideo, VideoFrameReference or EncodedImage or Image  video input: the camera's own video file (static) and per frame the reference to its frame; else the image (JPEG quality 85; raw RGB with raw_images=True)
@@ -161,7 +161,7 @@ OUTLINE_TOLERANCE_PX = 1.0
 
 _ENTITY_TABLE: tuple[tuple[str, str, str], ...] = (
     ("world", "ViewCoordinates, AnnotationContext", "static: world frame (right-handed, Z up, metres); class ids of limbs, parts, joints"),
-    ("world/floor", "LineStrips3D", "static: a 1 m grid on the floor z = 0 around the capture volume"),
+    ("world/floor", "LineStrips3D", "static: a 1 m grid on the floor around the capture volume: z = 0, or the floor measured under the first frame's feet"),
     ("world/cameras/<cam>", "Transform3D, Pinhole", "static: world-to-camera pose (OpenCV R, t), intrinsics K, image size"),
     ("world/cameras/<cam>/background", "EncodedImage", "static: the empty-scene background plate (when given)"),
     ("world/cameras/<cam>/image", "AssetVideo, VideoFrameReference or EncodedImage or Image",
@@ -568,6 +568,7 @@ class Recorder:
         batcher = rr.ChunkBatcherConfig(flush_tick=DETERMINISTIC_FLUSH_TICK_S, flush_num_bytes=1024 * 1024,
                                         flush_num_rows=64)
         self.rec = rr.RecordingStream(app_id, recording_id=recording_id, send_properties=False, batcher_config=batcher)
+        self._floor_box = None  # the floor grid's extent (x, y lows and highs), from log_setup's cameras
         self.rec.set_log_time_enabled(False)
         self.blueprint = default_blueprint(rig, self.detail)
         sinks: list[Any] = []
@@ -657,11 +658,8 @@ class Recorder:
         dist = float(np.median(np.linalg.norm(centres - mid, axis=1))) if len(rig) > 1 else 3.0
         plane = float(np.clip(0.12 * dist, 0.15, 1.0))
         # floor grid: 1 m lines covering the cameras' footprint
-        lo = np.floor(np.min(centres[:, :2], axis=0) * 0.6) - 1
-        hi = np.ceil(np.max(centres[:, :2], axis=0) * 0.6) + 1
-        lines = [np.array([[x, lo[1], 0.0], [x, hi[1], 0.0]]) for x in np.arange(lo[0], hi[0] + 1)]
-        lines += [np.array([[lo[0], y, 0.0], [hi[0], y, 0.0]]) for y in np.arange(lo[1], hi[1] + 1)]
-        rec.log("world/floor", rr.LineStrips3D(lines, colors=[(110, 110, 110)], radii=rr.Radius.ui_points(0.5)), static=True)
+        self._floor_box = (np.floor(np.min(centres[:, :2], axis=0) * 0.6) - 1, np.ceil(np.max(centres[:, :2], axis=0) * 0.6) + 1)
+        self._log_floor(0.0)
         for cam in rig:
             path = f"world/cameras/{cam.name}"
             rec.log(
@@ -744,15 +742,26 @@ class Recorder:
         return rr.EncodedImage(contents=_jpeg(img), media_type=rr.MediaType.JPEG)
 
     # -- one frame ---------------------------------------------------------------------------
+    def _log_floor(self, z: float) -> None:
+        """The static floor grid (``world/floor``) at height ``z`` (m)."""
+        lo, hi = self._floor_box
+        lines = [np.array([[x, lo[1], z], [x, hi[1], z]]) for x in np.arange(lo[0], hi[0] + 1)]
+        lines += [np.array([[lo[0], y, z], [hi[0], y, z]]) for y in np.arange(lo[1], hi[1] + 1)]
+        self.rec.log("world/floor", rr.LineStrips3D(lines, colors=[(110, 110, 110)], radii=rr.Radius.ui_points(0.5)),
+                     static=True)
+
     def log_frame(self, frame: int, images: Mapping[str, np.ndarray] | None = None,
                   features: Mapping[str, Any] | None = None, fit=None, skeleton: Skeleton | None = None,
                   gt_joints: np.ndarray | None = None, errors_mm: np.ndarray | None = None,
                   seconds: Mapping[str, float] | None = None, failed: str | None = None,
-                  warnings: Iterable[str] = ()) -> None:
-        """Log everything that exists for one frame (any argument may be None / empty)."""
+                  warnings: Iterable[str] = (), floor: float | None = None) -> None:
+        """Log everything that exists for one frame (any argument may be None / empty; ``floor``:
+        the floor's height measured at this frame, m, which moves the static floor grid)."""
         if not self.enabled:
             return
         rec = self.rec
+        if floor is not None and self._floor_box is not None:
+            self._log_floor(float(floor))
         it0 = self._iteration
         n_iter = sum(st.search.n_iterations for st in fit.stages) if fit is not None else 0
         it_end = it0 + n_iter  # results tick: one after the last search iteration

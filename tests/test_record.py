@@ -465,3 +465,24 @@ def test_a_missing_or_unreadable_snapshot_fails_and_is_never_written_by_default(
     monkeypatch.setenv(snapshot_tools.UPDATE_ENV, "1")  # the explicit flag writes it
     snapshot_tools.check_snapshot("absent", {"frames": [0]})
     assert (tmp_path / "absent.json").is_file()
+
+
+def test_the_floor_grid_moves_to_the_measured_floor(tmp_path):
+    """``world/floor`` is drawn at z = 0, and at the floor a frame measured (a person on a
+    platform, mvpose.fit.proportions.floor_height) once one is given: its static rows, read
+    back, have every point at that height."""
+    def floor_z(p):
+        _, chunks = record.read_recording(p)
+        rows = record.entity_arrays(chunks, "world/floor", "LineStrips3D:strips")
+        assert rows and all(t is None for t, _ in rows)  # static
+        return np.unique(rows[-1][1].reshape(-1, 3)[:, 2])
+
+    rig = fake_run.make_rig(2, (160, 120))
+    for name, floor, want in (("level", None, 0.0), ("platform", 0.083, 0.083)):
+        p = tmp_path / f"{name}.rrd"
+        rec = record.Recorder(rig, save=p)
+        rec.log_setup(rig)
+        rec.log_frame(0, {}, floor=floor)
+        rec.log_frame(1, {})
+        rec.close()
+        assert floor_z(p) == pytest.approx([want])

@@ -240,7 +240,9 @@ def test_the_tracker_measures_the_height_from_a_raised_floor(first_frame):
     raised = _raised(rig, 0.10)
     naive = Tracker(raised, config=plain.updated(track={"floor": False}), relabel=relabel)
     naive.step(views, frame=0)
-    assert naive.skeleton.height == pytest.approx(level.skeleton.height + 0.10 / 0.994, abs=0.01)
+    from mvpose.fit.poses import CROWN
+
+    assert naive.skeleton.height == pytest.approx(level.skeleton.height + 0.10 / CROWN, abs=0.01)
     on = Tracker(raised, config=FitConfig.named("robust"), relabel=relabel)
     ff = on.step(views, frame=0)
     assert on.floor_measured and abs(on.floor - 0.10) < FLOOR_MARGIN and on.height_profiles == []

@@ -1,5 +1,6 @@
 """The subject's proportions: the height from the fit's own objective
-(``TrackConfig.height_profile``), or the limbs from a static trial (:func:`limb_lengths`).
+(``TrackConfig.height_profile``), or the limbs from a static trial (:func:`limb_lengths`); and
+the floor the height is measured from (``TrackConfig.floor``, :func:`floor_height`).
 
 The skeleton is the default proportions at a height (:meth:`mvpose.skeleton.Skeleton.default`).
 The crown says the height only when the person stands straight: mid-stride, or with a knee
@@ -31,6 +32,14 @@ limbs: its shins 0.41 m, the default proportions' at the crown's height 0.36). T
 (:meth:`mvpose.skeleton.Skeleton.with_lengths`); the height profile is then not run (it only scales
 the default proportions). The file's joints define the lengths: with a peer's wrists as
 ``*_hand``, the fitted hands are its wrists.
+
+**The floor** (:func:`floor_height`): the crown's height is read above a floor, the world's
+z = 0 unless the first frame's soles show it elsewhere (a person on a platform, a calibration
+whose origin is not on the floor). Each view's lowest sole is met, along its ray, with the
+vertical through the point of the nearest fitted ankle's footprint (:data:`FOOTPRINT`) nearest
+that camera, and the floor is the median of the views that agree (:data:`FLOOR_AGREE`); the
+tracker takes it when it is more than :data:`FLOOR_MARGIN` off z = 0 (docs/method.md, "The
+floor").
 """
 from __future__ import annotations
 
@@ -40,9 +49,11 @@ from typing import Sequence
 import numpy as np
 
 from ..cameras import Rig
+from ..features.silhouette import body_keypoints
 from ..features.types import ViewFeatures
 from ..skeleton import JOINT_INDEX, PARAM_INDEX, Skeleton
 from .config import FitConfig
+from .poses import facing
 
 __all__ = ["FLOOR_AGREE", "FLOOR_MARGIN", "FOOTPRINT", "FloorEstimate", "HEIGHT_GRID", "HEIGHT_MARGIN",
            "HEIGHT_RANGE", "HeightProfile", "LIMB_BONES", "StaticTrial", "floor_height", "height_profile",
@@ -235,9 +246,6 @@ def floor_height(views: Sequence[ViewFeatures], rig: Rig, joints: np.ndarray, he
     (:data:`FLOOR_AGREE`; NaN if it holds fewer than half the views or than ``min_views``). None
     with fewer than ``min_views`` views that see a sole (the feet cut by the image, or no
     silhouette)."""
-    from ..features.silhouette import body_keypoints
-    from .poses import facing
-
     J = np.asarray(joints, float)
     ankles = J[[JOINT_INDEX["left_ankle"], JOINT_INDEX["right_ankle"]]]
     forward = facing(J)

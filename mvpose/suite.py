@@ -156,17 +156,17 @@ def case_row(case: SuiteCase, summary: dict, wall: float, true_height: float | N
 def true_height(joints_csv: Path) -> float | None:
     """The rendered subject's height (m): its shin over the default proportion of the shin (the
     suite's subjects are retargeted onto the default proportions); None without the file."""
-    import csv
+    import numpy as np
 
-    from .skeleton import DEFAULT_PROPORTIONS
+    from .io.footage import read_joints_csv
+    from .skeleton import DEFAULT_PROPORTIONS, JOINT_INDEX
 
     if not joints_csv.is_file():
         return None
-    rows = {(r["frame"], r["joint"]): [float(r[k]) for k in "xyz"] for r in csv.DictReader(joints_csv.open())}
-    frames = sorted({f for f, _ in rows})
-    shins = [math.dist(rows[(f, "left_knee")], rows[(f, "left_ankle")]) for f in frames
-             if (f, "left_knee") in rows and (f, "left_ankle") in rows]
-    return round(sorted(shins)[len(shins) // 2] / DEFAULT_PROPORTIONS["left_shin"], 4) if shins else None
+    _, J = read_joints_csv(joints_csv)
+    shins = np.linalg.norm(J[:, JOINT_INDEX["left_knee"]] - J[:, JOINT_INDEX["left_ankle"]], axis=1)
+    shins = np.sort(shins[np.isfinite(shins)])
+    return round(float(shins[len(shins) // 2]) / DEFAULT_PROPORTIONS["left_shin"], 4) if shins.size else None
 
 
 def run_case(case: SuiteCase, workdir: Path, mocap: Path | None, fit_config=None) -> dict:

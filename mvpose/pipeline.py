@@ -50,7 +50,8 @@ class FrameResult:
     error: str | None = None
     init_yaw: float = 0.0  # the first frame's facing direction (for the evaluation's baseline)
     height_profile: object = None  # the height profile made at this frame (mvpose.fit.proportions), if any
-    floor: object = None  # (FloorEstimate, the floor tracked on (m), whether measured) at the first frame, if estimated
+    floor_estimate: object = None  # the floor estimated at this frame (mvpose.fit.proportions.FloorEstimate), if any
+    floor: float | None = None  # the floor (m) the tracker took from it, None where it kept z = 0
 
     @functools.cached_property
     def errors_mm(self) -> np.ndarray | None:
@@ -124,7 +125,8 @@ def _fit_one(views, tracker, fit: bool, result: FrameResult, warnings: list, sta
     if first and tracker.height_profiles:
         result.height_profile = tracker.height_profiles[-1][1]
     if first and tracker.floor_estimate is not None:
-        result.floor = (tracker.floor_estimate, tracker.floor, tracker.floor_measured)
+        result.floor_estimate = tracker.floor_estimate
+        result.floor = tracker.floor if tracker.floor_measured else None
     if first:  # the initialisation's own search, and the views relabelled with its pose
         _add(result.seconds, "init", cpu * (1.0 - stages_share))
         result.features = {v.camera: relabel(v, predicted_joints_2d(tracker.init.params, tracker.skeleton, rig[v.camera]))

@@ -54,7 +54,7 @@ class RunLog:
         self.warnings: list[str] = list(warnings)
         self.skeletons: list = []  # (frame, Skeleton) where it changed
         self.profiles: list = []  # (frame, HeightProfile)
-        self.floor = None  # (frame, FloorEstimate, floor tracked on, measured)
+        self.floor = None  # (frame, FloorEstimate, the floor taken from it or None)
 
     def add(self, result) -> None:
         if result.error is not None:
@@ -65,8 +65,8 @@ class RunLog:
             self.skeletons.append((result.frame, sk))
         if getattr(result, "height_profile", None) is not None:
             self.profiles.append((result.frame, result.height_profile))
-        if getattr(result, "floor", None) is not None:
-            self.floor = (result.frame, *result.floor)
+        if getattr(result, "floor_estimate", None) is not None:
+            self.floor = (result.frame, result.floor_estimate, result.floor)
 
     def skeleton_figures(self) -> dict | None:
         """The summary's ``skeleton``: the height tracked with at the end (m) and its bone lengths,
@@ -91,13 +91,15 @@ class RunLog:
                 "height_profiles": [{"frame": int(f), "height_m": round(p.height, 4),
                                      "heights_m": [round(h, 4) for h in p.heights], "costs": [round(c, 1) for c in p.costs]}
                                     for f, p in self.profiles],
-                "floor": None if self.floor is None else {
-                    "frame": int(self.floor[0]),
-                    "estimate_m": round(float(self.floor[1].z), 4) if self.floor[1].found else None,
-                    "views_m": {k: round(float(v), 4) for k, v in self.floor[1].views.items()},
-                    "agree": list(self.floor[1].agree),
-                    "z_m": round(float(self.floor[2]), 4), "measured": bool(self.floor[3])},
+                "floor": None if self.floor is None else self._floor_figures(*self.floor),
                 "static_trial": given}
+
+    @staticmethod
+    def _floor_figures(frame: int, est, taken: float | None) -> dict:
+        """The summary's ``skeleton.floor``: the estimate at ``frame`` and the floor tracked on."""
+        return {"frame": int(frame), "estimate_m": round(float(est.z), 4) if est.found else None,
+                "views_m": {k: round(float(v), 4) for k, v in est.views.items()}, "agree": list(est.agree),
+                "z_m": round(float(taken or 0.0), 4), "measured": taken is not None}
 
 
 def build_summary(rig, source_description: str, timings: Timings, total: float, quality, evaluation,

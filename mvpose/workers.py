@@ -640,7 +640,7 @@ class Recording:
         self.recorder.log_frame(result.frame, result.images, features=result.features, fit=result.fit,
                                 skeleton=result.skeleton, gt_joints=result.gt_joints, errors_mm=result.errors_mm,
                                 failed=result.error, warnings=result.warnings,
-                                floor=result.floor[1] if result.floor is not None and result.floor[2] else None)
+                                floor=result.floor)
         self._cpu += time.thread_time() - c0  # CPU seconds on the recorder's thread
 
     def add(self, result) -> None:

@@ -297,7 +297,7 @@ class Tracker:
             old = self.skeleton.height
             self.floor, self.floor_measured = est.z, True
             height = float(np.clip((crown - self.floor) / CROWN, 0.9, 2.5))
-            self.skeleton = Skeleton.default(height).with_lengths(self.lengths)
+            self._set_height(height)
             # the frame's fit on the new skeleton from two starts, the lower cost kept: the
             # first fit rescaled, and a new initialisation (its choice among the facings and
             # poses is a close call on a real first frame, and the skeleton changes it)

@@ -186,6 +186,18 @@ def _raised(rig, h):
     return Rig(tuple(replace(c, t=np.asarray(c.t, float) - np.asarray(c.R, float) @ up) for c in rig), dict(rig.metadata))
 
 
+def _soles(views, edit):
+    """``views`` with each one's sole keypoints (``sole_a`` / ``sole_b``) replaced by
+    ``edit(camera, point)`` (dropped where it returns None), the other keypoints as they are."""
+    from dataclasses import replace
+
+    def kept(v):
+        kp = {k: (edit(v.camera, q) if k.startswith("sole") else q) for k, q in v.silhouette.keypoints.items()}
+        return replace(v, silhouette=replace(v.silhouette, keypoints={k: q for k, q in kp.items() if q is not None}))
+
+    return [kept(v) for v in views]
+
+
 def test_the_floor_is_found_under_the_feet(first_frame):
     """The studio's floor is z = 0: the soles give it to within the margin (measured 0.7-3.5 cm
     on the synthetic first frames); on a world 0.12 m lower they give it 0.12 m higher, exactly
@@ -201,26 +213,19 @@ def test_the_floor_is_found_under_the_feet(first_frame):
     assert up.z == pytest.approx(est.z + 0.12, abs=1e-6)
     # one view's soles 60 px higher (on the wrong foot, or at the image's edge): the others
     # agree without it, and the floor stays theirs
-    from dataclasses import replace
     from mvpose.fit.proportions import FLOOR_AGREE
 
     odd = views[0].camera
-    moved = [v if v.camera != odd else replace(v, silhouette=replace(v.silhouette, keypoints={
-        k: (q - [0.0, 60.0] if k.startswith("sole") else q) for k, q in v.silhouette.keypoints.items()})) for v in views]
+    moved = _soles(views, lambda cam, q: q - [0.0, 60.0] if cam == odd else q)
     got = floor_height(moved, rig, gt, truth)
     assert got.views[odd] > est.views[odd] + FLOOR_AGREE and odd not in got.agree
     assert abs(got.z - est.z) < FLOOR_AGREE
     # no sole in any view (the feet cut off): no estimate
-    cut = [replace(v, silhouette=replace(v.silhouette, keypoints={k: q for k, q in v.silhouette.keypoints.items()
-                                                                  if not k.startswith("sole")})) for v in views]
-    assert floor_height(cut, rig, gt, truth) is None
+    assert floor_height(_soles(views, lambda cam, q: None), rig, gt, truth) is None
     # three views that all disagree (one's soles 60 px higher, one's 60 px lower): no floor
     assert len(views) == 3
     shift = {views[0].camera: -60.0, views[1].camera: 60.0}
-    apart = [replace(v, silhouette=replace(v.silhouette, keypoints={
-        k: (q + [0.0, shift.get(v.camera, 0.0)] if k.startswith("sole") else q) for k, q in v.silhouette.keypoints.items()}))
-        for v in views]
-    none = floor_height(apart, rig, gt, truth)
+    none = floor_height(_soles(views, lambda cam, q: q + [0.0, shift.get(cam, 0.0)]), rig, gt, truth)
     assert len(none.views) == 3 and not none.found and none.agree == ()
 
 

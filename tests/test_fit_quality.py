@@ -96,6 +96,28 @@ def test_tracker_recovers_a_lost_track(world):
     assert np.linalg.norm(ff.joints - forward_kinematics(p, sk), axis=1).mean() < 0.06
 
 
+def test_a_cost_jump_restarts_at_most_once_a_search_gap(world, monkeypatch):
+    """A stage's cost that jumps (the legs crossing keep it high for some frames) restarts the
+    track once, and not again until LIMB_SEARCH_GAP_S has passed; an IoU drop restarts it
+    whenever it comes. The self-check's verdict is scripted per frame here."""
+    from mvpose.fit import track as T
+
+    rig, sk, p, feats = world
+    cfg = FitConfig.named("robust").updated(track={"recheck_s": (), "arm_search_every_s": None,
+                                                    "limb_search_on_loss": False})
+    tr = Tracker(rig, config=cfg, skeleton=sk, fps=25.0)
+    tr.history = [p.copy()]
+    verdict = {3: "jump", 4: "jump", 5: "drop", 6: "jump", 9: "jump", 10: "jump", 11: "jump"}
+    frame = {"now": 0}
+    monkeypatch.setattr(T.Tracker, "_lost", lambda self, q: verdict.get(frame["now"]) if self._steps == frame["now"] else None)
+    for k in range(1, 12):
+        frame["now"] = k
+        tr.step(feats, frame=k)
+    gap = round(T.LIMB_SEARCH_GAP_S * 25.0)
+    assert gap == 5
+    assert [f for f, _ in tr.restarts] == [3, 5, 10], tr.restarts
+
+
 def test_a_turn_round_is_kept_only_when_the_walking_says_so(world):
     """Silhouettes hardly tell front from back: a start that ends facing the other way from the
     last tracked frame is refused while the person stands, or walks the way the track faces, and

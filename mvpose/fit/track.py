@@ -57,7 +57,10 @@ REINIT_JUMP = 2.5
 #: with an IoU higher by this, or higher by ``TrackConfig.reinit_margin`` at a lower fit cost.
 REINIT_SWAP_MARGIN = 0.04
 #: A limb looks lost when its cost per sample is over LIMB_SEARCH_RATIO times the other side's;
-#: it is searched again at most every LIMB_SEARCH_GAP_S seconds.
+#: it is searched again at most every LIMB_SEARCH_GAP_S seconds. The same gap holds between two
+#: multi-starts for a stage's cost jump (not for a drop of the IoU): the jump is measured against
+#: the recent frames', which a crossing of the legs keeps high for some frames, and a multi-start
+#: on the next frame searches what the last one searched on nearly the same images.
 LIMB_SEARCH_RATIO = 1.6
 LIMB_SEARCH_GAP_S = 0.2
 
@@ -185,6 +188,7 @@ class Tracker:
         self.restarts: list[tuple[int, str]] = []  # (frame, start kept) of every multi-start
         self.tried: list[tuple[int, str, float, float]] = []  # (frame, start, mean IoU, cost) of every start tried
         self._searched: dict[str, int] = {}  # limb stage -> the step it was last searched again
+        self._restart_step = 0  # the step of the last multi-start
         self._pelvis: deque[np.ndarray] = deque(maxlen=init_window_frames(self.fps) + 1)  # recent pelvis positions
         #: the height from the objective (TrackConfig.height_profile): the profiles made, (frame,
         #: HeightProfile), and the CPU seconds they took
@@ -369,7 +373,11 @@ class Tracker:
             if found is not ff:
                 ff, q = found, self._quality(views, found, frame)
         track = self.config.track
-        lost = track.reinit and self._lost(q)
+        why = self._lost(q) if track.reinit else None
+        gap = max(1, int(round(LIMB_SEARCH_GAP_S * self.fps)))
+        if why == "jump" and self.restarts and self._steps - self._restart_step < gap:
+            why = None  # a multi-start searched this a moment ago (LIMB_SEARCH_GAP_S)
+        lost = why is not None
         if not (lost or (track.reinit and self._steps in self._recheck_steps)):
             return ff, q
         if lost and self.config.objective.plant:
@@ -379,6 +387,7 @@ class Tracker:
             ff, q, _ = self._choose(views, [unheld], frame, (ff, q, "prediction"), note_current=False, note=False)
         ff, q, label = self._multi_start(views, ff, q, frame)
         self.restarts.append((frame, label))
+        self._restart_step = self._steps
         if label != "prediction":
             why = "self-check dropped" if lost else f"recheck at step {self._steps}"
             ff = replace(ff, warnings=ff.warnings + (f"{why}: refitted, kept the start {label!r}",))
@@ -416,20 +425,21 @@ class Tracker:
         return fit_quality(views, self.rig, self.skeleton, ff.params, stages=ff.stages,
                            n_samples=self.config.objective.n_samples, frame=frame)
 
-    def _lost(self, q: FitQuality) -> bool:
-        """Whether the self-check says the track may be lost: the mean IoU far below the upper
-        quartile of the recent frames', or a stage's cost per sample jumped (:data:`REINIT_DROP`, :data:`REINIT_JUMP`)."""
+    def _lost(self, q: FitQuality) -> str | None:
+        """Whether the self-check says the track may be lost, and why: ``"drop"``, the mean IoU
+        far below the upper quartile of the recent frames', or ``"jump"``, a stage's cost per
+        sample jumped (:data:`REINIT_DROP`, :data:`REINIT_JUMP`); None if it does not."""
         vals = [r.mean for r in self.recent if np.isfinite(r.mean)]
         if not vals or not np.isfinite(q.mean):
-            return False
+            return None
         base = float(np.percentile(vals, 75))
         if q.mean < base - REINIT_DROP:
-            return True
+            return "drop"
         for name, v in q.cost_per_sample.items():
             prev = [r.cost_per_sample[name] for r in self.recent if name in r.cost_per_sample]
             if prev and v > REINIT_JUMP * max(float(np.median(prev)), 0.5):
-                return True
-        return False
+                return "jump"
+        return None
 
     def _multi_start(self, views, ff: FrameFit, q: FitQuality, frame: int):
         """Refit the frame from the :func:`recovery_candidates` and keep the best explained

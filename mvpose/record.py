@@ -981,7 +981,7 @@ class Recorder:
             }))
             if np.isfinite(st.search.cost):
                 rec.log(f"optimizer/{st.name}/final_cost", rr.Scalars(float(st.search.cost)))
-        # the self-check (mvpose.fit.quality.FitQuality), when the fit carries one
+        # the self-check (mvpose.fit.types.FitQuality), when the fit carries one
         q = getattr(fit, "quality", None)
         if q is not None:
             for cam, v in q.iou.items():

@@ -348,6 +348,22 @@ def test_skin_model_column_order_and_io(tmp_path):
         K.train(bad, None, tmp_path / "x.npz")
 
 
+def test_skin_smoothing_equals_scipy_gaussian_filter():
+    """The histograms' smoothing is scipy's Gaussian filter, written out (the feature process no
+    longer imports scipy.ndimage): the shipped model's likelihood table is the same to the bit."""
+    from scipy import ndimage
+
+    m = K.load_default()
+    for sigma in (0.7, 1.0, 2.0):
+        for c in (m.H, m.h):
+            d = c / c.sum()
+            assert np.allclose(K.gaussian_smooth(d, sigma), ndimage.gaussian_filter(d, sigma, mode="constant"),
+                               rtol=1e-12, atol=1e-18)
+    dH, dh = (ndimage.gaussian_filter(c / c.sum(), m.smooth_sigma, mode="constant") for c in (m.H, m.h))
+    lut = (np.log(dH + m.eps) - np.log(dh + m.eps)).astype(np.float32).ravel()
+    assert np.array_equal(m.lut, lut)
+
+
 def test_train_from_image_folder(tmp_path):
     (tmp_path / "img").mkdir()
     (tmp_path / "mask").mkdir()
@@ -475,3 +491,44 @@ def test_runs_wrap_around_and_leg_sides_from_prior():
     sil2 = S.from_mask(_legs_mask(close_feet=True))
     cl2 = C.label_segments(sil2, None, _legs_prior())
     assert not cl2.sides["left_leg"].visible and not cl2.sides["right_leg"].visible
+
+
+def _legs_overlap_ndimage(parts, gap_px=1):
+    """legs_overlap as first written, on scipy.ndimage (the reference of the OpenCV version)."""
+    from scipy import ndimage
+    from mvpose.parts import PART_ID
+
+    left = np.isin(parts, [PART_ID["left_thigh"], PART_ID["left_shin"], PART_ID["left_foot"]])
+    right = np.isin(parts, [PART_ID["right_thigh"], PART_ID["right_shin"], PART_ID["right_foot"]])
+    if not left.any() or not right.any():
+        return bool(left.any() or right.any())
+    ys, xs = np.nonzero(left | right)
+    y_top = int(ys.min() + 0.33 * (ys.max() - ys.min()))
+    sl = (slice(y_top, ys.max() + 3), slice(max(0, xs.min() - 2), xs.max() + 3))
+    L, R = left[sl], right[sl]
+    if np.any(ndimage.binary_dilation(L, np.ones((2 * gap_px + 1,) * 2, bool)) & R):
+        return True
+    for M in (L, R):
+        lab, n = ndimage.label(M)
+        if n > 1:
+            sizes = ndimage.sum(M, lab, range(1, n + 1))
+            if np.sort(sizes)[-2] > 0.05 * sizes.sum():
+                return True
+    return False
+
+
+def test_legs_overlap_equals_the_ndimage_version():
+    """Random leg layouts (apart, touching diagonally, one leg cut in two pieces, one hidden):
+    the OpenCV morphology gives scipy.ndimage's answers."""
+    rng = np.random.default_rng(3)
+    answers = []
+    for _ in range(120):
+        parts = np.zeros((90, 70), np.uint8)
+        for pid in rng.choice([10, 11, 13, 14], size=rng.integers(1, 5)):
+            y, x = rng.integers(0, 80), rng.integers(0, 60)
+            parts[y:y + rng.integers(2, 30), x:x + rng.integers(1, 12)] = pid
+        for gap in (1, 2):
+            want = _legs_overlap_ndimage(parts, gap)
+            assert Q.legs_overlap(parts, gap) == want
+            answers.append(want)
+    assert 0.2 < np.mean(answers) < 0.95  # both answers are exercised

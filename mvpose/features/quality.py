@@ -4,8 +4,8 @@ Counts are returned where figures are pooled over views and frames.
 """
 from __future__ import annotations
 
+import cv2
 import numpy as np
-from scipy import ndimage
 
 from ..errors import InputError
 from ..parts import LIMB_ID, PART_LIMB, PARTS, PART_ID
@@ -83,6 +83,8 @@ def contour_gt_labels(points: np.ndarray, gt_parts: np.ndarray) -> np.ndarray:
             by, bx = y[bad] - y0, x[bad] - x0
             near = _nearest_parts(sub, by, bx)
             if near is None:  # a pixel with no part near it: the whole crop's feature transform
+                from scipy import ndimage  # (rare: imported only here)
+
                 _, (iy, ix) = ndimage.distance_transform_edt(sub == 0, return_indices=True)
                 near = sub[iy[by, bx], ix[by, bx]]
             lab[bad] = near
@@ -156,15 +158,16 @@ def legs_overlap(gt_parts: np.ndarray, gap_px: int = 1) -> bool:
     y_top = int(ys.min() + 0.33 * (ys.max() - ys.min()))
     sl = (slice(y_top, ys.max() + 3), slice(max(0, xs.min() - 2), xs.max() + 3))
     L, R = left[sl], right[sl]
-    k = np.ones((2 * gap_px + 1, 2 * gap_px + 1), bool)
-    if np.any(ndimage.binary_dilation(L, k) & R):
+    # (OpenCV's dilation and 4-connected components: scipy.ndimage's binary_dilation and label
+    # give the same, tests/test_features.py; the feature process need not import scipy.ndimage)
+    k = np.ones((2 * gap_px + 1, 2 * gap_px + 1), np.uint8)
+    if np.any(cv2.dilate(L.astype(np.uint8), k).astype(bool) & R):
         return True
     for M in (L, R):
-        _, n = ndimage.label(M)
-        if n > 1:
-            sizes = ndimage.sum(M, ndimage.label(M)[0], range(1, n + 1))
-            if np.sort(sizes)[-2] > 0.05 * sizes.sum():
-                return True
+        n, _, stats, _ = cv2.connectedComponentsWithStats(M.astype(np.uint8), connectivity=4)
+        sizes = stats[1:, cv2.CC_STAT_AREA]
+        if n > 2 and np.sort(sizes)[-2] > 0.05 * sizes.sum():
+            return True
     return False
 
 

@@ -20,7 +20,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from ..errors import InputError
 from .types import Ellipse, Silhouette, Skin
@@ -57,7 +56,7 @@ class SkinModel:
         tot = c.sum()
         d = c / tot if tot > 0 else np.zeros_like(c)
         if self.smooth_sigma > 0:
-            d = ndimage.gaussian_filter(d, self.smooth_sigma, mode="constant")
+            d = gaussian_smooth(d, self.smooth_sigma)
         return d
 
     def _compute_lut(self) -> np.ndarray:
@@ -91,6 +90,26 @@ class SkinModel:
     def from_pixels(skin_rgb: np.ndarray, nonskin_rgb: np.ndarray, smooth_sigma: float = 1.0, eps: float = 1e-6) -> "SkinModel":
         """Histograms from (N, 3) uint8 RGB samples of each class."""
         return SkinModel(_hist(skin_rgb), _hist(nonskin_rgb), smooth_sigma, eps)
+
+
+def gaussian_smooth(d: np.ndarray, sigma: float, truncate: float = 4.0) -> np.ndarray:
+    """``scipy.ndimage.gaussian_filter(d, sigma, mode="constant")`` of a small array (the
+    histograms), axis by axis with the same kernel (radius ``truncate * sigma``, normalised):
+    equal to it to rounding (``tests/test_skin.py``), without importing scipy.ndimage, which
+    was a sixth of the feature process's start-up."""
+    r = int(truncate * float(sigma) + 0.5)
+    x = np.arange(-r, r + 1)
+    w = np.exp(-0.5 / float(sigma) ** 2 * x ** 2)
+    w /= w.sum()
+    out = np.asarray(d, np.float64)
+    for axis in range(out.ndim):
+        p = np.moveaxis(out, axis, 0)
+        q = np.pad(p, [(r, r)] + [(0, 0)] * (p.ndim - 1))
+        acc = np.zeros_like(p)
+        for k, wk in enumerate(w):
+            acc += wk * q[k:k + len(p)]
+        out = np.moveaxis(acc, 0, axis)
+    return out
 
 
 def _index(rgb: np.ndarray) -> np.ndarray:

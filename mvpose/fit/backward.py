@@ -13,7 +13,7 @@ included). Each frame then has two fits that came from opposite sides of the tak
   the skeleton's pose nearest the two fits' mean joints (:func:`mvpose.fit.poses.params_from_joints`,
   least squares from the mean of the two parameter vectors): bone lengths are kept exactly;
 - where they do not (one of them has a limb exchanged or lost), the fit whose self-check
-  (:attr:`mvpose.fit.quality.FitQuality.score`) is higher is kept as it is.
+  (:attr:`mvpose.fit.types.FitQuality.score`) is higher is kept as it is.
 
 Why a mean helps: the fit's objective has shallow valleys, and the pose a frame's search ends at
 depends on where it started (the two passes' fits of one frame differ by ~5 cm a joint on the

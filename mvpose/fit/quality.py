@@ -40,6 +40,7 @@ from ..cameras import Rig
 from ..features.types import ViewFeatures
 from ..skeleton import BONES, JOINT_INDEX, Skeleton, forward_kinematics
 from .objective import OUTLINE_RADII
+from .types import FitQuality
 
 _SEG_A = np.array([JOINT_INDEX[b.parent] for b in BONES])
 _SEG_B = np.array([JOINT_INDEX[b.child] for b in BONES])
@@ -58,35 +59,6 @@ class ViewAgreement:
     explained: float
     inside: np.ndarray
     cells: np.ndarray
-
-
-@dataclass(frozen=True, eq=False)
-class FitQuality:
-    """The self-check of one frame's fit.
-
-    frame: the frame number. iou: camera -> IoU of the projected body model with the silhouette
-    (NaN for a view with an empty silhouette). cost_per_sample: stage name -> final cost / number
-    of samples (pixels), for the stages that saw their limb in some view (a stage that saw it in
-    none has only its priors' cost, which is not per sample). mean / min: over the views with a finite IoU (NaN if none).
-    explained: camera -> the fraction of the silhouette the body model covers. parts: bone name
-    -> the fraction of the bone's capsule inside the silhouettes, over the views that show it
-    (NaN if none does). score: the mean of the mean ``explained`` and the mean of ``parts`` (NaN
-    when unknown).
-    """
-
-    frame: int
-    iou: dict[str, float]
-    cost_per_sample: dict[str, float] = field(default_factory=dict)
-    mean: float = float("nan")
-    min: float = float("nan")
-    explained: dict[str, float] = field(default_factory=dict)
-    parts: dict[str, float] = field(default_factory=dict)
-    score: float = float("nan")
-
-    def joint_parts(self) -> dict[str, float]:
-        """:attr:`parts` keyed by the joint each bone ends in (every joint but the pelvis: the
-        shin's is the ankle, the forearm's the hand, the torso's the neck)."""
-        return {BONE_CHILD[b]: v for b, v in self.parts.items()}
 
 
 def model_mask(camera, joints: np.ndarray, height: float, points: np.ndarray) -> np.ndarray:

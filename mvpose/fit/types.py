@@ -5,6 +5,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..skeleton import BONES
+
+_BONE_CHILD = {b.name: b.child for b in BONES}
+
 
 @dataclass(frozen=True, eq=False)
 class NelderMeadResult:
@@ -75,7 +79,7 @@ class FrameFit:
     search started (the initialisation in frame 0, the previous frame's result later);
     stages: per-stage traces in the order run; seconds: per-stage wall time; cost: the sum of
     the stages' final objective values (pixels; NaN if unknown); quality: the fit's self-check
-    without ground truth (:class:`mvpose.fit.quality.FitQuality`, set by the tracker; None if not
+    without ground truth (:class:`FitQuality`, set by the tracker; None if not
     computed).
     """
 
@@ -89,3 +93,32 @@ class FrameFit:
     warnings: tuple[str, ...] = ()
     cost: float = float("nan")
     quality: object = None
+
+
+@dataclass(frozen=True, eq=False)
+class FitQuality:
+    """The self-check of one frame's fit.
+
+    frame: the frame number. iou: camera -> IoU of the projected body model with the silhouette
+    (NaN for a view with an empty silhouette). cost_per_sample: stage name -> final cost / number
+    of samples (pixels), for the stages that saw their limb in some view (a stage that saw it in
+    none has only its priors' cost, which is not per sample). mean / min: over the views with a finite IoU (NaN if none).
+    explained: camera -> the fraction of the silhouette the body model covers. parts: bone name
+    -> the fraction of the bone's capsule inside the silhouettes, over the views that show it
+    (NaN if none does). score: the mean of the mean ``explained`` and the mean of ``parts`` (NaN
+    when unknown).
+    """
+
+    frame: int
+    iou: dict[str, float]
+    cost_per_sample: dict[str, float] = field(default_factory=dict)
+    mean: float = float("nan")
+    min: float = float("nan")
+    explained: dict[str, float] = field(default_factory=dict)
+    parts: dict[str, float] = field(default_factory=dict)
+    score: float = float("nan")
+
+    def joint_parts(self) -> dict[str, float]:
+        """:attr:`parts` keyed by the joint each bone ends in (every joint but the pelvis: the
+        shin's is the ankle, the forearm's the hand, the torso's the neck)."""
+        return {_BONE_CHILD[b]: v for b, v in self.parts.items()}

@@ -125,34 +125,46 @@ class DiskSource:
                 f"{fo.calibration_path}; silhouettes: {silhouette_source(fo)}{ref})")
 
     def frames(self) -> Iterator[Frame]:
+        """The frames in order, each read (images, masks, ground-truth maps) while the one before
+        it is being used: one frame ahead, on its own thread, which decodes a frame's images
+        side by side on two more (decoding releases the GIL, so the reading overlaps the
+        consumer's feature extraction instead of waiting for it)."""
         gt = self.footage.gt_joints
         readers = ThreadPoolExecutor(min(2, len(self.rig)), thread_name_prefix="mvpose-read")
+        ahead = ThreadPoolExecutor(1, thread_name_prefix="mvpose-ahead")
         try:
-            yield from self._frames(gt, readers)
+            ids = iter(self.frame_ids)
+            nxt = next(ids, None)
+            pending = ahead.submit(self._load, nxt, gt, readers) if nxt is not None else None
+            while pending is not None:
+                fr = pending.result()  # a MaskSizeError (the run stops) is raised here
+                nxt = next(ids, None)
+                pending = ahead.submit(self._load, nxt, gt, readers) if nxt is not None else None
+                yield fr
         finally:
+            ahead.shutdown(wait=True, cancel_futures=True)
             readers.shutdown(wait=True)
 
-    def _frames(self, gt, readers) -> Iterator[Frame]:
+    def _load(self, fid: int, gt, readers) -> Frame:
+        """One frame read: its images, masks and ground truth, or a Frame with the read's error."""
         from .io.footage import MaskSizeError
 
-        for fid in self.frame_ids:
-            t0 = time.perf_counter()
-            try:
-                if fid == self.frame_ids[0] and len(self._first) == len(self.rig):
-                    images = {c.name: self._first[c.name] for c in self.rig}
-                else:
-                    images = self.footage.read(fid, readers)
-                self._first = {}
-                masks = self.footage.read_masks(fid, images)
-            except MaskSizeError:  # the camera's masks cannot be used at all: the run stops
-                raise
-            except InputError as e:
-                yield Frame(fid, {}, None, None, {"read": time.perf_counter() - t0}, error=str(e))
-                continue
-            dt = time.perf_counter() - t0
-            gj = gt.get(fid) if gt else None
-            yield Frame(fid, images, gj, self.footage.ground_truth_maps(fid) if gt is not None else None, {"read": dt},
-                        masks=masks or None)
+        t0 = time.perf_counter()
+        try:
+            if fid == self.frame_ids[0] and len(self._first) == len(self.rig):
+                images = {c.name: self._first[c.name] for c in self.rig}
+            else:
+                images = self.footage.read(fid, readers)
+            self._first = {}
+            masks = self.footage.read_masks(fid, images)
+        except MaskSizeError:  # the camera's masks cannot be used at all: the run stops
+            raise
+        except InputError as e:
+            return Frame(fid, {}, None, None, {"read": time.perf_counter() - t0}, error=str(e))
+        dt = time.perf_counter() - t0
+        gj = gt.get(fid) if gt else None
+        return Frame(fid, images, gj, self.footage.ground_truth_maps(fid) if gt is not None else None, {"read": dt},
+                     masks=masks or None)
 
     def close(self):
         self.footage.close()

@@ -229,6 +229,25 @@ def _yield_to_the_fit() -> None:
 CHILD_NICENESS = 5
 
 
+def start_child(proc) -> None:
+    """Start a spawned child without running the program's main script in it first.
+
+    ``spawn`` runs the parent's ``__main__`` file in every child (as ``__mp_main__``) so that
+    what it defines can be unpickled there. Our children run functions of this module and need
+    nothing of it; for the ``mvpose`` command that file imports the command line (typer, rich,
+    every command's options: ~0.15 CPU-s a child, on the run's critical path at start-up). The
+    file is hidden from ``spawn`` while the child starts (a module run with ``python -m`` is
+    not re-run by ``spawn`` anyway)."""
+    main = sys.modules.get("__main__")
+    hide = main is not None and getattr(main, "__spec__", None) is None and "__file__" in vars(main)
+    path = vars(main).pop("__file__") if hide else None
+    try:
+        proc.start()
+    finally:
+        if hide:
+            main.__file__ = path
+
+
 def _let_go(q, parent: int) -> None:
     """A stopped child's queue at exit: abandoned only when the main process is gone. While it
     lives it drains the queue (:meth:`ProcessSource.close`), so the items already queued are
@@ -313,7 +332,7 @@ class ProcessSource:
         self._stop = ctx.Event()
         self._proc = ctx.Process(target=_child, args=(options, self._q, self._stop, image_mode, threads),
                                  name="mvpose-features", daemon=True)
-        self._proc.start()
+        start_child(self._proc)
         try:
             if meanwhile is not None:  # this process's own start-up, while the child opens the source
                 meanwhile()
@@ -445,7 +464,7 @@ class RemoteRecorder:
         self._results = ctx.Queue()
         self._proc = ctx.Process(target=_recorder_child, args=(self._q, self._results),
                                  name="mvpose-record", daemon=True)
-        self._proc.start()
+        start_child(self._proc)
         self._finished = False
 
     def open(self, rig, **kwargs) -> "RemoteRecorder":

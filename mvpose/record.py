@@ -321,10 +321,16 @@ def mask_outline(mask: np.ndarray, tolerance: float = OUTLINE_TOLERANCE_PX) -> l
     pieces inside holes...); outer boundaries turn one way (positive shoelace area in image
     coordinates) and holes the other, so that :func:`outline_mask` fills them back in.
     """
-    m = np.ascontiguousarray(_as_u8(mask))
-    if not m.any():
+    m = _as_u8(mask)
+    rows = np.flatnonzero(m.any(axis=1))
+    if rows.size == 0:
         return []
-    contours, hierarchy = cv2.findContours(m, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE)
+    # traced on the mask's bounding box and shifted back (the same contours as on the whole
+    # image, tests/test_record.py; a 1080p frame's person is a tenth of it)
+    cols = np.flatnonzero(m[rows[0]:rows[-1] + 1].any(axis=0))
+    y0, x0 = int(rows[0]), int(cols[0])
+    box = np.ascontiguousarray(m[y0:int(rows[-1]) + 1, x0:int(cols[-1]) + 1])
+    contours, hierarchy = cv2.findContours(box, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE, offset=(x0, y0))
     parent = hierarchy[0][:, 3]
     depth = np.zeros(len(contours), int)
     for i in range(len(contours)):

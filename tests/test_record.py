@@ -271,6 +271,34 @@ def test_mask_outline_draws_the_mask_back():
     assert record.mask_outline(np.zeros((10, 10), bool)) == []
 
 
+def test_mask_outline_is_traced_as_on_the_whole_image():
+    """The outline is traced on the mask's bounding box: the same polygons as OpenCV's contours
+    of the whole image (random masks, some touching the image border, with holes and specks)."""
+    rng = np.random.default_rng(5)
+    for _ in range(60):
+        m = np.zeros((90, 130), np.uint8)
+        for _ in range(rng.integers(1, 5)):
+            cv2.ellipse(m, (int(rng.integers(0, 130)), int(rng.integers(0, 90))),
+                        (int(rng.integers(2, 25)), int(rng.integers(2, 25))), float(rng.integers(0, 180)), 0, 360, 1, -1)
+        m[rng.random(m.shape) < 0.01] ^= 1
+        contours, hierarchy = cv2.findContours(m, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE)
+        parent = hierarchy[0][:, 3]
+        depth = [0] * len(contours)
+        for i in range(len(contours)):
+            j = parent[i]
+            while j >= 0:
+                depth[i] += 1
+                j = parent[j]
+        want = []
+        for i in sorted(range(len(contours)), key=lambda k: (depth[k], k)):
+            poly = cv2.approxPolyDP(contours[i], record.OUTLINE_TOLERANCE_PX, True).reshape(-1, 2).astype(np.float32)
+            want.append(poly)
+        got = record.mask_outline(m.astype(bool))
+        assert len(got) == len(want)
+        for g, w in zip(got, want):  # the same vertices (mask_outline closes and orients them)
+            assert {tuple(p) for p in g.tolist()} == {tuple(p) for p in w.tolist()}
+
+
 def test_levels_of_detail(tmp_path):
     """``full`` holds every search, ``default`` those of every 10th frame and of flagged frames,
     ``light`` no features, searches or optimiser figures, but images, outlines, skeletons, errors

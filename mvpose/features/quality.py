@@ -138,6 +138,13 @@ def contour_label_accuracy(contour: ContourLabels, gt_parts: np.ndarray) -> dict
     return out
 
 
+#: whether a part id (index) is of the left / the right leg
+_LEFT_LEG = np.zeros(256, bool)
+_LEFT_LEG[[PART_ID["left_thigh"], PART_ID["left_shin"], PART_ID["left_foot"]]] = True
+_RIGHT_LEG = np.zeros(256, bool)
+_RIGHT_LEG[[PART_ID["right_thigh"], PART_ID["right_shin"], PART_ID["right_foot"]]] = True
+
+
 def legs_overlap(gt_parts: np.ndarray, gap_px: int = 1) -> bool:
     """True when the left and right leg regions of a GT part map touch (within ``gap_px``, below
     the top third of the legs, where the thighs always meet) or occlude each other (a leg split
@@ -149,8 +156,10 @@ def legs_overlap(gt_parts: np.ndarray, gap_px: int = 1) -> bool:
     if rows.size:
         m = 2 * gap_px + 4
         parts = parts[max(0, rows[0] - m):rows[-1] + 1 + m, max(0, cols[0] - m):cols[-1] + 1 + m]
-    left = np.isin(parts, [PART_ID["left_thigh"], PART_ID["left_shin"], PART_ID["left_foot"]])
-    right = np.isin(parts, [PART_ID["right_thigh"], PART_ID["right_shin"], PART_ID["right_foot"]])
+    if parts.dtype == np.uint8:  # (a table lookup; np.isin took a third of this test)
+        left, right = _LEFT_LEG[parts], _RIGHT_LEG[parts]
+    else:
+        left, right = np.isin(parts, np.flatnonzero(_LEFT_LEG)), np.isin(parts, np.flatnonzero(_RIGHT_LEG))
     if not left.any() or not right.any():
         return bool(left.any() or right.any())  # one leg entirely hidden behind the other
     ys, xs = np.nonzero(left | right)

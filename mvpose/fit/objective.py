@@ -511,6 +511,15 @@ def resplit_sides(vf: ViewFeatures, limb: str, proximal_xy, min_points: int = 8)
     return s1, s2
 
 
+def _unique_points(P: np.ndarray) -> np.ndarray:
+    """``np.unique(P, axis=0)`` of a few finite points (N, 2): the distinct rows, sorted by x then
+    y (a frame asks this some 25 times a view; numpy's structured-array path took a tenth of
+    the frame's preparation)."""
+    if len(P) == 1:
+        return P.astype(float, copy=True)
+    return np.array(sorted(set(map(tuple, P.tolist()))), float).reshape(-1, 2)
+
+
 def uses_maps(config: ObjectiveConfig) -> bool:
     """Whether the objective needs the frame's :class:`DistanceMaps`: the ``"dt"`` lookup, or
     a term that only the maps serve (inside, anchors, outline)."""
@@ -573,7 +582,7 @@ def prepare_frame(features: Sequence[ViewFeatures], rig: Rig, config: ObjectiveC
                 if hand in ("left_hand", "right_hand") and not vf.skin.hand_visible.get(hand, True):
                     c = []
                 if c:
-                    anchors[joint] = np.unique(np.asarray(c).reshape(-1, 2), axis=0)
+                    anchors[joint] = _unique_points(np.asarray(c).reshape(-1, 2))
         outline = None
         if config.outline > 0:
             c = np.asarray(vf.silhouette.contour, float).reshape(-1, 2)

@@ -96,10 +96,11 @@ def test_tracker_recovers_a_lost_track(world):
     assert np.linalg.norm(ff.joints - forward_kinematics(p, sk), axis=1).mean() < 0.06
 
 
-def test_a_cost_jump_restarts_at_most_once_a_search_gap(world, monkeypatch):
+def test_a_cost_jump_after_a_vain_restart_waits_a_search_gap(world, monkeypatch):
     """A stage's cost that jumps (the legs crossing keep it high for some frames) restarts the
-    track once, and not again until LIMB_SEARCH_GAP_S has passed; an IoU drop restarts it
-    whenever it comes. The self-check's verdict is scripted per frame here."""
+    track once; after a restart that kept the tracked fit (here: the true pose), not again
+    until LIMB_SEARCH_GAP_S has passed; an IoU drop restarts it whenever it comes. The
+    self-check's verdict is scripted per frame here."""
     from mvpose.fit import track as T
 
     rig, sk, p, feats = world
@@ -116,6 +117,21 @@ def test_a_cost_jump_restarts_at_most_once_a_search_gap(world, monkeypatch):
     gap = round(T.LIMB_SEARCH_GAP_S * 25.0)
     assert gap == 5
     assert [f for f, _ in tr.restarts] == [3, 5, 10], tr.restarts
+    assert all(label == "prediction" for _, label in tr.restarts)
+    # after a restart that changed the fit, the next jump is searched
+    tr = Tracker(rig, config=cfg, skeleton=sk, fps=25.0)
+    tr.history = [p.copy()]
+    verdict = {3: "jump", 4: "jump", 5: "jump"}
+    real = T.Tracker._multi_start
+
+    def changed_at_3(self, views, ff, q, frame):
+        out = real(self, views, ff, q, frame)
+        return (out[0], out[1], "previous") if frame == 3 else out
+    monkeypatch.setattr(T.Tracker, "_multi_start", changed_at_3)
+    for k in range(1, 6):
+        frame["now"] = k
+        tr.step(feats, frame=k)
+    assert [f for f, _ in tr.restarts] == [3, 4], tr.restarts
 
 
 def test_a_turn_round_is_kept_only_when_the_walking_says_so(world):

@@ -57,10 +57,12 @@ REINIT_JUMP = 2.5
 #: with an IoU higher by this, or higher by ``TrackConfig.reinit_margin`` at a lower fit cost.
 REINIT_SWAP_MARGIN = 0.04
 #: A limb looks lost when its cost per sample is over LIMB_SEARCH_RATIO times the other side's;
-#: it is searched again at most every LIMB_SEARCH_GAP_S seconds. The same gap holds between two
-#: multi-starts for a stage's cost jump (not for a drop of the IoU): the jump is measured against
-#: the recent frames', which a crossing of the legs keeps high for some frames, and a multi-start
-#: on the next frame searches what the last one searched on nearly the same images.
+#: it is searched again at most every LIMB_SEARCH_GAP_S seconds. The same gap follows a
+#: multi-start that kept the tracked fit, for a stage's cost jump (not for a drop of the IoU): the
+#: jump is measured against the recent frames', which a crossing of the legs keeps high for some
+#: frames, and a multi-start on the next frame would search what the last one searched, in vain,
+#: on nearly the same images. After a multi-start that changed the fit the track is in flux, and
+#: the next jump is searched (a restart from the keypoints is often followed by the legs exchanged).
 LIMB_SEARCH_RATIO = 1.6
 LIMB_SEARCH_GAP_S = 0.2
 
@@ -375,8 +377,8 @@ class Tracker:
         track = self.config.track
         why = self._lost(q) if track.reinit else None
         gap = max(1, int(round(LIMB_SEARCH_GAP_S * self.fps)))
-        if why == "jump" and self.restarts and self._steps - self._restart_step < gap:
-            why = None  # a multi-start searched this a moment ago (LIMB_SEARCH_GAP_S)
+        if why == "jump" and self.restarts and self.restarts[-1][1] == "prediction" and self._steps - self._restart_step < gap:
+            why = None  # a multi-start a moment ago searched this and found nothing better (LIMB_SEARCH_GAP_S)
         lost = why is not None
         if not (lost or (track.reinit and self._steps in self._recheck_steps)):
             return ff, q

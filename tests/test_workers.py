@@ -149,3 +149,29 @@ def test_ctrl_c_ends_with_a_valid_recording(tmp_path):
 #: The recording of the Ctrl-C test once its static part and a first frame are written (2 views
 #: at 320x180: measured 532 kB for one frame, 795 kB for three).
 STATIC_AND_A_FRAME_BYTES = 600_000
+
+
+def test_a_child_starts_without_running_the_main_script(tmp_path):
+    """``spawn`` runs the parent's ``__main__`` file in each child before its target (for the
+    ``mvpose`` command: the whole command line); :func:`mvpose.workers.start_child` keeps it
+    from doing so. The script below counts how often its top level runs, in its own process."""
+    import subprocess
+    import sys
+
+    marker = tmp_path / "runs.txt"
+    script = tmp_path / "main_script.py"
+    script.write_text(
+        "import multiprocessing as mp, time\n"
+        f"open({str(marker)!r}, 'a').write('x')\n"
+        "if __name__ == '__main__':\n"
+        "    from mvpose.workers import start_child\n"
+        "    ctx = mp.get_context('spawn')\n"
+        "    import sys\n"
+        "    for hide in (False, True):\n"
+        "        p = ctx.Process(target=time.sleep, args=(0,))\n"
+        "        start_child(p) if hide else p.start()\n"
+        "        p.join()\n"
+        f"        open({str(marker)!r}, 'a').write('|')\n")
+    subprocess.run([sys.executable, str(script)], check=True, timeout=HANG_GUARD_S)
+    # the parent once, the plain child once, then nothing for the child started by start_child
+    assert marker.read_text() == "xx||"

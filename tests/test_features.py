@@ -532,3 +532,28 @@ def test_legs_overlap_equals_the_ndimage_version():
             assert Q.legs_overlap(parts, gap) == want
             answers.append(want)
     assert 0.2 < np.mean(answers) < 0.95  # both answers are exercised
+
+
+def test_the_leg_gap_does_not_depend_on_the_empty_columns_around_the_person():
+    """silhouette.leg_gap works on the columns that hold the silhouette: the same gap pixels
+    (shifted) when the mask sits in a wider image, on random masks, with specks and with parts
+    touching the image's sides."""
+    rng = np.random.default_rng(1)
+    found = 0
+    for _ in range(200):
+        h, w = int(rng.integers(40, 120)), int(rng.integers(40, 160))
+        m = np.zeros((h, w), np.uint8)
+        for _ in range(rng.integers(1, 5)):
+            cv2.ellipse(m, (int(rng.integers(0, w)), int(rng.integers(0, h))),
+                        (int(rng.integers(2, 20)), int(rng.integers(5, 40))), float(rng.integers(0, 180)), 0, 360, 1, -1)
+        if rng.random() < 0.3:
+            m[rng.random(m.shape) < 0.02] ^= 1
+        cy, y1, hgt = float(rng.integers(0, h // 2)), int(rng.integers(h // 2, h)), float(rng.integers(20, 100))
+        a, b = int(rng.integers(0, 30)), int(rng.integers(0, 30))
+        wide = np.pad(m, ((0, 0), (a, b)))
+        g, gw = S.leg_gap(m, cy, y1, hgt), S.leg_gap(wide, cy, y1, hgt)
+        assert (g is None) == (gw is None)
+        if g is not None:
+            found += 1
+            assert np.array_equal(g[0], gw[0]) and np.array_equal(g[1] + a, gw[1])
+    assert found > 50

@@ -546,7 +546,15 @@ def leg_gap(m: np.ndarray, cy: float, y1: int, hgt: float, near_floor: float = 0
     r0 = int(np.ceil(cy))
     if y1 - r0 < 3:
         return None
-    sub = np.ascontiguousarray(m[r0:y1 + 1]).astype(bool)
+    band = np.asarray(m[r0:y1 + 1]).astype(bool)
+    # the rows' columns that hold silhouette, with one background column either side where the
+    # image has it: the same regions, and the same ones open to the outside, as over the whole
+    # width (the background beyond is all one with those columns), at a fraction of the pixels
+    cols = np.flatnonzero(band.any(axis=0))
+    if cols.size == 0:
+        return None
+    x_off = max(0, int(cols[0]) - 1)
+    sub = np.ascontiguousarray(band[:, x_off:min(band.shape[1], int(cols[-1]) + 2)])
     left = np.maximum.accumulate(sub, axis=1)
     right = np.maximum.accumulate(sub[:, ::-1], axis=1)[:, ::-1]
     inner = ~sub & left & right
@@ -574,7 +582,7 @@ def leg_gap(m: np.ndarray, cy: float, y1: int, hgt: float, near_floor: float = 0
     if best is None:
         return None
     ys, xs = np.nonzero(lab == best)
-    return ys + r0, xs
+    return ys + r0, xs + x_off
 
 
 def _split_legs(m: np.ndarray, gap: tuple[np.ndarray, np.ndarray]):

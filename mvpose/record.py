@@ -331,6 +331,13 @@ def mask_outline(mask: np.ndarray, tolerance: float = OUTLINE_TOLERANCE_PX) -> l
     y0, x0 = int(rows[0]), int(cols[0])
     box = np.ascontiguousarray(m[y0:int(rows[-1]) + 1, x0:int(cols[-1]) + 1])
     contours, hierarchy = cv2.findContours(box, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE, offset=(x0, y0))
+    return contour_polygons(contours, hierarchy, tolerance)
+
+
+def contour_polygons(contours, hierarchy, tolerance: float = OUTLINE_TOLERANCE_PX) -> list[np.ndarray]:
+    """``cv2.findContours``'s (``RETR_TREE``) contours as :func:`mask_outline` gives them: each
+    within ``tolerance`` px (``cv2.approxPolyDP``), closed, ordered by nesting depth and oriented
+    (outer boundaries positive, holes negative)."""
     parent = hierarchy[0][:, 3]
     depth = np.zeros(len(contours), int)
     for i in range(len(contours)):

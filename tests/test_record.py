@@ -281,23 +281,11 @@ def test_mask_outline_is_traced_as_on_the_whole_image():
             cv2.ellipse(m, (int(rng.integers(0, 130)), int(rng.integers(0, 90))),
                         (int(rng.integers(2, 25)), int(rng.integers(2, 25))), float(rng.integers(0, 180)), 0, 360, 1, -1)
         m[rng.random(m.shape) < 0.01] ^= 1
-        contours, hierarchy = cv2.findContours(m, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE)
-        parent = hierarchy[0][:, 3]
-        depth = [0] * len(contours)
-        for i in range(len(contours)):
-            j = parent[i]
-            while j >= 0:
-                depth[i] += 1
-                j = parent[j]
-        want = []
-        for i in sorted(range(len(contours)), key=lambda k: (depth[k], k)):
-            poly = cv2.approxPolyDP(contours[i], record.OUTLINE_TOLERANCE_PX, True).reshape(-1, 2).astype(np.float32)
-            want.append(poly)
+        want = record.contour_polygons(*cv2.findContours(m, cv2.RETR_TREE, cv2.CHAIN_APPROX_SIMPLE))
         got = record.mask_outline(m.astype(bool))
         assert len(got) == len(want)
-        for g, w in zip(got, want):  # the same vertices (mask_outline closes and orients them)
-            assert {tuple(p) for p in g.tolist()} == {tuple(p) for p in w.tolist()}
-
+        for g, w in zip(got, want):  # the same polygons, in the same order and turning the same way
+            assert np.array_equal(g, w)
 
 def test_levels_of_detail(tmp_path):
     """``full`` holds every search, ``default`` those of every 10th frame and of flagged frames,

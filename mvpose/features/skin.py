@@ -95,7 +95,7 @@ class SkinModel:
 def gaussian_smooth(d: np.ndarray, sigma: float, truncate: float = 4.0) -> np.ndarray:
     """``scipy.ndimage.gaussian_filter(d, sigma, mode="constant")`` of a small array (the
     histograms), axis by axis with the same kernel (radius ``truncate * sigma``, normalised):
-    equal to it to rounding (``tests/test_skin.py``), without importing scipy.ndimage, which
+    equal to it to rounding (``tests/test_features.py``), without importing scipy.ndimage, which
     was a sixth of the feature process's start-up."""
     r = int(truncate * float(sigma) + 0.5)
     x = np.arange(-r, r + 1)

@@ -191,6 +191,7 @@ class Tracker:
         self.tried: list[tuple[int, str, float, float]] = []  # (frame, start, mean IoU, cost) of every start tried
         self._searched: dict[str, int] = {}  # limb stage -> the step it was last searched again
         self._restart_step = 0  # the step of the last multi-start
+        self._search_gap = max(1, int(round(LIMB_SEARCH_GAP_S * self.fps)))  # LIMB_SEARCH_GAP_S in steps
         self._pelvis: deque[np.ndarray] = deque(maxlen=init_window_frames(self.fps) + 1)  # recent pelvis positions
         #: the height from the objective (TrackConfig.height_profile): the profiles made, (frame,
         #: HeightProfile), and the CPU seconds they took
@@ -375,11 +376,11 @@ class Tracker:
             if found is not ff:
                 ff, q = found, self._quality(views, found, frame)
         track = self.config.track
-        why = self._lost(q) if track.reinit else None
-        gap = max(1, int(round(LIMB_SEARCH_GAP_S * self.fps)))
-        if why == "jump" and self.restarts and self.restarts[-1][1] == "prediction" and self._steps - self._restart_step < gap:
-            why = None  # a multi-start a moment ago searched this and found nothing better (LIMB_SEARCH_GAP_S)
-        lost = why is not None
+        cause = self._lost(q) if track.reinit else None
+        if (cause == "jump" and self.restarts and self.restarts[-1][1] == "prediction"
+                and self._steps - self._restart_step < self._search_gap):
+            cause = None  # a multi-start a moment ago searched this and found nothing better
+        lost = cause is not None
         if not (lost or (track.reinit and self._steps in self._recheck_steps)):
             return ff, q
         if lost and self.config.objective.plant:
@@ -476,7 +477,7 @@ class Tracker:
             return LIMB_STAGES
         if not cfg.limb_search_on_loss:
             return ()
-        gap = max(1, int(round(LIMB_SEARCH_GAP_S * self.fps)))
+        gap = self._search_gap
         used = {st.name: bool(st.views_used) for st in ff.stages}
         cps = q.cost_per_sample
         out = []

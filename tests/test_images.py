@@ -76,6 +76,14 @@ def test_libspng_is_what_decodes_an_rgb_png():
     assert images._png_fast(KINDS["rgb"]()) is not None
 
 
+def test_bilevel_masks_are_left_to_opencv():
+    """A 1-bit PNG (the masks segmenters write) is not given to libspng, which expands it about
+    4x slower than OpenCV; 8-bit grey and palette files still are."""
+    assert images._png_fast(KINDS["bilevel"]()) is None
+    assert images._png_fast(KINDS["grey"]()) is not None and images._png_fast(_palette_png()) is not None
+    assert images.decode_single(KINDS["bilevel"]()) is not None
+
+
 @pytest.mark.parametrize("junk", [b"", b"\x89PNG\r\n\x1a\n" + b"\x00" * 40, KINDS["rgb"]()[:200], b"not an image"])
 def test_damaged_files_fail_in_one_line_naming_the_file(tmp_path, junk):
     p = tmp_path / "000000.png"

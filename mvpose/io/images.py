@@ -65,10 +65,19 @@ def _spng():
     return spng_decode
 
 
+#: where a PNG's bit depth sits: the signature (8 bytes), the IHDR chunk's length and type (8),
+#: its width and height (8)
+_PNG_BIT_DEPTH_AT = 24
+
+
 def _png_fast(data: bytes) -> np.ndarray | None:
     """An 8-bit PNG decoded by libspng (RGB/RGBA as it is stored, grey as (H, W)), or None
-    where libspng is missing or does not take the file (16-bit, damaged: OpenCV then decides)."""
-    decode = _spng() if data.startswith(PNG_SIGNATURE) else None
+    where libspng is missing or does not take the file (16-bit, damaged: OpenCV then decides).
+    PNGs of 1, 2 or 4 bits a sample (the bilevel masks segmenters write) go to OpenCV too:
+    libspng expands them about 4x slower than libpng (a 1080x1920 bilevel mask 12-23 ms against
+    3-5), to the same pixels."""
+    fast = data.startswith(PNG_SIGNATURE) and len(data) > _PNG_BIT_DEPTH_AT and data[_PNG_BIT_DEPTH_AT] == 8
+    decode = _spng() if fast else None
     if decode is None:
         return None
     try:

@@ -115,7 +115,9 @@ def run(
     height: Optional[float] = typer.Option(None, "--height", min=0.9, max=2.5, help="The subject's standing height in metres (default: estimated from the silhouettes)."),
     skeleton_from: Optional[Path] = typer.Option(None, "--skeleton-from", help="A static trial of the subject (joints CSV frame,joint,x,y,z in metres, or a TRC; Pose2Sim's markers read as ours): the upper arms, forearms, thighs and shins and the shoulder and hip widths are taken from it (medians over its frames, left and right alike), the torso and head from the silhouettes."),
     backward: bool = typer.Option(False, "--backward/--no-backward",
-                                  help="Track the take a second time, from its last frame to its first, and fuse each frame's two fits (their mean where they agree, the better self-checked where not); the summary's error_mm and the exports then hold the fused joints. Off by default: it more than doubles the fit's CPU time (docs/benchmarks.md)."),
+                                  help="Track the whole take a second time, from its last frame to its first, and fuse each frame's two fits (their mean where they agree, the better self-checked where not); the summary's error_mm and the exports then hold the fused joints. Off by default: it more than doubles the fit's CPU time (docs/benchmarks.md)."),
+    repair_start: bool = typer.Option(True, "--repair-start/--no-repair-start",
+                                      help="Without --backward: track the take's start again backwards -- the frames before the forward pass's self-check first reaches the take's median, from that frame to the first -- and fuse them with their forward fits (on by default; docs/method.md)."),
     filter: str = typer.Option("none", "--filter", callback=_parsed(parse_filter),
                                help="Filter the take's trajectories once it is fitted: 'butterworth' (zero-phase, over the pose parameters, bone lengths kept; the exports then hold the filtered joints) or 'none' (the default: the per-frame fit)."),
     filter_hz: float = typer.Option(6.0, "--filter-hz", min=0.1, max=1000.0, help="The Butterworth filter's cut-off frequency (Hz; Pose2Sim's default 6)."),
@@ -150,7 +152,7 @@ def run(
                       background_frames=background_frames, save=save, connect=url if connect else None, spawn=spawn, summary=summary,
                       csv=csv, trc=trc, c3d=c3d, bvh=bvh, fps=fps, raw_images=raw_images, fit=not no_fit, preset=preset, threads=threads,
                       feature_process=feature_process, seed=seed, height=height, skeleton_from=skeleton_from, masks=masks, reference=reference,
-                      detail=detail, backward=backward, filter=filter, filter_hz=filter_hz)
+                      detail=detail, backward="full" if backward else ("start" if repair_start else "none"), filter=filter, filter_hz=filter_hz)
     if quiet:
         result = run_pipeline(opts)
     else:

@@ -102,7 +102,7 @@ class RunOptions:
     feature_process: bool = True  # with parallel: read and extract features in a child process
     height: float | None = None  # the subject's standing height (m); None: estimated from the first frames
     skeleton_from: Path | None = None  # a static trial's joints (CSV or TRC): the limbs' lengths (mvpose.fit.proportions)
-    backward: bool = False  # track the take a second time from its last frame and fuse the two (mvpose.fit.backward)
+    backward: str = "start"  # the backward pass (mvpose.take.BACKWARD_MODES): "start" (the take's start repaired), "full", "none"
     filter: str = "none"  # the trajectory filter after the take is fitted, one of FILTER_NAMES
     filter_hz: float = 6.0  # its cut-off frequency (Hz)
 

@@ -111,3 +111,104 @@ def test_the_run_fuses_records_and_exports_the_fused_take(backward_run):
     i = JOINT_INDEX["left_ankle"]
     assert np.allclose(J[(2, "left_ankle")], motion.joints[2, i], atol=1e-4)  # the CSV holds the fused joints
     assert not np.allclose(motion.joints, fit.joints, atol=1e-6)  # ... which are not the forward fit's
+
+
+# -- the take's start repaired (the default) ---------------------------------------------------
+def test_the_start_to_repair_ends_where_the_self_check_first_reaches_the_takes_median():
+    from mvpose.fit.backward import start_to_repair
+
+    assert start_to_repair([0.80, 0.81, 0.90, 0.88, 0.90]) == 2  # median 0.88, first reached at frame 2
+    assert start_to_repair([0.90, 0.70, 0.85, 0.88]) == 0  # a first frame as good as the take: nothing
+    assert start_to_repair([np.nan, 0.80, 0.90, 0.95]) == 2  # unknown scores are neither counted nor reached
+    assert start_to_repair([np.nan, np.nan]) == 0 and start_to_repair([]) == 0
+
+
+def test_kept_views_come_back_exactly():
+    """The views the backward pass keeps (cropped, bit-packed, compressed) are the views again."""
+    from mvpose.take import _compact, _expand
+
+    from tests.capsule_world import oracle_views, ring_rig, walking_pose
+
+    views = oracle_views(forward_kinematics(walking_pose(SK), SK), ring_rig(1.5, (320, 240)))
+    assert all(v.silhouette.mask.any() and v.silhouette.mask.dtype == np.bool_ for v in views)
+    back = _expand(_compact(views))
+    for a, b in zip(views, back):
+        for m, n in ((a.silhouette.mask, b.silhouette.mask), (a.skin.mask, b.skin.mask)):
+            assert m.dtype == n.dtype and np.array_equal(m, n)
+        assert np.array_equal(a.silhouette.contour, b.silhouette.contour)
+
+
+def test_the_batched_jacobian_reaches_the_same_joints():
+    from mvpose.fit.poses import params_from_joints
+
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        target = forward_kinematics(standing_params(SK) + rng.normal(0, 0.25, 29), SK)
+        start = standing_params(SK) + rng.normal(0, 0.05, 29)
+        a = forward_kinematics(params_from_joints(target, SK, start=start), SK)
+        b = forward_kinematics(params_from_joints(target, SK, start=start, batched=True), SK)
+        assert np.abs(a - b).max() < 1e-6
+
+
+@pytest.fixture(scope="module")
+def start_run(tmp_path_factory):
+    """A small run whose start is repaired over its first three frames (the criterion forced:
+    six frames of a clean synthetic walk have nothing to repair)."""
+    from tests.conftest import SMALL_RUN
+
+    import mvpose.fit.backward as backward
+    from mvpose.options import RunOptions
+    from mvpose.pipeline import run
+
+    d = tmp_path_factory.mktemp("start_run")
+    mp = pytest.MonkeyPatch()
+    mp.setattr(backward, "start_to_repair", lambda scores: 3)
+    try:
+        summary = run(RunOptions(synth=SMALL_RUN, save=d / "run.rrd", csv=d / "joints.csv"))
+    finally:
+        mp.undo()
+    return summary, d
+
+
+def test_the_repaired_start_is_the_runs_result_and_the_rest_is_the_forward_fit(start_run):
+    import csv
+
+    from mvpose.export import trajectory_from_recording
+
+    summary, d = start_run
+    b = summary["backward"]
+    assert b["on"] and b["mode"] == "start" and b["frames"] == 3 and b["from_frame"] == 3
+    assert "frames 0-2" in b["holds"] and sum(b["sources"].values()) == 3
+    assert b["error_mm"]["backward"]["frames"] == [0, 1, 2]
+    fused, _, holds = trajectory_from_recording(d / "run.rrd")
+    fit, _, _ = trajectory_from_recording(d / "run.rrd", per_frame_fit=True)
+    assert "fused" in holds and len(fused) == 6
+    assert np.array_equal(fused.joints[3:], fit.joints[3:])  # from the anchor on: the forward pass
+    assert not np.allclose(fused.joints[:3], fit.joints[:3], atol=1e-6)  # before it: tracked again
+    rows = list(csv.DictReader(open(d / "joints.csv")))
+    J = {(int(r["frame"]), r["joint"]): [float(r[k]) for k in "xyz"] for r in rows}
+    i = JOINT_INDEX["left_knee"]
+    assert np.allclose(J[(1, "left_knee")], fused.joints[1, i], atol=1e-4)  # the exports hold the result
+    e = summary["error_mm"]
+    assert e["per_frame"][3:] == b["error_mm"]["forward"]["per_frame"][3:]
+
+
+def test_the_modes_of_the_option():
+    from mvpose.take import backward_mode
+
+    assert [backward_mode(v) for v in (True, False, "start", "full", "none")] == ["full", "none", "start", "full", "none"]
+    with pytest.raises(ValueError, match="unknown backward pass"):
+        backward_mode("both")
+
+
+def test_a_repaired_frame_keeps_its_forward_fit_unless_the_backward_one_explains_it_better():
+    from mvpose.fit.backward import repair
+
+    a = standing_params(SK)
+    b = a.copy()
+    b[PARAM_INDEX["left_thigh.rx"]] += 0.2
+    out = repair(_fit(a, 0.6), _fit(b, 0.5), SK)
+    assert out.source == "forward" and np.array_equal(out.params, a) and out.disagreement_m > 0.05
+    out = repair(_fit(a, 0.5), _fit(b, 0.6), SK)
+    assert out.source == "fused"  # better explained and close: the two passes' mean, as fuse gives
+    assert np.allclose(out.joints, fuse(_fit(a, 0.5), _fit(b, 0.6), SK).joints)

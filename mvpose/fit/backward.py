@@ -36,7 +36,7 @@ from .config import FitConfig
 from .poses import params_from_joints
 from .types import FrameFit
 
-__all__ = ["AGREE_M", "FusedFrame", "fuse", "track_backward", "SOURCES"]
+__all__ = ["AGREE_M", "FusedFrame", "fuse", "repair", "start_to_repair", "track_backward", "SOURCES"]
 
 #: Two fits of a frame agree when every joint of one is within this distance (m) of the other's:
 #: a limb exchanged or lost in one pass puts its end joints 0.3 m and more apart, while fits
@@ -75,11 +75,45 @@ def fuse(forward: FrameFit, backward: FrameFit, skeleton: Skeleton, agree_m: flo
     worst = float(np.nanmax(d)) if np.any(np.isfinite(d)) else float("inf")
     if worst <= agree_m:
         start = 0.5 * (np.asarray(forward.params, float) + np.asarray(backward.params, float))
-        params = params_from_joints(0.5 * (a + b), skeleton, start=start)
+        params = params_from_joints(0.5 * (a + b), skeleton, start=start, batched=True)
         return FusedFrame(forward.frame, params, forward_kinematics(params, skeleton), "fused", worst)
     kept, source = (backward, "backward") if _score(backward) > _score(forward) else (forward, "forward")
     return FusedFrame(forward.frame, np.asarray(kept.params, float).copy(), np.asarray(kept.joints, float).copy(),
                       source, worst)
+
+
+def repair(forward: FrameFit, backward: FrameFit, skeleton: Skeleton, agree_m: float = AGREE_M) -> FusedFrame:
+    """A frame of the take's repaired start (:func:`start_to_repair`): its forward fit as it is
+    unless the backward one explains the views better (a higher self-check), then the two
+    fused (:func:`fuse`). The start is repaired because the forward pass there is suspect, not known
+    wrong: where a frame's backward fit explains it worse, the forward fit stands (on the
+    synthetic cases whose start the criterion picks, the backward fits of their first frames
+    read 41-59 mm against the forward's 20-26, and self-check lower)."""
+    if _score(backward) > _score(forward):
+        return fuse(forward, backward, skeleton, agree_m)
+    d = np.linalg.norm(np.asarray(forward.joints, float) - np.asarray(backward.joints, float), axis=1)
+    worst = float(np.nanmax(d)) if np.any(np.isfinite(d)) else float("inf")
+    return FusedFrame(forward.frame, np.asarray(forward.params, float).copy(), np.asarray(forward.joints, float).copy(),
+                      "forward", worst)
+
+
+def start_to_repair(scores: Sequence[float]) -> int:
+    """How many frames at the take's start the forward pass is to be repaired over (``mvpose
+    run``'s default, ``--repair-start``): those before its self-check (``scores``, the take's
+    frames in order; NaN where unknown) first reaches the take's median.
+
+    Why there: a track starts from one frame's initialisation, and a wrong start (a torso turned
+    or set too high, a limb on the wrong side) is carried until a trigger or the views put it
+    right; the frames before that point explain the views worse than the rest of the take (on the
+    real demo the score sits at 0.82-0.85 over frames 0-26 and at 0.855-0.874 after). Tracked
+    backwards from the first frame that explains the views as well as the take typically does,
+    they come from the other side. 0 when the first frame already does (or no score is known)."""
+    s = np.asarray(scores, float)
+    known = np.isfinite(s)
+    if not known.any():
+        return 0
+    reached = known & (s >= np.median(s[known]))
+    return int(np.argmax(reached))
 
 
 def track_backward(frames: Iterable[tuple[int, Sequence[ViewFeatures]]], rig: Rig, skeleton: Skeleton,

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..skeleton import (DEFAULT_PROPORTIONS, HIP_DROP, JOINT_INDEX, JOINTS, MIRROR, MIRROR_SIGN, PARAM_INDEX,
-                        YAW, Skeleton, by_name, forward_kinematics, other_side, stage_params,
+                        YAW, Skeleton, by_name, forward_kinematics, forward_kinematics_batch, other_side, stage_params,
                         standing_params)
 
 __all__ = ["CROWN", "POSE_HYPOTHESES", "LIMB_STARTS", "LIMB_STAGES", "limb_params", "exchanged", "swap_leg_params",
@@ -139,10 +139,15 @@ def facing(joints: np.ndarray) -> np.ndarray:
     return f / n if n > 1e-9 else np.array([0.0, 1.0])
 
 
-def params_from_joints(joints: np.ndarray, skeleton: Skeleton, start: np.ndarray | None = None) -> np.ndarray:
+def params_from_joints(joints: np.ndarray, skeleton: Skeleton, start: np.ndarray | None = None,
+                       batched: bool = False) -> np.ndarray:
     """Inverse kinematics: the 29 parameters whose FK best matches joints (15, 3) (least squares).
 
-    NaN joints are ignored. Returns (29,).
+    NaN joints are ignored. Returns (29,). ``batched``: the Jacobian from one batched forward
+    kinematics (:func:`_fk_jacobian`) instead of scipy's 29 calls, about 4x faster. It reaches the
+    same joints (to ~1e-12 m) but the entries the joints do not fix (a bone's roll about itself)
+    may settle elsewhere, so the tracker, whose next frames start from these parameters, keeps
+    scipy's; the fusion of finished fits (:func:`mvpose.fit.backward.fuse`) uses it.
     """
     J = np.asarray(joints, float)
     ok = np.all(np.isfinite(J), axis=1)
@@ -160,7 +165,23 @@ def params_from_joints(joints: np.ndarray, skeleton: Skeleton, start: np.ndarray
     def res(p):
         return (forward_kinematics(p, skeleton) - J)[ok].ravel()
 
-    return least_squares(res, start, method="lm", max_nfev=4000).x
+    jac = _fk_jacobian(skeleton, ok) if batched else "2-point"
+    return least_squares(res, start, jac=jac, method="lm", max_nfev=4000).x
+
+
+def _fk_jacobian(skeleton: Skeleton, ok: np.ndarray):
+    """The Jacobian of the joints ``ok`` (flattened) by the pose's 29 entries, by forward
+    differences as scipy takes them (its step: sqrt(eps) * max(1, |p|), signed as p), all 29
+    perturbed poses through one :func:`mvpose.skeleton.forward_kinematics_batch` call."""
+    rel = np.sqrt(np.finfo(float).eps)
+
+    def jac(p):
+        h = rel * np.where(p >= 0, 1.0, -1.0) * np.maximum(1.0, np.abs(p))
+        h = (p + h) - p
+        moved = forward_kinematics_batch(p[None, :] + np.diag(h), skeleton)[:, ok].reshape(len(p), -1)
+        return ((moved - forward_kinematics(p, skeleton)[ok].ravel()[None]) / h[:, None]).T
+
+    return jac
 
 
 #: each joint's left / right counterpart (itself on the midline), in joint order

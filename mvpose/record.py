@@ -41,11 +41,11 @@ entity                                    archetype                             
 ``world/cameras/<cam>/search/samples``    Points2D, LineStrips2D                                    final-iteration bone samples and lines to the nearest side-1 (red) / side-2 (green) points (frames with searches)
 ``world/skeleton/estimate``               Points3D                                                  the fitted 15 joints, keypoint ids, connected by the bones
 ``world/skeleton/ground_truth``           Points3D                                                  the ground-truth joints (when known)
-``world/skeleton/fused``                  Points3D                                                  the forward and backward passes fused (``--backward``), logged after the take is fitted, connected by the bones
+``world/skeleton/fused``                  Points3D                                                  the backward pass's result: the take's start repaired (the default) or the whole take fused (``--backward``), logged after the take is fitted, connected by the bones
 ``world/skeleton/filtered``               Points3D                                                  the filtered joints (``--filter``), logged after the take is fitted, connected by the bones
 ``errors/<joint>``                        Scalars, SeriesLines                                      per-joint 3D error, mm
 ``errors/mean``                           Scalars, SeriesLines                                      mean 3D joint error of the frame, mm
-``errors/fused/mean``                     Scalars, SeriesLines                                      mean 3D joint error of the fused skeleton per frame, mm (``--backward``, when known)
+``errors/fused/mean``                     Scalars, SeriesLines                                      mean 3D joint error of the fused skeleton per frame, mm (when the backward pass ran and the error is known)
 ``errors/filtered/mean``                  Scalars, SeriesLines                                      mean 3D joint error of the filtered skeleton per frame, mm (``--filter``, when known)
 ``optimizer/<stage>``                     mvpose.StageStats                                         per frame: iterations, evaluations, converged, final cost (detail full / default)
 ``optimizer/<stage>/cost``                Scalars, SeriesLines                                      the best cost after every iteration (``iteration`` timeline only; frames with searches)
@@ -112,7 +112,7 @@ SKIN_CLASS = 41
 ESTIMATE_CLASS = 50  #: the fitted skeleton (keypoint id = joint index)
 GROUND_TRUTH_CLASS = 51
 FILTERED_CLASS = 52  #: the filtered skeleton (``--filter``)
-FUSED_CLASS = 53  #: the forward and backward passes fused (``--backward``)
+FUSED_CLASS = 53  #: the backward pass's result (the take's start repaired, or ``--backward``)
 
 #: The limb each joint is drawn in (its colour).
 JOINT_LIMB: dict[str, str] = {
@@ -180,11 +180,11 @@ _ENTITY_TABLE: tuple[tuple[str, str, str], ...] = (
     ("world/skeleton/estimate", "Points3D", "the fitted 15 joints, keypoint ids, connected by the bones"),
     ("world/skeleton/ground_truth", "Points3D", "the ground-truth joints (when known)"),
     ("world/skeleton/fused", "Points3D",
-     "the forward and backward passes fused (--backward), logged after the take is fitted, connected by the bones"),
+     "the backward pass's result: the take's start repaired (the default) or the whole take fused (--backward), logged after the take is fitted, connected by the bones"),
     ("world/skeleton/filtered", "Points3D", "the filtered joints (--filter), logged after the take is fitted, connected by the bones"),
     ("errors/<joint>", "Scalars, SeriesLines", "per-joint 3D error, mm"),
     ("errors/mean", "Scalars, SeriesLines", "mean 3D joint error of the frame, mm"),
-    ("errors/fused/mean", "Scalars, SeriesLines", "mean 3D joint error of the fused skeleton per frame, mm (--backward, when known)"),
+    ("errors/fused/mean", "Scalars, SeriesLines", "mean 3D joint error of the fused skeleton per frame, mm (when the backward pass ran and the error is known)"),
     ("errors/filtered/mean", "Scalars, SeriesLines", "mean 3D joint error of the filtered skeleton per frame, mm (--filter, when known)"),
     ("optimizer/<stage>", "mvpose.StageStats", "per frame: iterations, evaluations, converged, final cost (detail full / default)"),
     ("optimizer/<stage>/cost", "Scalars, SeriesLines", "the best cost after every iteration (iteration timeline only; frames with searches)"),

@@ -23,13 +23,16 @@ def bound_mm(measured: float) -> float:
 
 
 # -- the default sequence's first frames: the small run of conftest.py (3 cameras, 640x360) ----------
-DEFAULT_MEAN_MM = 21.16
-DEFAULT_LIMB_MEAN_MM = 22.03
-DEFAULT_WORST_FRAME_MM = 30.22
+# (the take's start repaired, the default since the sixth round of 2026-12-22: frames 0-1 of these
+# six tracked again from frame 2, as their self-check is below the take's median -- 21.16 -> 21.38
+# mm, the left hand 7.7 -> 15.2, frame 0 better, frame 1 worse; on the real demo 52.9 -> 44.1)
+DEFAULT_MEAN_MM = 21.38
+DEFAULT_LIMB_MEAN_MM = 22.34
+DEFAULT_WORST_FRAME_MM = 28.56
 DEFAULT_PER_JOINT_MM = {
-    "pelvis": 17.28, "left_hip": 17.16, "left_knee": 20.05, "left_ankle": 20.11, "right_hip": 22.37,
-    "right_knee": 16.16, "right_ankle": 24.41, "neck": 13.63, "head": 22.15, "left_shoulder": 34.34,
-    "left_elbow": 37.06, "left_hand": 7.74, "right_shoulder": 30.49, "right_elbow": 20.49, "right_hand": 14.02,
+    "pelvis": 15.66, "left_hip": 15.38, "left_knee": 19.9, "left_ankle": 20.58, "right_hip": 19.69,
+    "right_knee": 12.45, "right_ankle": 21.05, "neck": 13.91, "head": 23.06, "left_shoulder": 35.83,
+    "left_elbow": 45.56, "left_hand": 15.23, "right_shoulder": 29.07, "right_elbow": 19.82, "right_hand": 13.55,
 }
 
 # -- a hard rig: 3 cameras on a 2.5 m circle, 2.2 m high (the suite's radius_2.5), 640x360 --------------

@@ -37,7 +37,10 @@ def read_trc_table(path: str | os.PathLike) -> tuple[list[str], np.ndarray, np.n
             continue
         parts = ln.split("\t")
         try:
-            frames.append(int(float(parts[0])))
+            f = float(parts[0])
+            if not abs(f) < 2 ** 31:  # NaN, infinite, or past any frame number (numpy's int)
+                raise InputError(f"{p}: line {lineno}: frame number {parts[0].strip()!r} out of range")
+            frames.append(int(f))
             v = [float(x) if x.strip() != "" else np.nan for x in parts[2:2 + 3 * m]]
         except ValueError:
             raise InputError(f"{p}: line {lineno}: non-numeric value") from None

@@ -36,6 +36,14 @@ FUSED_FIT = "the per-frame fit, forward and backward passes fused"
 BACKWARD_MODES = ("none", "start", "full")
 
 
+#: How much of the take's start the default repair may track again (s): the views of the frames
+#: within it are kept until the take's end (~150 KB a frame of four 1080x1920 views), those of
+#: the frames after it are not, so a long take does not hold all its views in memory. A start
+#: that explains the views worse than the median for longer is left as the forward pass fitted
+#: it (the summary's ``backward.note`` says so); ``--backward`` keeps every frame's.
+START_REPAIR_MAX_S = 10.0
+
+
 def backward_mode(value) -> str:
     """``RunOptions.backward`` as one of :data:`BACKWARD_MODES` (True / False: ``full`` / ``none``,
     as the option was a switch for the full pass)."""
@@ -133,7 +141,11 @@ class Take:
         self.frames: list[int] = []
         self.fits: list = []
         self.skeletons: list = []
-        self.views: list[bytes] = []
+        self.views: dict[int, bytes] = {}  # frame -> its views, kept for the backward pass
+        self.note: str | None = None
+        #: with the start repair, the views are kept for the frames of its first START_REPAIR_MAX_S
+        self._keep_until = (None if self.mode == "full" else
+                            self.rate * START_REPAIR_MAX_S if self.mode == "start" else 0.0)
 
     def add(self, result) -> None:
         if result.fit is None or result.skeleton is None:
@@ -141,8 +153,8 @@ class Take:
         self.frames.append(int(result.frame))
         self.fits.append(result.fit)
         self.skeletons.append(result.skeleton)
-        if self.backward:
-            self.views.append(_compact(list(result.features.values())))
+        if self._keep_until is None or len(self.frames) <= self._keep_until:
+            self.views[int(result.frame)] = _compact(list(result.features.values()))
 
     # ------------------------------------------------------------------------------------------
     def _backward_pass(self):
@@ -160,8 +172,12 @@ class Take:
         if n < 1:
             return None
         anchor, again = order[n], order[n - 1::-1]  # from the anchor's fit, towards the first frame
+        if any(self.frames[i] not in self.views for i in again):
+            self.note = (f"the take's start explains the views worse than its median for {n} frames, longer than "
+                         f"the repair keeps ({START_REPAIR_MAX_S:g} s): left as the forward pass fitted it")
+            return None
         skeleton = self.skeletons[anchor]
-        back = track_backward(((self.frames[i], _expand(self.views[i])) for i in again), self.rig, skeleton,
+        back = track_backward(((self.frames[i], _expand(self.views[self.frames[i]])) for i in again), self.rig, skeleton,
                               self.fits[anchor], self.config, relabel, self.rate)
         if self.mode == "full":
             n += 1  # the last frame too: its two fits are one
@@ -203,12 +219,14 @@ class Take:
         backward pass alone when scored) and ``filter`` (``method``, ``cutoff_hz``, ``order``,
         ``holds``, ``frames``, ``segments``, ``notes``, ``error_mm``), and the fused take's
         errors (``error_mm``'s figures; None without the backward pass or a reference)."""
-        backward, fused = {"on": False, "mode": self.mode, "holds": PER_FRAME_FIT}, None
         order = np.argsort(self.frames, kind="stable")
         frames = np.array([self.frames[i] for i in order], int)
         params = [self.fits[i].params for i in order]
         skeletons = [self.skeletons[i] for i in order]
         passes = self._backward_pass()
+        backward, fused = {"on": False, "mode": self.mode, "holds": PER_FRAME_FIT}, None
+        if self.note:
+            backward["note"] = self.note
         if passes is not None:
             frames, params, joints, skeletons, (back_frames, back_joints), backward = passes
             if timings is not None:

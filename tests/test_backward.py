@@ -212,3 +212,24 @@ def test_a_repaired_frame_keeps_its_forward_fit_unless_the_backward_one_explains
     out = repair(_fit(a, 0.5), _fit(b, 0.6), SK)
     assert out.source == "fused"  # better explained and close: the two passes' mean, as fuse gives
     assert np.allclose(out.joints, fuse(_fit(a, 0.5), _fit(b, 0.6), SK).joints)
+
+
+def test_a_start_longer_than_the_repair_keeps_is_left_as_fitted(monkeypatch, tmp_path):
+    """The start repair keeps the views of the take's first START_REPAIR_MAX_S only (memory);
+    a bad start longer than that is not repaired, and the summary says why."""
+    from tests.conftest import SMALL_RUN
+
+    import mvpose.fit.backward as backward
+    import mvpose.take as take
+    from mvpose.options import RunOptions
+    from mvpose.pipeline import run
+
+    monkeypatch.setattr(backward, "start_to_repair", lambda scores: 4)
+    monkeypatch.setattr(take, "START_REPAIR_MAX_S", 2.5 / 25)  # the views of two frames at 25 fps
+    summary = run(RunOptions(synth=SMALL_RUN, save=tmp_path / "run.rrd"))
+    b = summary["backward"]
+    assert not b["on"] and b["mode"] == "start" and "longer than the repair keeps" in b["note"]
+    from mvpose.export import trajectory_from_recording
+
+    _, _, holds = trajectory_from_recording(tmp_path / "run.rrd")
+    assert "fused" not in holds  # nothing tracked again: the recording holds the forward pass only

@@ -121,11 +121,13 @@ def track_backward(frames: Iterable[tuple[int, Sequence[ViewFeatures]]], rig: Ri
     """Track ``frames`` ((frame, views) pairs, **last frame first**, the first of them the frame
     after ``last``'s in reverse order) backwards from ``last``, the forward pass's fit of the
     take's last frame, with ``skeleton``. Returns frame -> its backward fit (``last`` included)."""
+    from .stages import samples_later, without_samples
     from .track import Tracker
 
     tracker = Tracker(rig, config=config, relabel=relabel, skeleton=skeleton, fps=fps, reverse=True)
     tracker.resume_from(last)
     out: dict[int, FrameFit] = {int(last.frame): last}
     for frame, views in frames:
-        out[int(frame)] = tracker.step(tracker.relabelled(views), frame=int(frame))
+        with samples_later():  # the searches' bone samples are for the recording, which does not log these
+            out[int(frame)] = without_samples(tracker.step(tracker.relabelled(views), frame=int(frame)))
     return out

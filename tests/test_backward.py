@@ -212,6 +212,10 @@ def test_a_repaired_frame_keeps_its_forward_fit_unless_the_backward_one_explains
     out = repair(_fit(a, 0.5), _fit(b, 0.6), SK)
     assert out.source == "fused"  # better explained and close: the two passes' mean, as fuse gives
     assert np.allclose(out.joints, fuse(_fit(a, 0.5), _fit(b, 0.6), SK).joints)
+    c = a.copy()
+    c[PARAM_INDEX["right_thigh.rx"]] += 1.2  # the backward pass lost a leg: however it scores,
+    out = repair(_fit(a, 0.5), _fit(c, 0.9), SK)  # the forward fit stands
+    assert out.source == "forward" and np.array_equal(out.params, a) and out.disagreement_m > AGREE_M
 
 
 def test_a_start_longer_than_the_repair_keeps_is_left_as_fitted(monkeypatch, tmp_path):

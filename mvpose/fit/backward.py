@@ -83,18 +83,21 @@ def fuse(forward: FrameFit, backward: FrameFit, skeleton: Skeleton, agree_m: flo
 
 
 def repair(forward: FrameFit, backward: FrameFit, skeleton: Skeleton, agree_m: float = AGREE_M) -> FusedFrame:
-    """A frame of the take's repaired start (:func:`start_to_repair`): its forward fit as it is
-    unless the backward one explains the views better (a higher self-check), then the two
-    fused (:func:`fuse`). The start is repaired because the forward pass there is suspect, not known
-    wrong: where a frame's backward fit explains it worse, the forward fit stands (on the
-    synthetic cases whose start the criterion picks, the backward fits of their first frames
-    read 41-59 mm against the forward's 20-26, and self-check lower)."""
-    if _score(backward) > _score(forward):
-        return fuse(forward, backward, skeleton, agree_m)
-    d = np.linalg.norm(np.asarray(forward.joints, float) - np.asarray(backward.joints, float), axis=1)
+    """A frame of the take's repaired start (:func:`start_to_repair`): the two passes' mean
+    (:func:`fuse`) where they agree (every joint within ``agree_m``) and the backward fit explains
+    the views better (a higher self-check); else the forward fit as it is. The start is repaired
+    because the forward pass there is suspect, not known wrong, so the backward fit must both
+    explain the views better and stay in the same interpretation of them: on the synthetic cases
+    whose start the criterion picks, the backward fits of their first frames read 41-59 mm
+    against the forward's 20-26 and score lower; on the perf input as lossy MP4 a backward track
+    that lost a limb (0.6 m from the forward fit, 72-126 mm off) scored higher than the forward
+    fits (40-48 mm), which the full pass's rule would have kept."""
+    a, b = np.asarray(forward.joints, float), np.asarray(backward.joints, float)
+    d = np.linalg.norm(a - b, axis=1)
     worst = float(np.nanmax(d)) if np.any(np.isfinite(d)) else float("inf")
-    return FusedFrame(forward.frame, np.asarray(forward.params, float).copy(), np.asarray(forward.joints, float).copy(),
-                      "forward", worst)
+    if worst <= agree_m and _score(backward) > _score(forward):
+        return fuse(forward, backward, skeleton, agree_m)
+    return FusedFrame(forward.frame, np.asarray(forward.params, float).copy(), a.copy(), "forward", worst)
 
 
 def start_to_repair(scores: Sequence[float]) -> int:

@@ -117,10 +117,13 @@ def test_the_run_fuses_records_and_exports_the_fused_take(backward_run):
 def test_the_start_to_repair_ends_where_the_self_check_first_reaches_the_takes_median():
     from mvpose.fit.backward import start_to_repair
 
-    assert start_to_repair([0.80, 0.81, 0.90, 0.88, 0.90]) == 2  # median 0.88, first reached at frame 2
+    # median 0.88, spread 0.02: first within it at frame 2
+    assert start_to_repair([0.80, 0.81, 0.87, 0.88, 0.90, 0.89, 0.86]) == 2
     assert start_to_repair([0.90, 0.70, 0.85, 0.88]) == 0  # a first frame as good as the take: nothing
-    assert start_to_repair([np.nan, 0.80, 0.90, 0.95]) == 2  # unknown scores are neither counted nor reached
+    assert start_to_repair([0.895, 0.90, 0.91, 0.92, 0.89]) == 0  # under the median (0.90), within the spread (0.01)
+    assert start_to_repair([np.nan, 0.80, 0.90, 0.95, 0.90]) == 2  # unknown scores are neither counted nor reached
     assert start_to_repair([np.nan, np.nan]) == 0 and start_to_repair([]) == 0
+    assert start_to_repair([0.8, 0.8, 0.9, 0.9, 0.9]) == 2  # no spread: the median itself
 
 
 def test_kept_views_come_back_exactly():

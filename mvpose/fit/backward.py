@@ -103,19 +103,26 @@ def repair(forward: FrameFit, backward: FrameFit, skeleton: Skeleton, agree_m: f
 def start_to_repair(scores: Sequence[float]) -> int:
     """How many frames at the take's start the forward pass is to be repaired over (``mvpose
     run``'s default, ``--repair-start``): those before its self-check (``scores``, the take's
-    frames in order; NaN where unknown) first reaches the take's median.
+    frames in order; NaN where unknown) first comes within the scores' own spread of the take's
+    median -- their median absolute deviation -- that is, the frames that explain the views
+    clearly worse than the take typically does.
 
     Why there: a track starts from one frame's initialisation, and a wrong start (a torso turned
     or set too high, a limb on the wrong side) is carried until a trigger or the views put it
     right; the frames before that point explain the views worse than the rest of the take (on the
-    real demo the score sits at 0.82-0.85 over frames 0-26 and at 0.855-0.874 after). Tracked
-    backwards from the first frame that explains the views as well as the take typically does,
-    they come from the other side. 0 when the first frame already does (or no score is known)."""
+    real demo the score sits at 0.82-0.85 over frames 0-26 and at 0.855-0.874 after: median
+    0.866, spread 0.008). Why the spread: where the scores scatter widely for other reasons
+    (the perf input as lossy MP4: spread 0.034) a start a little under the median is not a sign
+    of a wrong track, and tracking it again made it worse. Tracked backwards from the first frame
+    that explains the views as well as the take typically does, the frames before come from the
+    other side. 0 when the first frame already does (or no score is known)."""
     s = np.asarray(scores, float)
     known = np.isfinite(s)
     if not known.any():
         return 0
-    reached = known & (s >= np.median(s[known]))
+    median = float(np.median(s[known]))
+    spread = float(np.median(np.abs(s[known] - median)))
+    reached = known & (s >= median - spread)
     return int(np.argmax(reached))
 
 

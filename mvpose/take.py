@@ -2,7 +2,7 @@
 
 1. the **backward pass** (:mod:`mvpose.fit.backward`), in one of :data:`BACKWARD_MODES`:
    ``start`` (the default, ``mvpose run --repair-start``): the frames at the take's start that
-   the forward pass explains worse than the take's median
+   the forward pass explains clearly worse than the take typically does
    (:func:`mvpose.fit.backward.start_to_repair`) tracked again backwards from the first frame
    that does not, and fused with their forward fits; ``full`` (``--backward``): the whole take
    tracked again from its last frame to its first, each frame's two fits fused; ``none``
@@ -39,7 +39,7 @@ BACKWARD_MODES = ("none", "start", "full")
 #: How much of the take's start the default repair may track again (s): the views of the frames
 #: within it are kept until the take's end (~150 KB a frame of four 1080x1920 views), those of
 #: the frames after it are not, so a long take does not hold all its views in memory. A start
-#: that explains the views worse than the median for longer is left as the forward pass fitted
+#: that explains the views worse than the take for longer is left as the forward pass fitted
 #: it (the summary's ``backward.note`` says so); ``--backward`` keeps every frame's.
 START_REPAIR_MAX_S = 10.0
 
@@ -173,7 +173,7 @@ class Take:
             return None
         anchor, again = order[n], order[n - 1::-1]  # from the anchor's fit, towards the first frame
         if any(self.frames[i] not in self.views for i in again):
-            self.note = (f"the take's start explains the views worse than its median for {n} frames, longer than "
+            self.note = (f"the take's start explains the views worse than the take for {n} frames, longer than "
                          f"the repair keeps ({START_REPAIR_MAX_S:g} s): left as the forward pass fitted it")
             return None
         skeleton = self.skeletons[anchor]

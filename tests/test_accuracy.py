@@ -24,7 +24,7 @@ def bound_mm(measured: float) -> float:
 
 # -- the default sequence's first frames: the small run of conftest.py (3 cameras, 640x360) ----------
 # (the take's start repaired, the default since the sixth round of 2026-12-22: frames 0-1 of these
-# six tracked again from frame 2, as their self-check is below the take's median -- 21.16 -> 21.38
+# six tracked again from frame 2, their self-check below the take's median by more than its spread -- 21.16 -> 21.38
 # mm, the left hand 7.7 -> 15.2, frame 0 better, frame 1 worse; on the real demo 52.9 -> 44.1)
 DEFAULT_MEAN_MM = 21.38
 DEFAULT_LIMB_MEAN_MM = 22.34

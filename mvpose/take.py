@@ -143,9 +143,9 @@ class Take:
         self.skeletons: list = []
         self.views: dict[int, bytes] = {}  # frame -> its views, kept for the backward pass
         self.note: str | None = None
-        #: with the start repair, the views are kept for the frames of its first START_REPAIR_MAX_S
-        self._keep_until = (None if self.mode == "full" else
-                            self.rate * START_REPAIR_MAX_S if self.mode == "start" else 0.0)
+        #: how many of the first frames' views are kept: all for the full pass, those of the
+        #: first START_REPAIR_MAX_S for the start repair, none without a backward pass
+        self._keep = {"full": np.inf, "start": self.rate * START_REPAIR_MAX_S, "none": 0}[self.mode]
 
     def add(self, result) -> None:
         if result.fit is None or result.skeleton is None:
@@ -153,7 +153,7 @@ class Take:
         self.frames.append(int(result.frame))
         self.fits.append(result.fit)
         self.skeletons.append(result.skeleton)
-        if self._keep_until is None or len(self.frames) <= self._keep_until:
+        if len(self.frames) <= self._keep:
             self.views[int(result.frame)] = _compact(list(result.features.values()))
 
     # ------------------------------------------------------------------------------------------

@@ -68,11 +68,16 @@ def _score(fit: FrameFit) -> float:
     return float("-inf")
 
 
+def _apart(forward: FrameFit, backward: FrameFit) -> float:
+    """The largest distance (m) between the two fits' joints (inf when none is known in both)."""
+    d = np.linalg.norm(np.asarray(forward.joints, float) - np.asarray(backward.joints, float), axis=1)
+    return float(np.nanmax(d)) if np.any(np.isfinite(d)) else float("inf")
+
+
 def fuse(forward: FrameFit, backward: FrameFit, skeleton: Skeleton, agree_m: float = AGREE_M) -> FusedFrame:
     """The fused pose of one frame from its forward and backward fits (module docstring)."""
     a, b = np.asarray(forward.joints, float), np.asarray(backward.joints, float)
-    d = np.linalg.norm(a - b, axis=1)
-    worst = float(np.nanmax(d)) if np.any(np.isfinite(d)) else float("inf")
+    worst = _apart(forward, backward)
     if worst <= agree_m:
         start = 0.5 * (np.asarray(forward.params, float) + np.asarray(backward.params, float))
         params = params_from_joints(0.5 * (a + b), skeleton, start=start, batched=True)
@@ -92,12 +97,11 @@ def repair(forward: FrameFit, backward: FrameFit, skeleton: Skeleton, agree_m: f
     against the forward's 20-26 and score lower; on the perf input as lossy MP4 a backward track
     that lost a limb (0.6 m from the forward fit, 72-126 mm off) scored higher than the forward
     fits (40-48 mm), which the full pass's rule would have kept."""
-    a, b = np.asarray(forward.joints, float), np.asarray(backward.joints, float)
-    d = np.linalg.norm(a - b, axis=1)
-    worst = float(np.nanmax(d)) if np.any(np.isfinite(d)) else float("inf")
+    worst = _apart(forward, backward)
     if worst <= agree_m and _score(backward) > _score(forward):
         return fuse(forward, backward, skeleton, agree_m)
-    return FusedFrame(forward.frame, np.asarray(forward.params, float).copy(), a.copy(), "forward", worst)
+    return FusedFrame(forward.frame, np.asarray(forward.params, float).copy(), np.asarray(forward.joints, float).copy(),
+                      "forward", worst)
 
 
 def start_to_repair(scores: Sequence[float]) -> int:

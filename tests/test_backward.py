@@ -153,6 +153,29 @@ def test_the_batched_jacobian_reaches_the_same_joints():
         assert np.abs(a - b).max() < 1e-6
 
 
+def test_the_fused_pose_keeps_what_the_joints_leave_free_where_the_fits_put_it():
+    """The head's roll about itself moves no joint: without the anchor the solver left it up to
+    0.3 rad from where both fits had it (a take's fused head then jumped between frames and the
+    filter split the take there); with it, it stays, and the joints are reached as well."""
+    from mvpose.fit.backward import ANCHOR, _mean_params
+    from mvpose.fit.poses import params_from_joints
+
+    rng = np.random.default_rng(3)
+    head_roll = PARAM_INDEX["head.rz"]
+    for _ in range(10):
+        p = standing_params(SK) + rng.normal(0, 0.3, 29)
+        d = rng.normal(0, 0.05, 29)
+        mean = 0.5 * (forward_kinematics(p + d, SK) + forward_kinematics(p - d, SK))
+        free = params_from_joints(mean, SK, start=p, batched=True)
+        held = params_from_joints(mean, SK, start=p, batched=True, anchor=ANCHOR)
+        assert abs(held[head_roll] - p[head_roll]) < 0.01
+        reach = [np.abs(forward_kinematics(q, SK) - mean).max() for q in (free, held)]
+        assert reach[1] < reach[0] + 1e-4  # within 0.1 mm of the free solution's reach
+    a, b = np.zeros(29), np.zeros(29)
+    a[head_roll], b[head_roll] = 3.1, -3.1  # the mean the nearer way round: pi, not 0
+    assert abs(abs(_mean_params(a, b)[head_roll]) - np.pi) < 1e-9
+
+
 @pytest.fixture(scope="module")
 def start_run(tmp_path_factory):
     """A small run whose start is repaired over its first three frames (the criterion forced:

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..cameras import Rig
 from ..features.types import ViewFeatures
-from ..skeleton import Skeleton, forward_kinematics
+from ..skeleton import N_PARAMS, TRANSLATION, Skeleton, forward_kinematics
 from .config import FitConfig
 from .poses import params_from_joints
 from .types import FrameFit
@@ -42,6 +42,12 @@ __all__ = ["AGREE_M", "FusedFrame", "fuse", "repair", "start_to_repair", "track_
 #: a limb exchanged or lost in one pass puts its end joints 0.3 m and more apart, while fits
 #: that only differ within the objective's valley are a few centimetres apart.
 AGREE_M = 0.25
+#: The fused pose's pull toward the two fits' mean parameters (metres per radian, see
+#: :func:`mvpose.fit.poses.params_from_joints`): it keeps what the joints leave free (a bone's
+#: roll about itself) at the fits' mean instead of where the solver's noise leaves it.
+ANCHOR = 1e-3
+#: the pose vector's angles (everything but the pelvis's position)
+_ANGLES = np.setdiff1d(np.arange(N_PARAMS), np.arange(N_PARAMS)[TRANSLATION])
 #: Where a fused frame's pose came from.
 SOURCES = ("fused", "forward", "backward")
 
@@ -68,6 +74,15 @@ def _score(fit: FrameFit) -> float:
     return float("-inf")
 
 
+def _mean_params(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The mean of two pose vectors, each angle's the nearer way round (an angle of 3.1 and one of
+    -3.1 rad mean pi, not 0); the pelvis's position the plain mean."""
+    p, q = np.asarray(p, float), np.asarray(q, float)
+    d = q - p
+    d[_ANGLES] = (d[_ANGLES] + np.pi) % (2.0 * np.pi) - np.pi
+    return p + 0.5 * d
+
+
 def _apart(forward: FrameFit, backward: FrameFit) -> float:
     """The largest distance (m) between the two fits' joints (inf when none is known in both)."""
     d = np.linalg.norm(np.asarray(forward.joints, float) - np.asarray(backward.joints, float), axis=1)
@@ -79,8 +94,8 @@ def fuse(forward: FrameFit, backward: FrameFit, skeleton: Skeleton, agree_m: flo
     a, b = np.asarray(forward.joints, float), np.asarray(backward.joints, float)
     worst = _apart(forward, backward)
     if worst <= agree_m:
-        start = 0.5 * (np.asarray(forward.params, float) + np.asarray(backward.params, float))
-        params = params_from_joints(0.5 * (a + b), skeleton, start=start, batched=True)
+        params = params_from_joints(0.5 * (a + b), skeleton, start=_mean_params(forward.params, backward.params),
+                                    batched=True, anchor=ANCHOR)
         return FusedFrame(forward.frame, params, forward_kinematics(params, skeleton), "fused", worst)
     kept, source = (backward, "backward") if _score(backward) > _score(forward) else (forward, "forward")
     return FusedFrame(forward.frame, np.asarray(kept.params, float).copy(), np.asarray(kept.joints, float).copy(),

@@ -140,7 +140,7 @@ def facing(joints: np.ndarray) -> np.ndarray:
 
 
 def params_from_joints(joints: np.ndarray, skeleton: Skeleton, start: np.ndarray | None = None,
-                       batched: bool = False) -> np.ndarray:
+                       batched: bool = False, anchor: float = 0.0) -> np.ndarray:
     """Inverse kinematics: the 29 parameters whose FK best matches joints (15, 3) (least squares).
 
     NaN joints are ignored. Returns (29,). ``batched``: the Jacobian from one batched forward
@@ -148,6 +148,14 @@ def params_from_joints(joints: np.ndarray, skeleton: Skeleton, start: np.ndarray
     same joints (to ~1e-12 m) but the entries the joints do not fix (a bone's roll about itself)
     may settle elsewhere, so the tracker, whose next frames start from these parameters, keeps
     scipy's; the fusion of finished fits (:func:`mvpose.fit.backward.fuse`) uses it.
+
+    ``anchor`` > 0 adds ``anchor * (p - start)`` to the residuals (metres per radian): a pull
+    toward ``start`` too weak to move the joints measurably (1 mm per radian at 1e-3) that pins
+    the entries the joints leave free (a terminal bone's roll, the gimbal's spare combination of
+    a 3-axis joint) where they started. Without it the solver may wander along them by numerical
+    noise, a machine's floating point away from another's: a fused take's head roll jumped 0.65
+    rad between two frames here and past the filter's :data:`mvpose.fit.filtering.JUMP_RAD` on
+    another machine, which split the take.
     """
     J = np.asarray(joints, float)
     ok = np.all(np.isfinite(J), axis=1)
@@ -162,10 +170,16 @@ def params_from_joints(joints: np.ndarray, skeleton: Skeleton, start: np.ndarray
         start = standing_params(skeleton, xy=root[:2], yaw=yaw)
         start[PARAM_INDEX["torso.tz"]] = root[2]
 
+    start = np.asarray(start, float)
+
     def res(p):
-        return (forward_kinematics(p, skeleton) - J)[ok].ravel()
+        r = (forward_kinematics(p, skeleton) - J)[ok].ravel()
+        return np.concatenate([r, anchor * (p - start)]) if anchor > 0 else r
 
     jac = _fk_jacobian(skeleton, ok) if batched else "2-point"
+    if batched and anchor > 0:
+        joints_jac, pull = jac, anchor * np.eye(len(start))
+        jac = lambda p: np.vstack([joints_jac(p), pull])  # noqa: E731
     return least_squares(res, start, jac=jac, method="lm", max_nfev=4000).x
 
 

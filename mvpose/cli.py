@@ -108,7 +108,7 @@ def run(
     detail: str = typer.Option("default", "--detail", callback=_parsed(parse_detail),
                                help="What the recording holds: 'full' (every Nelder-Mead iteration of every frame), 'default' (the searches of every 10th frame and of flagged ones), 'light' (images, silhouette outlines, skeletons, errors and the self-check)."),
     no_fit: bool = typer.Option(False, "--no-fit", help="Stop after feature extraction."),
-    preset: str = typer.Option("robust", "--preset", "--objective", help="Fitting preset (mvpose/fit/config.py): 'robust' (eq. 4 per bone plus keypoint anchors, silhouette terms, tracking prior; the default) or 'paper' (eqs. 3-4 exactly). --objective is an older name for it. See README."),
+    preset: str = typer.Option("robust", "--preset", "--objective", help="Fitting preset (mvpose/fit/config.py): 'robust' (eq. 4 per bone plus keypoint anchors, silhouette terms, tracking prior; the default), 'paper' (eqs. 3-4 exactly) or 'crown' (robust, the height read from the crown over the first 0.4 s and the take's start tracked again at it; docs/benchmarks.md). --objective is an older name for it. See README."),
     threads: int = typer.Option(2, "--threads", min=1, max=64, help="Threads for per-view feature extraction."),
     feature_process: bool = typer.Option(True, "--feature-process/--no-feature-process",
                                          help="Read frames and extract features in a second process while this one fits (same results)."),
@@ -402,6 +402,7 @@ def bench(
     ablation: bool = typer.Option(False, "--ablation", help="With --suite: every rung from the paper's objective to the default, "
                                                             "one addition at a time, on a subset of the cases (--only to choose); "
                                                             "writes ablation.json and ablation.md."),
+    preset: str = typer.Option("robust", "--preset", help="With --suite: the fitting preset the cases run with (the default 'robust'; 'crown' reads the height from the crown, docs/benchmarks.md)."),
 ):
     """Sweep cameras, resolution and length on synthetic sequences: per-stage ms/frame, memory, accuracy."""
     from .bench import markdown, run_bench, sweep
@@ -411,8 +412,12 @@ def bench(
     if selfcheck:
         _selfcheck(selfcheck)
         return
+    from .options import PRESETS
+
+    if preset not in PRESETS:
+        raise typer.BadParameter(f"{preset!r}: choose one of {', '.join(PRESETS)}", param_hint="--preset")
     if suite:
-        _suite(out, workdir, only, mocap, ablation)
+        _suite(out, workdir, only, mocap, ablation, preset)
         return
     cfgs = [c for c in sweep(quick) if only is None or only in c.name]
     if not cfgs:
@@ -441,7 +446,8 @@ def _selfcheck(paths: list[Path]) -> None:
     typer.echo(f"pooled: {n} frames, rank correlation of the self-check's score with the per-frame error {rho}")
 
 
-def _suite(out: Path, workdir: Optional[Path], only: Optional[str], mocap: Optional[Path], ablation: bool = False) -> None:
+def _suite(out: Path, workdir: Optional[Path], only: Optional[str], mocap: Optional[Path], ablation: bool = False,
+           preset: str = "robust") -> None:
     import tempfile
 
     from .suite import ABLATION_CASES, ablation_markdown, markdown, run_ablation, run_suite, suite_cases
@@ -461,7 +467,10 @@ def _suite(out: Path, workdir: Optional[Path], only: Optional[str], mocap: Optio
             if ablation:
                 rows = run_ablation(out, cases, Path(tmp.name) if tmp else workdir, mocap, progress=update)
             else:
-                rows = run_suite(out, cases, Path(tmp.name) if tmp else workdir, mocap, progress=update)
+                from .fit.config import FitConfig
+
+                rows = run_suite(out, cases, Path(tmp.name) if tmp else workdir, mocap, progress=update,
+                                 fit_config=None if preset == "robust" else FitConfig.named(preset))
     finally:
         if tmp is not None:
             tmp.cleanup()

@@ -65,7 +65,7 @@ class OptionError(MvposeError, ValueError):
 
 #: The fitting presets' names (:data:`mvpose.fit.config.FitConfig.NAMED`, which a test keeps
 #: equal to this): here, so that checking a command line does not import the fit.
-PRESETS = ("paper", "robust")
+PRESETS = ("paper", "robust", "crown")
 
 
 @dataclass

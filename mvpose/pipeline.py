@@ -73,11 +73,17 @@ def frames(source, options: RunOptions, trial=None) -> Iterator[FrameResult]:
 
     config = fit_config(options)
     trial = trial if trial is not None else static_trial(options)
-    tracker = Tracker(source.rig, config=config, relabel=relabel,
-                      skeleton=Skeleton.default(options.height) if options.height else None,
-                      fps=getattr(source, "fps", None) or 25.0, lengths=trial.lengths if trial else None)
+
+    def tracker_at(skeleton=None):
+        return Tracker(source.rig, config=config, relabel=relabel, skeleton=skeleton,
+                       fps=getattr(source, "fps", None) or 25.0, lengths=trial.lengths if trial else None,
+                       person_masks=bool(getattr(source, "person_masks", False)))
+
+    tracker = tracker_at(Skeleton.default(options.height) if options.height else None)
     state = {"skeleton": None, "init_yaw": 0.0}
-    for fr in source.frames():
+    held: list = []  # the first frames, until the tracker has read the height from the crown
+
+    def fitted(fr, tracker) -> FrameResult:
         result = FrameResult(fr.frame, fr.images, gt_joints=fr.gt_joints, pre_quality=fr.pre_quality,
                              seconds=dict(fr.seconds), error=fr.error)
         warnings: list[str] = []
@@ -91,7 +97,32 @@ def frames(source, options: RunOptions, trial=None) -> Iterator[FrameResult]:
         if result.error is not None:
             warnings.append(result.error)
         result.skeleton, result.init_yaw, result.warnings = state["skeleton"], state["init_yaw"], tuple(warnings)
-        yield result
+        return result
+
+    for fr in source.frames():
+        pending = tracker.crown_pending
+        result = fitted(fr, tracker)
+        if not pending:
+            yield result
+            continue
+        held.append((fr, result))
+        if tracker.crown_pending:
+            continue
+        if tracker.crown_height is not None:  # the first frames again, from the first, at the crown's height
+            tracker = restarted(tracker, tracker_at(Skeleton.default(tracker.crown_height)))
+            state = {"skeleton": None, "init_yaw": 0.0}
+            held = [(f, fitted(f, tracker)) for f, _ in held]
+        yield from (r for _, r in held)
+        held = []
+    yield from (r for _, r in held)
+
+
+def restarted(old, new):
+    """``new`` (a tracker at the crown's height) with what ``old`` measured before it: the floor
+    and the crown's height, which the summary reports."""
+    new.floor, new.floor_estimate, new.floor_measured = old.floor, old.floor_estimate, old.floor_measured
+    new.crown_restart = (old.skeleton.height, old.crown_height)
+    return new
 
 
 def _fit_one(views, tracker, fit: bool, result: FrameResult, warnings: list, state: dict) -> None:

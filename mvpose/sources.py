@@ -41,6 +41,7 @@ class SyntheticSource:
     """The embedded default: the synthetic studio rendered on the fly."""
 
     kind = "synthetic"
+    person_masks = False  # the silhouettes are the renders' own (no person masks)
 
     def __init__(self, cameras: Sequence[str] | None, frames: tuple[int, int, int] | None, seed: int = 0,
                  synth=None):
@@ -98,6 +99,8 @@ class DiskSource:
         self.warnings = list(self.footage.warnings)
         self.fps, self.fps_source = self.footage.fps, self.footage.fps_source
         self.videos = self.footage.videos()
+        #: the silhouettes come from given person masks (the tracker trusts their top less)
+        self.person_masks = self.footage.masks is not None
         from .io.check import ensure_rig_usable
 
         ensure_rig_usable(self.rig, str(self.footage.calibration_path))

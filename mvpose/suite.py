@@ -224,14 +224,16 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_suite(out: Path, cases: list[SuiteCase], workdir: Path, mocap: Path | None = None, progress=None) -> list[dict]:
-    """Run the cases, write suite.json and suite.md into ``out``; returns the rows."""
+def run_suite(out: Path, cases: list[SuiteCase], workdir: Path, mocap: Path | None = None, progress=None,
+              fit_config=None) -> list[dict]:
+    """Run the cases (``fit_config``: a FitConfig instead of the default preset), write
+    suite.json and suite.md into ``out``; returns the rows."""
     from .io.atomic import write_text
 
     workdir.mkdir(parents=True, exist_ok=True)
     rows = []
     for i, case in enumerate(cases):
-        rows.append(run_case(case, workdir, mocap))
+        rows.append(run_case(case, workdir, mocap, fit_config=fit_config))
         if progress:
             progress(i + 1, len(cases))
     out.mkdir(parents=True, exist_ok=True)

@@ -254,3 +254,24 @@ def test_the_tracker_measures_the_height_from_a_raised_floor(first_frame):
     assert abs(on.skeleton.height - level.skeleton.height) < 0.03, (on.skeleton.height, level.skeleton.height)
     # the fit stands on the raised floor: its joints are the level fit's, 0.10 m up, to within a few cm
     assert np.median(np.linalg.norm(ff.joints - gt - [0.0, 0.0, 0.10], axis=1)) < 0.06
+
+
+def test_the_crown_preset_reads_the_height_from_the_crown_and_tracks_the_start_again():
+    """``--preset crown`` (TrackConfig.crown_growth): the first 0.4 s read the crown against the
+    fitted crown; the default sequence's first frames (a mid-stride crown, the skeleton short)
+    ask for a taller skeleton, and the take is tracked from its first frame at it, in frame order.
+    The robust preset's height stays the first frame's. Measured: 1.628 -> 1.650 m (the
+    rendered subject 1.643)."""
+    from mvpose.options import RunOptions
+    from mvpose.pipeline import run
+    from mvpose.synth.rig import DEFAULT_CAMERAS
+    from mvpose.synth.sequence import SynthOptions
+
+    synth = SynthOptions(frames=(0, 12, 1), cameras=8, select=tuple(DEFAULT_CAMERAS), seed=0)  # full size: the crown to a pixel
+    robust = run(RunOptions(synth=synth, backward="none"))["skeleton"]
+    crown = run(RunOptions(synth=synth, backward="none", preset="crown"))
+    changes = crown["skeleton"]["changes"]
+    assert changes[0]["frame"] == 0 and len(changes) == 1  # tracked again from the first frame, at one height
+    assert crown["skeleton"]["height_m"] > robust["height_m"] * 1.005
+    assert abs(crown["skeleton"]["height_m"] - 1.643) < abs(robust["height_m"] - 1.643)
+    assert crown["error_mm"]["per_frame"] and len(crown["error_mm"]["per_frame"]) == 12

@@ -103,6 +103,10 @@ class TrackConfig:
     floor: with no height given, the floor is found under the first frame's fit from the
     silhouettes' soles (:func:`mvpose.fit.proportions.floor_height`; a person on a platform, or a
     calibration whose origin is not on the floor) and the crown's height measured from it.
+    crown_growth: with no height given, grow the skeleton while the views' crown stands above
+    the fitted pose's (:data:`mvpose.fit.track.CROWN_RATIO_MARGIN`): a skeleton too short
+    cannot reach the crown in any pose. Not with given person masks (their outline is the
+    segmentation's, generous at the head; the tracker's ``person_masks``).
     """
 
     velocity: float = 0.0
@@ -116,6 +120,7 @@ class TrackConfig:
     recheck_s: tuple[float, ...] = ()
     height_profile: bool = False
     floor: bool = False
+    crown_growth: bool = False
 
 
 @dataclass(frozen=True)
@@ -189,3 +194,9 @@ FitConfig.NAMED.update({
                           height_profile=True, floor=True),
     ),
 })
+# the robust preset with the height read from the crown over the first 0.4 s and the take
+# tracked again from its first frame at it (TrackConfig.crown_growth; docs/benchmarks.md, "The
+# height from the crown"): the variant suite's mean 30.4 -> 27.8 mm, but the default sequence,
+# whose track is chaotic in the height (21.8 mm at 1.6499 m, 27.4 at 1.649865), 23.9 -> 27.4.
+FitConfig.NAMED["crown"] = replace(FitConfig.NAMED["robust"],
+                                   track=replace(FitConfig.NAMED["robust"].track, crown_growth=True))

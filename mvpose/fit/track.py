@@ -140,6 +140,20 @@ def first_frame_candidates(init_params, skeleton: Skeleton):
     return reflected, hypotheses
 
 
+#: ``TrackConfig.crown_growth``: the skeleton rescaled to the views' crown. Over the last
+#: CROWN_WINDOW_S seconds, the median ratio of the triangulated crown's height above the floor
+#: to the fitted pose's crown (its head joint): a skeleton too short cannot reach the crown in
+#: any pose (the ratio over 1), one too tall bends under it (under 1). When the median is more
+#: than CROWN_RATIO_MARGIN off 1, the height is multiplied by it, never below the tallest crown
+#: seen (the crown is a lower bound). On the suite's base case (not the cases it reports):
+#: the ratio 1.027 at 1.57 m, 1.004 at the rendered 1.643, 0.995 at 1.70 -- both ways, so that
+#: noise does not ratchet the height up, as a growth-only rule did (the default sequence to
+#: 1.71 m). Frames with a hand above 80 % of the head's height are left out (the silhouette's
+#: top may be the hand).
+CROWN_WINDOW_S = 0.4
+CROWN_RATIO_MARGIN = 0.01
+
+
 class Tracker:
     """Initialise on the first :meth:`step`, then track.
 
@@ -157,6 +171,8 @@ class Tracker:
         allow the same speed in metres and radians per second at any frame rate.
     reverse : the frames come last first (the backward pass): the walking direction, which
         tells front from back, is read the other way round.
+    person_masks : the silhouettes are given person masks (a segmentation's), whose top is not
+        trusted to grow the skeleton by (``TrackConfig.crown_growth``).
     lengths : bones whose lengths are known (a static trial's,
         :func:`mvpose.fit.proportions.limb_lengths`): kept whatever the height (the crown's, or
         ``skeleton``'s) does to the others; no height profile then.
@@ -168,7 +184,7 @@ class Tracker:
 
     def __init__(self, rig: Rig, config: FitConfig = FitConfig(), relabel: Callable | None = None,
                  skeleton: Skeleton | None = None, refine_height: bool = True, fps: float = 25.0,
-                 reverse: bool = False, lengths: dict[str, float] | None = None):
+                 reverse: bool = False, lengths: dict[str, float] | None = None, person_masks: bool = False):
         self.rig = rig
         self.lengths = dict(lengths) if lengths else None
         self.reverse = bool(reverse)
@@ -204,6 +220,15 @@ class Tracker:
         self.floor = 0.0
         self.floor_estimate = None
         self.floor_measured = False  # the floor taken from the estimate (and the height measured from it)
+        #: the crown above the fitted crown (CROWN_GROWTH): this frame's triangulated crown (z, m)
+        #: and the recent frames' ratios of the two heights above the floor
+        self.grows_to_crown = bool(self.config.track.crown_growth) and self.refine_height and not person_masks
+        self._crown_z = float("nan")
+        self._crown_height = 0.0  # the tallest crown's height so far (a lower bound of the height)
+        self._crown_decided = False
+        self.crown_height: float | None = None  # the height read from the crown, to track the take at again
+        self.crown_restart: tuple[float, float] | None = None  # (height, crown's height) when restarted at it
+        self._crown_ratios: deque[float] = deque(maxlen=max(3, int(round(CROWN_WINDOW_S * self.fps))))
 
     def resume_from(self, fit: FrameFit) -> None:
         """Track on from a frame fitted by another tracker (the backward pass starts from the
@@ -267,6 +292,8 @@ class Tracker:
             self._steps += 1
             q = self._quality(views, ff, frame)                              # check
             ff, q = self._recover(views, ff, q, start, frame)                # recover
+            if self.crown_pending:
+                self._read_crown(ff)
         if self.config.track.facing_from_motion:
             flipped = self._check_facing(views, ff, frame)
             if flipped is not ff:
@@ -572,6 +599,30 @@ class Tracker:
                        seconds={**ff.seconds, seconds_key: alt.seconds.get("total", 0.0)},
                        cost=float(sum(s.search.cost for s in keep) + alt.cost))
 
+    @property
+    def crown_pending(self) -> bool:
+        """The first frames are still being read for the crown's height (``TrackConfig.crown_growth``)."""
+        return self.grows_to_crown and not self._crown_decided
+
+    def _read_crown(self, ff: FrameFit) -> None:
+        """One frame's ratio of the crown to the fitted crown (:data:`CROWN_WINDOW_S`); once the
+        window is full, :attr:`crown_height` is the height the take should be tracked at again
+        (None: the skeleton stands)."""
+        J = np.asarray(ff.joints, float)
+        head = float(J[JOINT_INDEX["head"], 2]) - self.floor
+        crown = self._crown_z - self.floor
+        hands = max(float(J[JOINT_INDEX["left_hand"], 2]), float(J[JOINT_INDEX["right_hand"], 2])) - self.floor
+        if np.isfinite(crown) and np.isfinite(head) and head > 0.5 and hands < 0.8 * head:
+            self._crown_ratios.append(crown / head)  # the silhouette's top is the head's only while the hands are below it
+        if self._steps < self._crown_ratios.maxlen and len(self._crown_ratios) < self._crown_ratios.maxlen:
+            return
+        self._crown_decided = True
+        if len(self._crown_ratios) < 3:
+            return
+        r = float(np.median(self._crown_ratios))
+        if abs(r - 1.0) > CROWN_RATIO_MARGIN:
+            self.crown_height = float(np.clip(self.skeleton.height * r, self._crown_height, 2.5))
+
     def _update_height(self, views) -> None:
         sk = self.skeleton
         if sk is None or not np.isfinite(sk.height):
@@ -583,7 +634,10 @@ class Tracker:
             if p is not None:
                 uv[c] = p
         X, _ = robust_triangulate(sub, uv, 25.0)
+        self._crown_z = float(X[2]) if np.all(np.isfinite(X)) else float("nan")
         if np.all(np.isfinite(X)):
             h = (float(X[2]) - self.floor) / CROWN
+            if 0.9 < h < 2.5:
+                self._crown_height = max(self._crown_height, h)
             if 0.9 < h < 2.5 and h > sk.height * 1.005:
                 self._set_height(h)

@@ -103,10 +103,12 @@ class TrackConfig:
     floor: with no height given, the floor is found under the first frame's fit from the
     silhouettes' soles (:func:`mvpose.fit.proportions.floor_height`; a person on a platform, or a
     calibration whose origin is not on the floor) and the crown's height measured from it.
-    crown_growth: with no height given, grow the skeleton while the views' crown stands above
-    the fitted pose's (:data:`mvpose.fit.track.CROWN_RATIO_MARGIN`): a skeleton too short
-    cannot reach the crown in any pose. Not with given person masks (their outline is the
-    segmentation's, generous at the head; the tracker's ``person_masks``).
+    crown_growth: with no height given, read the height from the first 0.4 s's crowns against
+    the fitted crowns (:data:`mvpose.fit.track.CROWN_RATIO_MARGIN`; a skeleton too short cannot
+    reach the crown in any pose) and track the take again from its first frame at it
+    (:func:`mvpose.pipeline.frames`). Not with given person masks (their outline is the
+    segmentation's, generous at the head; the tracker's ``person_masks``). Only in the
+    ``crown`` preset (docs/benchmarks.md, "The height from the crown").
     """
 
     velocity: float = 0.0

@@ -144,8 +144,10 @@ def first_frame_candidates(init_params, skeleton: Skeleton):
 #: CROWN_WINDOW_S seconds, the median ratio of the triangulated crown's height above the floor
 #: to the fitted pose's crown (its head joint): a skeleton too short cannot reach the crown in
 #: any pose (the ratio over 1), one too tall bends under it (under 1). When the median is more
-#: than CROWN_RATIO_MARGIN off 1, the height is multiplied by it, never below the tallest crown
-#: seen (the crown is a lower bound). On the suite's base case (not the cases it reports):
+#: than CROWN_RATIO_MARGIN off 1, :attr:`Tracker.crown_height` is the height times it, never
+#: below the tallest crown seen (the crown is a lower bound), and the take is tracked again from
+#: its first frame at it (:func:`mvpose.pipeline.frames`: rescaling in mid-track moved the
+#: default sequence's track off). On the suite's base case (not the cases it reports):
 #: the ratio 1.027 at 1.57 m, 1.004 at the rendered 1.643, 0.995 at 1.70 -- both ways, so that
 #: noise does not ratchet the height up, as a growth-only rule did (the default sequence to
 #: 1.71 m). Frames with a hand above 80 % of the head's height are left out (the silhouette's

@@ -50,6 +50,7 @@ class FrameResult:
     error: str | None = None
     init_yaw: float = 0.0  # the first frame's facing direction (for the evaluation's baseline)
     height_profile: object = None  # the height profile made at this frame (mvpose.fit.proportions), if any
+    crown: dict | None = None  # the height read from the crown (Tracker.crown_reading), on the take's first frame
     floor_estimate: object = None  # the floor estimated at this frame (mvpose.fit.proportions.FloorEstimate), if any
     floor: float | None = None  # the floor (m) the tracker took from it, None where it kept z = 0
 
@@ -108,20 +109,20 @@ def frames(source, options: RunOptions, trial=None) -> Iterator[FrameResult]:
         held.append((fr, result))
         if tracker.crown_pending:
             continue
+        reading = tracker.crown_reading()
         if tracker.crown_height is not None:  # the first frames again, from the first, at the crown's height
             tracker = restarted(tracker, tracker_at(Skeleton.default(tracker.crown_height)))
             state = {"skeleton": None, "init_yaw": 0.0}
             held = [(f, fitted(f, tracker)) for f, _ in held]
+        held[0][1].crown = reading
         yield from (r for _, r in held)
         held = []
     yield from (r for _, r in held)
 
 
 def restarted(old, new):
-    """``new`` (a tracker at the crown's height) with what ``old`` measured before it: the floor
-    and the crown's height, which the summary reports."""
+    """``new`` (a tracker at the crown's height) with the floor ``old`` measured before it."""
     new.floor, new.floor_estimate, new.floor_measured = old.floor, old.floor_estimate, old.floor_measured
-    new.crown_restart = (old.skeleton.height, old.crown_height)
     return new
 
 

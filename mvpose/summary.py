@@ -55,6 +55,7 @@ class RunLog:
         self.skeletons: list = []  # (frame, Skeleton) where it changed
         self.profiles: list = []  # (frame, HeightProfile)
         self.floor = None  # (frame, FloorEstimate, the floor taken from it or None)
+        self.crown = None  # the height read from the crown (Tracker.crown_reading), with --preset crown
 
     def add(self, result) -> None:
         if result.error is not None:
@@ -65,6 +66,8 @@ class RunLog:
             self.skeletons.append((result.frame, sk))
         if getattr(result, "height_profile", None) is not None:
             self.profiles.append((result.frame, result.height_profile))
+        if getattr(result, "crown", None) is not None:
+            self.crown = result.crown
         if getattr(result, "floor_estimate", None) is not None:
             self.floor = (result.frame, result.floor_estimate, result.floor)
 
@@ -75,7 +78,9 @@ class RunLog:
         first frame's estimate from the soles, per view, the floor tracked on and whether that is
         the estimate rather than z = 0), and the static trial's
         lengths (``--skeleton-from``: its file, frames, lengths, their spread over the frames and
-        each side's median); None without a fit."""
+        each side's median), the height read from the crown (``crown``, ``--preset crown``: the
+        ratio, the frames it was read over, the height it was read at and the one the take was
+        tracked again at, None if it stood; None without that preset); None without a fit."""
         if not self.skeletons:
             return None
         sk = self.skeletons[-1][1]
@@ -92,6 +97,7 @@ class RunLog:
                                      "heights_m": [round(h, 4) for h in p.heights], "costs": [round(c, 1) for c in p.costs]}
                                     for f, p in self.profiles],
                 "floor": None if self.floor is None else self._floor_figures(*self.floor),
+                "crown": self.crown,
                 "static_trial": given}
 
     @staticmethod

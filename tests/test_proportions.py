@@ -275,3 +275,6 @@ def test_the_crown_preset_reads_the_height_from_the_crown_and_tracks_the_start_a
     assert crown["skeleton"]["height_m"] > robust["height_m"] * 1.005
     assert abs(crown["skeleton"]["height_m"] - 1.643) < abs(robust["height_m"] - 1.643)
     assert crown["error_mm"]["per_frame"] and len(crown["error_mm"]["per_frame"]) == 12
+    reading = crown["skeleton"]["crown"]
+    assert reading["ratio"] > 1.01 and reading["frames"] == 10 and reading["to_m"] == pytest.approx(crown["skeleton"]["height_m"], abs=1e-4)
+    assert robust["crown"] is None

@@ -229,7 +229,7 @@ class Tracker:
         self._crown_height = 0.0  # the tallest crown's height so far (a lower bound of the height)
         self._crown_decided = False
         self.crown_height: float | None = None  # the height read from the crown, to track the take at again
-        self.crown_restart: tuple[float, float] | None = None  # (height, crown's height) when restarted at it
+        self.crown_ratio: float | None = None  # the window's median ratio, once read
         self._crown_ratios: deque[float] = deque(maxlen=max(3, int(round(CROWN_WINDOW_S * self.fps))))
 
     def resume_from(self, fit: FrameFit) -> None:
@@ -601,6 +601,15 @@ class Tracker:
                        seconds={**ff.seconds, seconds_key: alt.seconds.get("total", 0.0)},
                        cost=float(sum(s.search.cost for s in keep) + alt.cost))
 
+    def crown_reading(self) -> dict | None:
+        """The summary's ``skeleton.crown``: the ratio read (the median, over how many frames), the
+        height it was read at and the height the take is tracked again at (None: it stood)."""
+        if self.crown_ratio is None:
+            return None
+        return {"ratio": round(self.crown_ratio, 4), "frames": len(self._crown_ratios),
+                "height_m": round(float(self.skeleton.height), 4),
+                "to_m": None if self.crown_height is None else round(float(self.crown_height), 4)}
+
     @property
     def crown_pending(self) -> bool:
         """The first frames are still being read for the crown's height (``TrackConfig.crown_growth``)."""
@@ -621,7 +630,7 @@ class Tracker:
         self._crown_decided = True
         if len(self._crown_ratios) < 3:
             return
-        r = float(np.median(self._crown_ratios))
+        r = self.crown_ratio = float(np.median(self._crown_ratios))
         if abs(r - 1.0) > CROWN_RATIO_MARGIN:
             self.crown_height = float(np.clip(self.skeleton.height * r, self._crown_height, 2.5))
 

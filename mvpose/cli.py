@@ -117,7 +117,7 @@ def run(
     backward: bool = typer.Option(False, "--backward/--no-backward",
                                   help="Track the whole take a second time, from its last frame to its first, and fuse each frame's two fits (their mean where they agree, the better self-checked where not); the summary's error_mm and the exports then hold the fused joints. Off by default: it more than doubles the fit's CPU time (docs/benchmarks.md)."),
     repair_start: bool = typer.Option(True, "--repair-start/--no-repair-start",
-                                      help="Without --backward: track the take's start again backwards -- the frames before the forward pass's self-check first comes within its spread of the take's median, from that frame to the first -- and fuse them with their forward fits (on by default; docs/method.md)."),
+                                      help="Without --backward: track the take's start again backwards -- the frames before the forward pass's self-check first comes within its spread of the take's median, from that frame to the first -- and fuse them with their forward fits; and the frames before a jump of the fit (a limb joint faster than 8 m/s) tracked again backwards from the frame after it (on by default; docs/method.md)."),
     filter: str = typer.Option("none", "--filter", callback=_parsed(parse_filter),
                                help="Filter the take's trajectories once it is fitted: 'butterworth' (zero-phase, over the pose parameters, bone lengths kept; the exports then hold the filtered joints) or 'none' (the default: the per-frame fit)."),
     filter_hz: float = typer.Option(6.0, "--filter-hz", min=0.1, max=1000.0, help="The Butterworth filter's cut-off frequency (Hz; Pose2Sim's default 6)."),

@@ -54,10 +54,6 @@ def backward_mode(value) -> str:
     return str(value)
 
 
-def _repaired_start(frames) -> str:
-    return f"the per-frame fit, its start (frames {frames[0]}-{frames[-1]}) tracked again backwards and fused"
-
-
 class _Bits:
     """A boolean array with its bits packed eight to a byte (``array()`` gives it back exactly)."""
 
@@ -159,46 +155,108 @@ class Take:
     # ------------------------------------------------------------------------------------------
     def _backward_pass(self):
         """(frames, params, joints, skeletons, the backward pass's frames and own joints, figures)
-        of the take after the backward pass (None with none, or with no frame to track again)."""
+        of the take after the backward pass (None with none, or with no frame tracked again)."""
         if not self.backward or len(self.frames) < 2:
             return None
-        from .features import relabel
-        from .fit.backward import SOURCES, fuse, repair, start_to_repair, track_backward
+        from .fit.backward import SOURCES, fuse, repair, start_to_repair
 
         t0 = time.thread_time()
         order = np.argsort(self.frames, kind="stable")
+        seq = list(self.fits[i] for i in order)  # the take's result so far, in frame order
+        skeletons = [self.skeletons[i] for i in order]
         n = len(order) - 1 if self.mode == "full" else start_to_repair(
             [getattr(self.fits[i].quality, "score", np.nan) for i in order])
-        if n < 1:
+        back: dict = {}  # frame -> its backward fit, for every frame tracked again
+        fused, repaired_start = [], None
+        if n >= 1:
+            again = order[n - 1::-1]  # from the anchor's fit, towards the first frame
+            if any(self.frames[i] not in self.views for i in again):
+                self.note = (f"the take's start explains the views worse than the take for {n} frames, longer than "
+                             f"the repair keeps ({START_REPAIR_MAX_S:g} s): left as the forward pass fitted it")
+            else:
+                anchor = order[n]
+                skeleton = self.skeletons[anchor]
+                tracked = self._track_back(again, anchor)
+                back.update({f: g for f, g in tracked.items() if self.mode == "full" or f != self.frames[anchor]})
+                m = n + 1 if self.mode == "full" else n  # the full pass: the last frame too (its two fits are one)
+                combine = fuse if self.mode == "full" else repair
+                fused = [combine(self.fits[i], tracked[self.frames[i]], skeleton) for i in order[:m]]
+                seq[:m] = fused
+                skeletons[:m] = [skeleton if f.source != "forward" else sk for f, sk in zip(fused, skeletons[:m])]
+                repaired_start = (n, int(self.frames[anchor]))
+        jumped = self._repair_jumps(order, seq, skeletons, back, max(n, 0)) if self.mode == "start" else []
+        if repaired_start is None and not any(j.get("repaired") for j in jumped):
             return None
-        anchor, again = order[n], order[n - 1::-1]  # from the anchor's fit, towards the first frame
-        if any(self.frames[i] not in self.views for i in again):
-            self.note = (f"the take's start explains the views worse than the take for {n} frames, longer than "
-                         f"the repair keeps ({START_REPAIR_MAX_S:g} s): left as the forward pass fitted it")
-            return None
-        skeleton = self.skeletons[anchor]
-        back = track_backward(((self.frames[i], _expand(self.views[self.frames[i]])) for i in again), self.rig, skeleton,
-                              self.fits[anchor], self.config, relabel, self.rate)
-        if self.mode == "full":
-            n += 1  # the last frame too: its two fits are one
-        combine = fuse if self.mode == "full" else repair
-        fused = [combine(self.fits[i], back[self.frames[i]], skeleton) for i in order[:n]]
         seconds = time.thread_time() - t0
         frames = np.array([self.frames[i] for i in order])
-        kept = [self.fits[i] for i in order[n:]]
-        params = np.stack([f.params for f in fused] + [f.params for f in kept])
-        joints = np.stack([f.joints for f in fused] + [f.joints for f in kept])
-        skeletons = ([skeleton if f.source != "forward" else self.skeletons[i] for f, i in zip(fused, order[:n])]
-                     + [self.skeletons[i] for i in order[n:]])
-        d = np.array([f.disagreement_m for f in fused])
-        holds = FUSED_FIT if self.mode == "full" else _repaired_start(frames[:n])
+        params = np.stack([f.params for f in seq])
+        joints = np.stack([f.joints for f in seq])
+        kinds = [f.source for f in fused] + ["backward"] * sum(j["repaired"][1] - j["repaired"][0] + 1 for j in jumped if j.get("repaired"))
+        d = np.array([f.disagreement_m for f in fused]) if fused else np.zeros(0)
+        if self.mode == "full":
+            holds = FUSED_FIT
+        else:
+            parts = [f"its start (frames {frames[0]}-{frames[repaired_start[0] - 1]}) tracked again backwards and fused"] if repaired_start else []
+            parts += [f"frames {j['repaired'][0]}-{j['repaired'][1]} tracked again backwards from a jump at {j['frame']}"
+                      for j in jumped if j.get("repaired")]
+            holds = "the per-frame fit, " + "; ".join(parts)
         figures = {"on": True, "mode": self.mode, "holds": holds, "frames": len(fused),
-                   "from_frame": int(self.frames[anchor]),
-                   "sources": {s: int(sum(f.source == s for f in fused)) for s in SOURCES},
-                   "disagreement_mm": {"median": round(1000 * float(np.median(d)), 1), "max": round(1000 * float(np.max(d)), 1)},
-                   "cpu_seconds": round(seconds, 3)}
-        back_joints = np.stack([back[self.frames[i]].joints for i in order[:n]])
-        return frames, params, joints, skeletons, (frames[:n], back_joints), figures
+                   "from_frame": repaired_start[1] if repaired_start else None,
+                   "sources": {s: int(sum(k == s for k in kinds)) for s in SOURCES},
+                   "disagreement_mm": ({"median": round(1000 * float(np.median(d)), 1), "max": round(1000 * float(np.max(d)), 1)}
+                                       if len(d) else None),
+                   "jumps": jumped, "cpu_seconds": round(seconds, 3)}
+        bf = np.array(sorted(back), int)
+        back_joints = np.stack([back[f].joints for f in bf]) if len(bf) else np.zeros((0, joints.shape[1], 3))
+        return frames, params, joints, skeletons, (bf, back_joints), figures
+
+    def _track_back(self, again, anchor) -> dict:
+        """The frames ``again`` (indices, nearest the anchor first) tracked backwards from the
+        anchor's forward fit, with the anchor's skeleton."""
+        from .features import relabel
+        from .fit.backward import track_backward
+
+        return track_backward(((self.frames[i], _expand(self.views[self.frames[i]])) for i in again), self.rig,
+                              self.skeletons[anchor], self.fits[anchor], self.config, relabel, self.rate)
+
+    def _repair_jumps(self, order, seq, skeletons, back, first: int) -> list[dict]:
+        """Where the result jumps (:func:`mvpose.fit.backward.jumps`, after the repaired start),
+        the frames before the jump tracked again backwards from the frame after it, over
+        :data:`mvpose.fit.backward.JUMP_BACK_S`; its fits of the nearest frames replace the
+        forward ones, as many as make the spliced result move slowest
+        (:func:`mvpose.fit.backward.splice`), if it then no longer jumps there and the
+        self-check does not drop (by more than 0.01 on their mean).
+        A fit that jumps is wrong on one side of the jump; the side the backward track picks is
+        the one that joins its neighbours without a jump. ``seq`` and ``skeletons`` are changed
+        in place; returns the summary's ``backward.jumps``."""
+        from .fit.backward import JUMP_BACK_S, JUMP_SPEED, FusedFrame, apart, jumps, limb_speed, self_check, splice
+
+        out = []
+        reach = max(1, int(round(JUMP_BACK_S * self.rate)))
+        for k in jumps([f.joints for f in seq], self.rate, first=first + 1):
+            speed = limb_speed(seq[k - 1].joints, seq[k].joints, self.rate)
+            row = {"frame": int(self.frames[order[k]]), "speed_m_s": round(speed, 2), "repaired": None}
+            out.append(row)
+            lo = max(first, k - reach)
+            again = order[k - 1:lo - 1:-1] if lo > 0 else order[k - 1::-1]
+            if len(again) == 0 or any(self.frames[i] not in self.views for i in again):
+                row["note"] = "views not kept"
+                continue
+            b = self._track_back(again, order[k])
+            fw = [seq[j] for j in range(k - 1, k - 1 - len(again), -1)]
+            bw = [b[self.frames[i]] for i in again]
+            m, worst = splice(fw, bw, seq[k].joints, self.rate)
+            new = [FusedFrame(f.frame, np.asarray(g.params, float).copy(), np.asarray(g.joints, float).copy(), "backward",
+                              apart(f, g)) for f, g in zip(fw[:m], bw[:m])][::-1]  # frames k - m .. k - 1
+            drop = np.mean([self_check(f) for f in fw[:m]]) - np.mean([self_check(g) for g in bw[:m]])
+            row["repaired_speed_m_s"] = round(worst, 2)
+            if worst >= speed or worst > JUMP_SPEED or drop > 0.01:
+                continue
+            seq[k - m:k] = new
+            skeletons[k - m:k] = [self.skeletons[order[k]]] * m
+            back.update({int(f.frame): g for f, g in zip(new, bw[:m][::-1])})
+            row["repaired"] = [int(self.frames[order[k - m]]), int(self.frames[order[k - 1]])]
+        return out
 
     @staticmethod
     def summary_keys(error_mm: dict, backward: dict, filtered: dict, fused: dict | None) -> dict:

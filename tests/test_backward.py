@@ -263,3 +263,34 @@ def test_a_start_longer_than_the_repair_keeps_is_left_as_fitted(monkeypatch, tmp
 
     _, _, holds = trajectory_from_recording(tmp_path / "run.rrd")
     assert "fused" not in holds  # nothing tracked again: the recording holds the forward pass only
+
+
+def _walk(n, swing=0.35):
+    """n poses of a standing skeleton whose thighs swing in opposition (0.08 rad a frame)."""
+    base = standing_params(SK)
+    out = []
+    for t in range(n):
+        p = base.copy()
+        p[PARAM_INDEX["left_thigh.rx"]] = swing * np.sin(0.4 * t)
+        p[PARAM_INDEX["right_thigh.rx"]] = -swing * np.sin(0.4 * t)
+        out.append(p)
+    return out
+
+
+def test_a_jump_is_where_a_limb_joint_moves_faster_than_walking_and_the_splice_removes_it():
+    from mvpose.fit.backward import JUMP_SPEED, jumps, limb_speed, splice
+    from mvpose.fit.poses import swap_leg_params
+
+    poses = _walk(12)
+    truth = [_fit(p, 0.9, frame=t) for t, p in enumerate(poses)]
+    assert jumps([f.joints for f in truth], 25.0) == []  # a walk's swing is under the jump speed
+    # the legs exchanged where they cross (frame 8: the swing's zero), put back three frames later
+    wrong = [_fit(swap_leg_params(p), 0.9, frame=t) if 8 <= t <= 10 else f for t, (p, f) in enumerate(zip(poses, truth))]
+    speeds = [limb_speed(a.joints, b.joints, 25.0) for a, b in zip(wrong[:-1], wrong[1:])]
+    assert max(speeds) > JUMP_SPEED
+    assert jumps([f.joints for f in wrong], 25.0) == [11]  # the legs put back at frame 11, not taken off
+    # the frames before the jump, nearest first: forward (legs exchanged over 8-10), backward (right)
+    fw = wrong[10::-1]
+    bw = truth[10::-1]
+    m, worst = splice(fw, bw, truth[11].joints, 25.0)
+    assert worst < JUMP_SPEED and m >= 3  # at least the three exchanged frames handed to the backward track

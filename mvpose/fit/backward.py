@@ -31,12 +31,13 @@ import numpy as np
 
 from ..cameras import Rig
 from ..features.types import ViewFeatures
-from ..skeleton import N_PARAMS, TRANSLATION, Skeleton, forward_kinematics
+from ..skeleton import JOINT_INDEX, N_PARAMS, TRANSLATION, Skeleton, forward_kinematics
 from .config import FitConfig
 from .poses import params_from_joints
 from .types import FrameFit
 
-__all__ = ["AGREE_M", "FusedFrame", "fuse", "repair", "start_to_repair", "track_backward", "SOURCES"]
+__all__ = ["AGREE_M", "FusedFrame", "JUMP_SPEED", "fuse", "jumps", "limb_speed", "apart", "self_check", "repair", "splice", "start_to_repair",
+           "track_backward", "SOURCES"]
 
 #: Two fits of a frame agree when every joint of one is within this distance (m) of the other's:
 #: a limb exchanged or lost in one pass puts its end joints 0.3 m and more apart, while fits
@@ -65,7 +66,8 @@ class FusedFrame:
     disagreement_m: float
 
 
-def _score(fit: FrameFit) -> float:
+def self_check(fit: FrameFit) -> float:
+    """The fit's self-check score (its mean IoU without one; -inf without either)."""
     q = fit.quality
     for name in ("score", "mean"):
         v = getattr(q, name, float("nan")) if q is not None else float("nan")
@@ -83,7 +85,7 @@ def _mean_params(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     return p + 0.5 * d
 
 
-def _apart(forward: FrameFit, backward: FrameFit) -> float:
+def apart(forward: FrameFit, backward: FrameFit) -> float:
     """The largest distance (m) between the two fits' joints (inf when none is known in both)."""
     d = np.linalg.norm(np.asarray(forward.joints, float) - np.asarray(backward.joints, float), axis=1)
     return float(np.nanmax(d)) if np.any(np.isfinite(d)) else float("inf")
@@ -92,12 +94,12 @@ def _apart(forward: FrameFit, backward: FrameFit) -> float:
 def fuse(forward: FrameFit, backward: FrameFit, skeleton: Skeleton, agree_m: float = AGREE_M) -> FusedFrame:
     """The fused pose of one frame from its forward and backward fits (module docstring)."""
     a, b = np.asarray(forward.joints, float), np.asarray(backward.joints, float)
-    worst = _apart(forward, backward)
+    worst = apart(forward, backward)
     if worst <= agree_m:
         params = params_from_joints(0.5 * (a + b), skeleton, start=_mean_params(forward.params, backward.params),
                                     batched=True, anchor=ANCHOR)
         return FusedFrame(forward.frame, params, forward_kinematics(params, skeleton), "fused", worst)
-    kept, source = (backward, "backward") if _score(backward) > _score(forward) else (forward, "forward")
+    kept, source = (backward, "backward") if self_check(backward) > self_check(forward) else (forward, "forward")
     return FusedFrame(forward.frame, np.asarray(kept.params, float).copy(), np.asarray(kept.joints, float).copy(),
                       source, worst)
 
@@ -112,8 +114,8 @@ def repair(forward: FrameFit, backward: FrameFit, skeleton: Skeleton, agree_m: f
     against the forward's 20-26 and score lower; on the perf input as lossy MP4 a backward track
     that lost a limb (0.6 m from the forward fit, 72-126 mm off) scored higher than the forward
     fits (40-48 mm), which the full pass's rule would have kept."""
-    worst = _apart(forward, backward)
-    if worst <= agree_m and _score(backward) > _score(forward):
+    worst = apart(forward, backward)
+    if worst <= agree_m and self_check(backward) > self_check(forward):
         return fuse(forward, backward, skeleton, agree_m)
     return FusedFrame(forward.frame, np.asarray(forward.params, float).copy(), np.asarray(forward.joints, float).copy(),
                       "forward", worst)
@@ -160,3 +162,43 @@ def track_backward(frames: Iterable[tuple[int, Sequence[ViewFeatures]]], rig: Ri
         with samples_later():  # the searches' bone samples are for the recording, which does not log these
             out[int(frame)] = without_samples(tracker.step(tracker.relabelled(views), frame=int(frame)))
     return out
+
+
+#: A limb joint (knee, ankle, elbow, hand) moving faster than this (m/s) between two fitted
+#: frames is a jump of the fit, not motion: twice a brisk walk's swinging foot (the default
+#: sequence's truth peaks at 3.95 m/s; its fit jumps at 12.1 m/s where the tracker puts back legs
+#: it had exchanged three frames before).
+JUMP_SPEED = 8.0
+#: How far back (s) a jump's frames are tracked again from the frame after it.
+JUMP_BACK_S = 0.5
+
+_LIMB_JOINTS = np.array([JOINT_INDEX[f"{side}_{j}"] for side in ("left", "right") for j in ("knee", "ankle", "elbow", "hand")])
+
+
+def limb_speed(a: np.ndarray, b: np.ndarray, fps: float) -> float:
+    """The fastest limb joint's speed (m/s) from joints ``a`` to ``b`` (one frame apart at ``fps``)."""
+    d = np.linalg.norm(np.asarray(b, float)[_LIMB_JOINTS] - np.asarray(a, float)[_LIMB_JOINTS], axis=1)
+    return float(np.nanmax(d)) * float(fps) if np.any(np.isfinite(d)) else 0.0
+
+
+def jumps(joints: Sequence[np.ndarray], fps: float, first: int = 1) -> list[int]:
+    """Indices k (from ``first``) where the take's fit jumps from frame k - 1 to k (:data:`JUMP_SPEED`)."""
+    return [k for k in range(max(1, first), len(joints)) if limb_speed(joints[k - 1], joints[k], fps) > JUMP_SPEED]
+
+
+def splice(forward: Sequence[FrameFit], backward: Sequence[FrameFit], after: np.ndarray, fps: float) -> tuple[int, float]:
+    """Where to hand over from the forward pass to the backward one before a jump: ``forward``
+    and ``backward`` are the two passes' fits of the frames before the jump (nearest first),
+    ``after`` the joints of the frame after it. Taking the backward fits of the nearest m frames
+    and the forward fits before them, the fastest limb joint over the spliced frames (m - 1
+    transitions inside the backward track, one into it, one out of it into ``after``) is
+    ``worst(m)``; returns the m (>= 1) with the lowest, and that speed (m/s)."""
+    best = (0, float("inf"))
+    for m in range(1, len(backward) + 1):
+        chain = [np.asarray(after, float)] + [np.asarray(b.joints, float) for b in backward[:m]]
+        if m < len(forward):
+            chain.append(np.asarray(forward[m].joints, float))
+        worst = max(limb_speed(x, y, fps) for x, y in zip(chain[:-1], chain[1:]))
+        if worst < best[1]:
+            best = (m, worst)
+    return best

@@ -197,8 +197,7 @@ FitConfig.NAMED.update({
     ),
 })
 # the robust preset with the height read from the crown over the first 0.4 s and the take
-# tracked again from its first frame at it (TrackConfig.crown_growth; docs/benchmarks.md, "The
-# height from the crown"): the variant suite's mean 30.4 -> 27.8 mm, but the default sequence,
-# whose track is chaotic in the height (21.8 mm at 1.6499 m, 27.4 at 1.649865), 23.9 -> 27.4.
+# tracked again from its first frame at it (TrackConfig.crown_growth). Not the default: its
+# figures, and why, are in docs/benchmarks.md ("The height from the crown").
 FitConfig.NAMED["crown"] = replace(FitConfig.NAMED["robust"],
                                    track=replace(FitConfig.NAMED["robust"].track, crown_growth=True))

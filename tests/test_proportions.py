@@ -258,23 +258,27 @@ def test_the_tracker_measures_the_height_from_a_raised_floor(first_frame):
 
 def test_the_crown_preset_reads_the_height_from_the_crown_and_tracks_the_start_again():
     """``--preset crown`` (TrackConfig.crown_growth): the first 0.4 s read the crown against the
-    fitted crown; the default sequence's first frames (a mid-stride crown, the skeleton short)
-    ask for a taller skeleton, and the take is tracked from its first frame at it, in frame order.
-    The robust preset's height stays the first frame's. Measured: 1.628 -> 1.650 m (the
-    rendered subject 1.643)."""
+    fitted crown; the variant suite's base case (its subject with the clip's own proportions,
+    1.643 m; the first frame's crown puts it at 1.571) asks for a skeleton some 3 % taller
+    (measured: the ratio 1.036 -> 1.627 m, well clear of the 1 % margin), and the take is
+    tracked from its first frame at it, in frame order. The robust preset's height stays the
+    first frame's."""
+    from dataclasses import replace
+
     from mvpose.options import RunOptions
     from mvpose.pipeline import run
-    from mvpose.synth.rig import DEFAULT_CAMERAS
-    from mvpose.synth.sequence import SynthOptions
+    from mvpose.suite import suite_cases, synth_options
 
-    synth = SynthOptions(frames=(0, 12, 1), cameras=8, select=tuple(DEFAULT_CAMERAS), seed=0)  # full size: the crown to a pixel
+    base = next(c for c in suite_cases() if c.name == "base")
+    synth = replace(synth_options(base, None), frames=(0, 12, 1))
+    synth = replace(synth, select=tuple(f"cam{i + 1}" for i in range(synth.cameras)))  # all of its 3 cameras
     robust = run(RunOptions(synth=synth, backward="none"))["skeleton"]
     crown = run(RunOptions(synth=synth, backward="none", preset="crown"))
     changes = crown["skeleton"]["changes"]
     assert changes[0]["frame"] == 0 and len(changes) == 1  # tracked again from the first frame, at one height
-    assert crown["skeleton"]["height_m"] > robust["height_m"] * 1.005
+    assert crown["skeleton"]["height_m"] > robust["height_m"] * 1.02
     assert abs(crown["skeleton"]["height_m"] - 1.643) < abs(robust["height_m"] - 1.643)
     assert crown["error_mm"]["per_frame"] and len(crown["error_mm"]["per_frame"]) == 12
     reading = crown["skeleton"]["crown"]
-    assert reading["ratio"] > 1.01 and reading["frames"] == 10 and reading["to_m"] == pytest.approx(crown["skeleton"]["height_m"], abs=1e-4)
+    assert reading["ratio"] > 1.02 and reading["frames"] == 10 and reading["to_m"] == pytest.approx(crown["skeleton"]["height_m"], abs=1e-4)
     assert robust["crown"] is None

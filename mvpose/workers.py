@@ -469,6 +469,7 @@ class RemoteRecorder:
                                  name="mvpose-record", daemon=True)
         start_child(self._proc)
         self._finished = False
+        self._error: BaseException | None = None  # the child's error, raised again by every later call
 
     def open(self, rig, **kwargs) -> "RemoteRecorder":
         """Create the child's Recorder (``Recorder(rig, **kwargs)``); returns self at once (the
@@ -488,7 +489,7 @@ class RemoteRecorder:
             except queue.Empty:
                 return
             if got == "error":
-                self._fail()
+                self._fail(value)
                 raise value
 
     def discard(self) -> None:
@@ -505,14 +506,16 @@ class RemoteRecorder:
                     raise MvposeError(f"the recorder process died (exit code {self._proc.exitcode})") from None
                 continue
             if got == "error":
-                self._fail()
+                self._fail(value)
                 raise value
             if got == kind:
                 return value
 
     def _send(self, name: str, *args, **kw) -> None:
         if self._finished:
-            raise MvposeError("the recorder is closed")
+            # the child's own error first: another thread's call (the recording thread logs
+            # frames while this one syncs) may have been the one that received it
+            raise self._error if self._error is not None else MvposeError("the recorder is closed")
         self._check()
         while True:
             try:
@@ -541,9 +544,10 @@ class RemoteRecorder:
         self._send("sync")
         return float(self._expect("sync"))
 
-    def _fail(self) -> None:
+    def _fail(self, error: BaseException | None = None) -> None:
         """The child reported an error and ends: release it and the queue (whose feeder thread
         would otherwise wait at exit for a reader that is gone)."""
+        self._error = error if error is not None else self._error
         self._finished = True
         self._proc.join(timeout=5)
         self._kill()

@@ -142,6 +142,8 @@ TRANSLATION_PARAMS: tuple[int, ...] = tuple(PARAM_INDEX[n] for n in TRANSLATION_
 #: Slices of the pose vector: the pelvis's position and the torso's rotation (rx, ry, rz).
 TRANSLATION = slice(TRANSLATION_PARAMS[0], TRANSLATION_PARAMS[-1] + 1)
 TORSO_ROTATION = slice(PARAM_INDEX["torso.rx"], PARAM_INDEX["torso.rz"] + 1)
+#: The pose vector's angles: every entry but the pelvis's position.
+ANGLE_PARAMS: tuple[int, ...] = tuple(k for k in range(N_PARAMS) if k not in TRANSLATION_PARAMS)
 #: The torso's yaw (its turn about the world's vertical).
 YAW = PARAM_INDEX["torso.rz"]
 

@@ -158,7 +158,7 @@ class Take:
         of the take after the backward pass (None with none, or with no frame tracked again)."""
         if not self.backward or len(self.frames) < 2:
             return None
-        from .fit.backward import SOURCES, fuse, repair, start_to_repair
+        from .fit.backward import SOURCES, FusedFrame, fuse, repair, start_to_repair
 
         t0 = time.thread_time()
         order = np.argsort(self.frames, kind="stable")
@@ -191,7 +191,7 @@ class Take:
         frames = np.array([self.frames[i] for i in order])
         params = np.stack([f.params for f in seq])
         joints = np.stack([f.joints for f in seq])
-        kinds = [f.source for f in fused] + ["backward"] * sum(j["repaired"][1] - j["repaired"][0] + 1 for j in jumped if j.get("repaired"))
+        kinds = [f.source for f in seq if isinstance(f, FusedFrame)]  # the frames tracked again
         d = np.array([f.disagreement_m for f in fused]) if fused else np.zeros(0)
         if self.mode == "full":
             holds = FUSED_FIT

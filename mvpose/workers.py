@@ -289,8 +289,7 @@ def _child(options, q, stop, image_mode: str, threads: int) -> None:
         pool = view_pool(threads, len(rig))
         backgrounds, _ = _encode_images(source.backgrounds, image_mode, pool)
         if not put(_Header(source.kind, rig, list(source.frame_ids), backgrounds, list(source.warnings),
-                           source.description(), source.fps, source.fps_source, videos,
-                           bool(getattr(source, "person_masks", False)))):
+                           source.description(), source.fps, source.fps_source, videos, source.person_masks)):
             return
         # Opening the source (a plate from the footage, checks) is the run's critical path, at
         # the main process's priority; the frames after it run ahead of the fit, behind it.
@@ -592,9 +591,9 @@ class LocalSource:
         from .features.skin import load_default
 
         self._source = open_source(options)
-        for name in ("kind", "rig", "frame_ids", "backgrounds", "warnings", "description", "fps", "fps_source", "videos"):
+        for name in ("kind", "rig", "frame_ids", "backgrounds", "warnings", "description", "fps", "fps_source", "videos",
+                     "person_masks"):
             setattr(self, name, getattr(self._source, name))
-        self.person_masks = bool(getattr(self._source, "person_masks", False))
         self._prefetch, self._depth = prefetch, depth
         self._pool = view_pool(options.threads, len(self.rig)) if prefetch else None
         self._extract = make_extractor(self._source.backgrounds, load_default())

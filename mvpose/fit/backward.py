@@ -31,7 +31,7 @@ import numpy as np
 
 from ..cameras import Rig
 from ..features.types import ViewFeatures
-from ..skeleton import JOINT_INDEX, N_PARAMS, TRANSLATION, Skeleton, forward_kinematics
+from ..skeleton import ANGLE_PARAMS, JOINT_INDEX, Skeleton, forward_kinematics
 from .config import FitConfig
 from .poses import params_from_joints
 from .types import FrameFit
@@ -47,8 +47,6 @@ AGREE_M = 0.25
 #: :func:`mvpose.fit.poses.params_from_joints`): it keeps what the joints leave free (a bone's
 #: roll about itself) at the fits' mean instead of where the solver's noise leaves it.
 ANCHOR = 1e-3
-#: the pose vector's angles (everything but the pelvis's position)
-_ANGLES = np.setdiff1d(np.arange(N_PARAMS), np.arange(N_PARAMS)[TRANSLATION])
 #: Where a fused frame's pose came from.
 SOURCES = ("fused", "forward", "backward")
 
@@ -81,7 +79,8 @@ def _mean_params(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     -3.1 rad mean pi, not 0); the pelvis's position the plain mean."""
     p, q = np.asarray(p, float), np.asarray(q, float)
     d = q - p
-    d[_ANGLES] = (d[_ANGLES] + np.pi) % (2.0 * np.pi) - np.pi
+    a = list(ANGLE_PARAMS)
+    d[a] = (d[a] + np.pi) % (2.0 * np.pi) - np.pi
     return p + 0.5 * d
 
 

@@ -30,7 +30,7 @@ from functools import reduce
 import numpy as np
 
 from ..options import FILTER_NAMES as FILTERS  # the filters ``mvpose run --filter`` offers
-from ..skeleton import N_JOINTS, N_PARAMS, TRANSLATION, forward_kinematics
+from ..skeleton import ANGLE_PARAMS, N_JOINTS, N_PARAMS, forward_kinematics
 
 #: Pose2Sim's default cut-off (its ``Config.toml``: ``cut_off_frequency = 6``), Hz.
 DEFAULT_CUTOFF_HZ = 6.0
@@ -48,7 +48,7 @@ JUMP_RAD = 1.0
 MIN_SAMPLES = 4
 
 #: the pose vector's angles (everything but the pelvis's position): unwrapped before filtering
-_ANGLES = np.setdiff1d(np.arange(N_PARAMS), np.arange(N_PARAMS)[TRANSLATION])
+_ANGLES = np.array(ANGLE_PARAMS)
 
 
 @dataclass(frozen=True)

@@ -222,8 +222,8 @@ class Tracker:
         self.floor = 0.0
         self.floor_estimate = None
         self.floor_measured = False  # the floor taken from the estimate (and the height measured from it)
-        #: the crown above the fitted crown (CROWN_GROWTH): this frame's triangulated crown (z, m)
-        #: and the recent frames' ratios of the two heights above the floor
+        #: the height from the crown (TrackConfig.crown_growth): this frame's triangulated crown
+        #: (z, m) and the first frames' ratios of the two heights above the floor
         self.grows_to_crown = bool(self.config.track.crown_growth) and self.refine_height and not person_masks
         self._crown_z = float("nan")
         self._crown_height = 0.0  # the tallest crown's height so far (a lower bound of the height)
@@ -650,5 +650,5 @@ class Tracker:
             h = (float(X[2]) - self.floor) / CROWN
             if 0.9 < h < 2.5:
                 self._crown_height = max(self._crown_height, h)
-            if 0.9 < h < 2.5 and h > sk.height * 1.005:
-                self._set_height(h)
+                if h > sk.height * 1.005:
+                    self._set_height(h)
